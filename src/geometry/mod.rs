@@ -1,0 +1,3 @@
+//! Geometry: rotations and camera models.
+
+pub mod rotation;

@@ -1,0 +1,268 @@
+//! SMPL-H motion parameters (AMASS and Ego-Exo4D-HM names) and their npz layouts.
+
+use super::{NUM_BETAS, NUM_BODY_JOINTS, NUM_HAND_JOINTS, NUM_JOINTS};
+use crate::error::{Error, Result};
+use crate::io::npz::{fmt_shape, NpzIn, NpzOut};
+use ndarray::{s, Array2, ArrayD, Axis, Ix2};
+use std::path::Path;
+
+/// Length of the full axis-angle pose of one frame: root, 21 body, 2 x 15 hand joints.
+pub const FULL_POSE: usize = 3 * NUM_JOINTS;
+
+/// A motion: per-frame translation and axis-angle poses, and the shape.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Motion {
+    /// World translation (T, 3).
+    pub trans: Array2<f64>,
+    /// Root orientation, axis-angle (T, 3).
+    pub root_orient: Array2<f64>,
+    /// 21 body joints, axis-angle (T, 63).
+    pub pose_body: Array2<f64>,
+    /// Left then right hand, 15 joints each, full axis-angle with a flat mean (T, 90).
+    pub pose_hand: Array2<f64>,
+    /// Shape: one row for the whole motion, or one per frame (1 or T, 16).
+    pub betas: Array2<f64>,
+}
+
+impl Motion {
+    /// A motion of `frames` frames in the rest pose with zero shape.
+    pub fn zeros(frames: usize) -> Self {
+        Motion {
+            trans: Array2::zeros((frames, 3)),
+            root_orient: Array2::zeros((frames, 3)),
+            pose_body: Array2::zeros((frames, 3 * NUM_BODY_JOINTS)),
+            pose_hand: Array2::zeros((frames, 6 * NUM_HAND_JOINTS)),
+            betas: Array2::zeros((1, NUM_BETAS)),
+        }
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.trans.nrows()
+    }
+
+    /// The full 156-value axis-angle pose of frame `t`.
+    pub fn full_pose(&self, t: usize) -> [f64; FULL_POSE] {
+        let mut p = [0.0; FULL_POSE];
+        for k in 0..3 {
+            p[k] = self.root_orient[[t, k]];
+        }
+        for k in 0..63 {
+            p[3 + k] = self.pose_body[[t, k]];
+        }
+        for k in 0..90 {
+            p[66 + k] = self.pose_hand[[t, k]];
+        }
+        p
+    }
+
+    /// Sets frame `t` from a full 156-value pose.
+    pub fn set_full_pose(&mut self, t: usize, p: &[f64]) {
+        for k in 0..3 {
+            self.root_orient[[t, k]] = p[k];
+        }
+        for k in 0..63 {
+            self.pose_body[[t, k]] = p[3 + k];
+        }
+        for k in 0..90 {
+            self.pose_hand[[t, k]] = p[66 + k];
+        }
+    }
+
+    /// The shape of frame `t`.
+    pub fn betas_at(&self, t: usize) -> [f64; NUM_BETAS] {
+        let row = if self.betas.nrows() == 1 { 0 } else { t };
+        let mut b = [0.0; NUM_BETAS];
+        for (l, bl) in b.iter_mut().enumerate() {
+            *bl = self.betas[[row, l]];
+        }
+        b
+    }
+
+    /// The translation of frame `t`.
+    pub fn trans_at(&self, t: usize) -> [f64; 3] {
+        [self.trans[[t, 0]], self.trans[[t, 1]], self.trans[[t, 2]]]
+    }
+
+    /// Frames `range` as a motion of their own.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Motion {
+        let betas = if self.betas.nrows() == 1 {
+            self.betas.clone()
+        } else {
+            self.betas.slice(s![range.clone(), ..]).to_owned()
+        };
+        Motion {
+            trans: self.trans.slice(s![range.clone(), ..]).to_owned(),
+            root_orient: self.root_orient.slice(s![range.clone(), ..]).to_owned(),
+            pose_body: self.pose_body.slice(s![range.clone(), ..]).to_owned(),
+            pose_hand: self.pose_hand.slice(s![range, ..]).to_owned(),
+            betas,
+        }
+    }
+
+    /// Checks shapes and finiteness; `file` names the source in errors.
+    pub fn validate(&self, file: &str) -> Result<()> {
+        let t = self.frames();
+        let checks: [(&str, &Array2<f64>, usize); 4] = [
+            ("root_orient", &self.root_orient, 3),
+            ("pose_body", &self.pose_body, 63),
+            ("pose_hand", &self.pose_hand, 90),
+            ("trans", &self.trans, 3),
+        ];
+        for (name, a, k) in checks {
+            if a.nrows() != t || a.ncols() != k {
+                return Err(Error::invalid(
+                    file,
+                    name,
+                    format!("shape ({t}, {k}), found {}", fmt_shape(a.shape())),
+                ));
+            }
+            if a.iter().any(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    file,
+                    name,
+                    "finite values, found NaN or inf",
+                ));
+            }
+        }
+        if !(self.betas.nrows() == 1 || self.betas.nrows() == t) || self.betas.ncols() != NUM_BETAS
+        {
+            return Err(Error::invalid(
+                file,
+                "betas",
+                format!(
+                    "shape (1, 16) or ({t}, 16), found {}",
+                    fmt_shape(self.betas.shape())
+                ),
+            ));
+        }
+        if self.betas.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                file,
+                "betas",
+                "finite values, found NaN or inf",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Loads a motion npz in the AMASS layout (`poses` (T,156), `trans`, `betas`) or the
+    /// ehm-gpu / Ego-Exo4D-HM layout (`root_orient`, `pose_body`, `pose_hand`, `trans`, `betas` or
+    /// `betas_per_frame`), each per-frame array as (T,k) or (1,T,k). A missing `pose_hand` means
+    /// flat hands.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let mut npz = NpzIn::open(path)?;
+        let file = path.display().to_string();
+        let m = if npz.has("poses") {
+            let poses = per_frame(&mut npz, "poses", FULL_POSE, None)?;
+            let t = poses.nrows();
+            let trans = per_frame(&mut npz, "trans", 3, Some(t))?;
+            let mut m = Motion::zeros(t);
+            m.trans = trans;
+            m.root_orient = poses.slice(s![.., 0..3]).to_owned();
+            m.pose_body = poses.slice(s![.., 3..66]).to_owned();
+            m.pose_hand = poses.slice(s![.., 66..156]).to_owned();
+            m.betas = read_betas(&mut npz, "betas", t)?;
+            m
+        } else {
+            let root_orient = per_frame(&mut npz, "root_orient", 3, None)?;
+            let t = root_orient.nrows();
+            let mut m = Motion::zeros(t);
+            m.root_orient = root_orient;
+            m.pose_body = per_frame(&mut npz, "pose_body", 63, Some(t))?;
+            if npz.has("pose_hand") {
+                m.pose_hand = per_frame(&mut npz, "pose_hand", 90, Some(t))?;
+            }
+            m.trans = per_frame(&mut npz, "trans", 3, Some(t))?;
+            let key = if npz.has("betas") {
+                "betas"
+            } else {
+                "betas_per_frame"
+            };
+            m.betas = read_betas(&mut npz, key, t)?;
+            m
+        };
+        m.validate(&file)?;
+        Ok(m)
+    }
+
+    /// Writes the ehm-gpu layout: root_orient, pose_body, pose_hand, trans (T,k) and betas (16,)
+    /// (or (T,16) when the shape varies per frame).
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let mut out = NpzOut::create(path)?;
+        self.add_to(&mut out)?;
+        out.finish()
+    }
+
+    /// Adds this motion's arrays to an archive being written.
+    pub fn add_to(&self, out: &mut NpzOut) -> Result<()> {
+        out.add("root_orient", &self.root_orient)?;
+        out.add("pose_body", &self.pose_body)?;
+        out.add("pose_hand", &self.pose_hand)?;
+        out.add("trans", &self.trans)?;
+        if self.betas.nrows() == 1 {
+            out.add("betas", &self.betas.row(0).to_owned())?;
+        } else {
+            out.add("betas", &self.betas)?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads a per-frame array given as (T,k) or (1,T,k).
+fn per_frame(npz: &mut NpzIn, key: &str, k: usize, frames: Option<usize>) -> Result<Array2<f64>> {
+    let a = npz.float_any(key)?;
+    let a: ArrayD<f64> = match a.ndim() {
+        3 if a.shape()[0] == 1 => a.index_axis_move(Axis(0), 0),
+        _ => a,
+    };
+    npz.check_shape(key, a.shape(), &[frames, Some(k)])?;
+    npz.check_finite(key, &a)?;
+    Ok(a.into_dimensionality::<Ix2>().expect("checked rank"))
+}
+
+/// Reads betas given as (n,) with n <= 16, (1,n), (T,n) or (1,T,n); pads to 16.
+fn read_betas(npz: &mut NpzIn, key: &str, t: usize) -> Result<Array2<f64>> {
+    let a = npz.float_any(key)?;
+    npz.check_finite(key, &a)?;
+    let rows: Array2<f64> = match a.ndim() {
+        1 => a
+            .into_dimensionality::<ndarray::Ix1>()
+            .expect("rank")
+            .insert_axis(Axis(0)),
+        2 => a.into_dimensionality::<Ix2>().expect("rank"),
+        3 if a.shape()[0] == 1 => a
+            .index_axis_move(Axis(0), 0)
+            .into_dimensionality::<Ix2>()
+            .expect("rank"),
+        _ => {
+            return Err(Error::invalid(
+                npz.path().display(),
+                key,
+                format!(
+                    "shape (n,), (1, n), ({t}, n) or (1, {t}, n), found {}",
+                    fmt_shape(a.shape())
+                ),
+            ))
+        }
+    };
+    let n = rows.ncols();
+    if n == 0 || n > NUM_BETAS || !(rows.nrows() == 1 || rows.nrows() == t) {
+        return Err(Error::invalid(
+            npz.path().display(),
+            key,
+            format!(
+                "1..=16 shape coefficients for 1 or {t} frames, found {}",
+                fmt_shape(rows.shape())
+            ),
+        ));
+    }
+    let mut out = Array2::zeros((rows.nrows(), NUM_BETAS));
+    out.slice_mut(s![.., 0..n]).assign(&rows);
+    // Collapse identical per-frame rows into one.
+    if out.nrows() > 1 && out.outer_iter().all(|r| r == out.row(0)) {
+        out = out.row(0).to_owned().insert_axis(Axis(0));
+    }
+    Ok(out)
+}
