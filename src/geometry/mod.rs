@@ -1,3 +1,4 @@
 //! Geometry: rotations and camera models.
 
+pub mod camera;
 pub mod rotation;
