@@ -1,6 +1,7 @@
 //! ehm-gpu: multi-view 4D SMPL-H human motion reconstruction with wgpu GPU kernels and a plain-Rust
 //! CPU reference.
 
+pub mod backend;
 pub mod error;
 pub mod geometry;
 pub mod io;

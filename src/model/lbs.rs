@@ -100,29 +100,56 @@ pub struct SkinnedF64 {
 }
 
 /// Frames per matrix product: bounds the temporary (frames x V*3) blend buffer.
-const CHUNK_FRAMES: usize = 128;
+pub const CHUNK_FRAMES: usize = 128;
 
 /// Skins `motion`; vertices are computed only when `with_vertices` is set (the joints, including
 /// the vertex keypoints, always are).
 pub fn skin(model: &SmplhModel, motion: &Motion, with_vertices: bool) -> SkinnedF64 {
+    let nv = model.num_vertices();
+    let mut vertices = Array3::zeros((if with_vertices { motion.frames() } else { 0 }, nv, 3));
+    let joints = skin_chunked(model, motion, with_vertices, |range, chunk| {
+        vertices
+            .slice_mut(s![range, .., ..])
+            .into_shape_with_order((chunk.nrows(), nv * 3))
+            .expect("contiguous")
+            .assign(&chunk);
+    });
+    SkinnedF64 { vertices, joints }
+}
+
+/// Skins `motion` in chunks of [`CHUNK_FRAMES`], handing each chunk's vertices ((frames, V*3),
+/// when `with_vertices`) to `sink` with its frame range; returns the joints (T, 73, 3).
+pub fn skin_chunked(
+    model: &SmplhModel,
+    motion: &Motion,
+    with_vertices: bool,
+    mut sink: impl FnMut(std::ops::Range<usize>, ndarray::ArrayView2<f64>),
+) -> Array3<f64> {
     let t = motion.frames();
     let nv = model.num_vertices();
-    let mut vertices = Array3::zeros((if with_vertices { t } else { 0 }, nv, 3));
     let mut joints = Array3::zeros((t, NUM_MODEL_JOINTS, 3));
+    let mut buf = Array2::zeros((
+        if with_vertices {
+            CHUNK_FRAMES.min(t)
+        } else {
+            0
+        },
+        nv * 3,
+    ));
     let mut start = 0;
     while start < t {
         let end = (start + CHUNK_FRAMES).min(t);
-        let verts = with_vertices.then(|| {
-            vertices
-                .slice_mut(s![start..end, .., ..])
-                .into_shape_with_order((end - start, nv * 3))
-                .expect("contiguous")
-        });
         let js = joints.slice_mut(s![start..end, .., ..]);
-        skin_chunk(model, motion, start..end, verts, js);
+        if with_vertices {
+            let mut view = buf.slice_mut(s![0..end - start, ..]);
+            skin_chunk(model, motion, start..end, Some(view.view_mut()), js);
+            sink(start..end, view.view());
+        } else {
+            skin_chunk(model, motion, start..end, None, js);
+        }
         start = end;
     }
-    SkinnedF64 { vertices, joints }
+    joints
 }
 
 /// Skins frames `range` into `verts` ((frames, V*3), optional) and `joints` ((frames, 73, 3)).

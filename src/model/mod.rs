@@ -8,7 +8,7 @@ pub mod skeleton;
 pub mod sparse;
 pub mod synth;
 
-pub use motion::Motion;
+pub use motion::{Motion, FULL_POSE};
 pub use skeleton::*;
 pub use sparse::Csr;
 

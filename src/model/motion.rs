@@ -266,3 +266,36 @@ fn read_betas(npz: &mut NpzIn, key: &str, t: usize) -> Result<Array2<f64>> {
     }
     Ok(out)
 }
+
+impl Motion {
+    /// A seeded random motion for tests and benchmarks: every joint rotated about a random axis
+    /// by up to `max_angle`, translations within 2 m, one random shape with |beta| < 2.
+    pub fn random(frames: usize, seed: u64, max_angle: f64) -> Motion {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut m = Motion::zeros(frames);
+        let mut p = [0.0; FULL_POSE];
+        for t in 0..frames {
+            for j in 0..NUM_JOINTS {
+                let axis = nalgebra::Vector3::new(
+                    rng.random_range(-1.0..1.0f64),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                );
+                let axis = axis / axis.norm().max(1e-9);
+                let a = rng.random_range(0.0..max_angle);
+                for k in 0..3 {
+                    p[3 * j + k] = axis[k] * a;
+                }
+            }
+            m.set_full_pose(t, &p);
+            for k in 0..3 {
+                m.trans[[t, k]] = rng.random_range(-2.0..2.0);
+            }
+        }
+        for l in 0..NUM_BETAS {
+            m.betas[[0, l]] = rng.random_range(-2.0..2.0);
+        }
+        m
+    }
+}

@@ -1,0 +1,56 @@
+//! The GPU backend: WGSL compute kernels dispatched through wgpu, in f32.
+
+pub mod context;
+pub mod shaders;
+pub mod skin;
+
+pub use context::{AdapterRequest, GpuContext};
+
+use super::{Backend, SkinOutput, Skinned};
+use crate::error::Result;
+use crate::model::{Motion, SmplhModel};
+use std::sync::{Arc, Mutex};
+
+/// The GPU backend: a device and the models uploaded to it.
+pub struct GpuBackend {
+    /// The device.
+    pub ctx: Arc<GpuContext>,
+    model: Mutex<Option<Arc<skin::GpuModel>>>,
+}
+
+impl GpuBackend {
+    /// Opens the adapter `req` selects.
+    pub fn new(req: &AdapterRequest) -> Result<Self> {
+        Ok(GpuBackend {
+            ctx: Arc::new(GpuContext::new(req)?),
+            model: Mutex::new(None),
+        })
+    }
+
+    /// The uploaded copy of `model` (uploaded on first use; the last model is kept).
+    pub fn model(&self, model: &SmplhModel) -> Result<Arc<skin::GpuModel>> {
+        let mut g = self.model.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(m) = g.as_ref().filter(|m| m.id == model.id) {
+            return Ok(m.clone());
+        }
+        let m = Arc::new(skin::GpuModel::upload(&self.ctx, model)?);
+        *g = Some(m.clone());
+        Ok(m)
+    }
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> String {
+        format!("gpu: {}", self.ctx.describe())
+    }
+
+    fn is_gpu(&self) -> bool {
+        true
+    }
+
+    fn skin(&self, model: &SmplhModel, motion: &Motion, output: SkinOutput) -> Result<Skinned> {
+        motion.validate("motion")?;
+        let gm = self.model(model)?;
+        skin::skin(&self.ctx, &gm, motion, output)
+    }
+}

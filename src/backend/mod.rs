@@ -1,0 +1,93 @@
+//! The compute backends: one set of functions over whole takes, implemented twice.
+//!
+//! [`CpuBackend`] is plain Rust in f64 and is the specification; [`GpuBackend`] runs the same
+//! functions as WGSL compute kernels through wgpu in f32. The pipeline and the CLI are written once
+//! against [`Backend`].
+
+pub mod cpu;
+pub mod gpu;
+
+pub use cpu::CpuBackend;
+pub use gpu::GpuBackend;
+
+use crate::error::Result;
+use crate::model::{Motion, SmplhModel};
+use ndarray::Array3;
+
+/// What skinning returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SkinOutput {
+    /// Vertices and joints.
+    Vertices,
+    /// Only the 73 joints (skeleton and vertex keypoints); the full mesh is not computed.
+    Joints,
+    /// The full mesh is computed but only the joints are returned (throughput measurement).
+    Discard,
+}
+
+/// Skinning results in f32.
+#[derive(Clone, Debug)]
+pub struct Skinned {
+    /// Vertices (T, V, 3), when asked for.
+    pub vertices: Option<Array3<f32>>,
+    /// The 73 model joints (T, 73, 3): 52 skeleton joints, then the 21 vertex keypoints.
+    pub joints: Array3<f32>,
+}
+
+/// The functions every backend implements.
+pub trait Backend: Send + Sync {
+    /// A one-line description (`cpu (2 threads)`, `gpu: NVIDIA H100 (Vulkan)`).
+    fn name(&self) -> String;
+    /// Whether this backend runs on a GPU.
+    fn is_gpu(&self) -> bool;
+    /// Linear blend skinning of all frames of `motion` (spec/smplh.md 1.5).
+    fn skin(&self, model: &SmplhModel, motion: &Motion, output: SkinOutput) -> Result<Skinned>;
+}
+
+/// The `--backend` choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum BackendChoice {
+    /// A hardware GPU adapter if there is one, else the CPU backend.
+    #[default]
+    Auto,
+    /// A GPU adapter (software rasterisers such as lavapipe included); an error if there is none.
+    Gpu,
+    /// The CPU reference backend.
+    Cpu,
+}
+
+/// A selected backend, with the notice to print when `auto` fell back to the CPU.
+pub struct Selected {
+    /// The backend.
+    pub backend: Box<dyn Backend>,
+    /// A one-line notice for the user, if any.
+    pub notice: Option<String>,
+}
+
+/// Opens the backend for `choice`. GPU adapters can be narrowed with `EHM_GPU_BACKEND` and
+/// `EHM_GPU_ADAPTER`.
+pub fn select(choice: BackendChoice) -> Result<Selected> {
+    match choice {
+        BackendChoice::Cpu => Ok(Selected {
+            backend: Box::new(CpuBackend::new()),
+            notice: None,
+        }),
+        BackendChoice::Gpu => Ok(Selected {
+            backend: Box::new(GpuBackend::new(&gpu::AdapterRequest::from_env(true)?)?),
+            notice: None,
+        }),
+        BackendChoice::Auto => {
+            let req = gpu::AdapterRequest::from_env(false)?;
+            match GpuBackend::new(&req) {
+                Ok(b) => Ok(Selected {
+                    backend: Box::new(b),
+                    notice: None,
+                }),
+                Err(e) => Ok(Selected {
+                    backend: Box::new(CpuBackend::new()),
+                    notice: Some(format!("note: using the CPU backend ({e}; --backend gpu accepts software adapters)")),
+                }),
+            }
+        }
+    }
+}

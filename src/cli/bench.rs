@@ -1,0 +1,138 @@
+//! `ehm-gpu bench`: CPU and GPU throughput side by side for the same work.
+
+use super::BackendArgs;
+use ehm_gpu::backend::{Backend, BackendChoice, SkinOutput};
+use ehm_gpu::model::{synth, Motion};
+use ehm_gpu::Result;
+use std::time::Instant;
+
+/// What to measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum What {
+    /// Full-mesh linear blend skinning (pose and shape blend shapes, LBS) of every frame.
+    Skin,
+}
+
+/// Arguments of `bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// The work to measure.
+    #[arg(long, value_enum, default_value_t = What::Skin)]
+    what: What,
+    /// Frames of work.
+    #[arg(long, default_value_t = 2000)]
+    frames: usize,
+    /// Repetitions; the best is reported.
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Measure only this backend (default: the CPU and, when an adapter opens, the GPU).
+    #[arg(long, value_enum)]
+    backend: Option<BackendChoice>,
+}
+
+/// One measured row.
+struct Row {
+    backend: String,
+    what: String,
+    seconds: f64,
+    items: f64,
+    unit: &'static str,
+}
+
+fn backends(only: Option<BackendChoice>) -> Vec<Box<dyn Backend>> {
+    let choices = match only {
+        Some(c) => vec![c],
+        None => vec![BackendChoice::Cpu, BackendChoice::Gpu],
+    };
+    let mut out = Vec::new();
+    for c in choices {
+        match (BackendArgs { backend: c }).open() {
+            Ok(b) => out.push(b),
+            Err(e) => eprintln!("note: skipping the {c:?} backend: {e}"),
+        }
+    }
+    out
+}
+
+/// Best wall time of `repeat` runs of `f`, after one warm-up run.
+fn best_of(repeat: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let t0 = Instant::now();
+        f()?;
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
+pub fn run(a: &BenchArgs) -> Result<()> {
+    let mut rows = Vec::new();
+    let bs = backends(a.backend);
+    match a.what {
+        What::Skin => {
+            let model = synth::model(0);
+            let motion = Motion::random(a.frames, 7, 1.0);
+            let warm = motion.slice(0..a.frames.min(64));
+            println!(
+                "skin: {} frames x {} vertices (pose blend shapes as a {} x {} matrix product per frame, then LBS)",
+                a.frames,
+                model.num_vertices(),
+                model.num_vertices() * 3,
+                ehm_gpu::model::NUM_POSE_DIRS + ehm_gpu::model::NUM_BETAS
+            );
+            for b in &bs {
+                b.skin(&model, &warm, SkinOutput::Discard)?;
+                for (mode, label) in [
+                    (SkinOutput::Discard, "compute"),
+                    (SkinOutput::Vertices, "with download"),
+                ] {
+                    let s = best_of(a.repeat, || b.skin(&model, &motion, mode).map(|_| ()))?;
+                    rows.push(Row {
+                        backend: b.name(),
+                        what: label.to_string(),
+                        seconds: s,
+                        items: a.frames as f64,
+                        unit: "frames/s",
+                    });
+                }
+            }
+        }
+    }
+    print_rows(&rows);
+    Ok(())
+}
+
+fn print_rows(rows: &[Row]) {
+    let w = rows
+        .iter()
+        .map(|r| r.backend.len())
+        .max()
+        .unwrap_or(7)
+        .max(7);
+    println!(
+        "{:<w$}  {:<14} {:>12} {:>14}",
+        "backend", "mode", "seconds", "throughput"
+    );
+    for r in rows {
+        println!(
+            "{:<w$}  {:<14} {:>12.4} {:>14.1} {}",
+            r.backend,
+            r.what,
+            r.seconds,
+            r.items / r.seconds,
+            r.unit
+        );
+    }
+    if let (Some(cpu), Some(gpu)) = (
+        rows.iter().find(|r| r.backend.starts_with("cpu")),
+        rows.iter()
+            .find(|r| r.backend.starts_with("gpu") && r.what == rows[0].what),
+    ) {
+        println!(
+            "gpu/cpu throughput ratio ({}): {:.2}",
+            cpu.what,
+            cpu.seconds / gpu.seconds
+        );
+    }
+}

@@ -1,0 +1,76 @@
+//! Command definitions (clap) and dispatch.
+
+mod bench;
+mod info;
+mod mesh;
+
+use clap::{Parser, Subcommand};
+use ehm_gpu::backend::{self, BackendChoice};
+use ehm_gpu::Result;
+use std::path::PathBuf;
+
+/// ehm-gpu: multi-view 4D SMPL-H motion reconstruction on GPUs (wgpu) with a CPU reference.
+#[derive(Parser)]
+#[command(name = "ehm-gpu", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Options every compute command takes.
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct BackendArgs {
+    /// Compute backend: auto picks a hardware GPU adapter if there is one, else the CPU.
+    /// EHM_GPU_BACKEND (vulkan, metal, dx12, gl) and EHM_GPU_ADAPTER (name substring) narrow the
+    /// adapter search.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+}
+
+impl BackendArgs {
+    /// Opens the backend and prints the auto-selection notice, if any.
+    pub fn open(&self) -> Result<Box<dyn backend::Backend>> {
+        let sel = backend::select(self.backend)?;
+        if let Some(n) = sel.notice {
+            eprintln!("{n}");
+        }
+        Ok(sel.backend)
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Lists GPU adapters, the one chosen, its limits and features; summarises a model or take.
+    Info(info::InfoArgs),
+    /// Writes a synthetic SMPL-H model in the AMASS model.npz layout.
+    SynthModel {
+        /// Output model.npz.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed for the shape and pose directions.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Skins a motion: vertices, joints and keypoints to npz, or one frame's mesh to OBJ/PLY.
+    Mesh(mesh::MeshArgs),
+    /// Measures CPU and GPU throughput side by side on the same work.
+    Bench(bench::BenchArgs),
+}
+
+/// Parses the command line and runs the command.
+pub fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info(a) => info::run(&a),
+        Command::SynthModel { out, seed } => {
+            ehm_gpu::model::synth::generate(seed).save(&out)?;
+            println!(
+                "wrote synthetic SMPL-H model (seed {seed}) to {}",
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Mesh(a) => mesh::run(&a),
+        Command::Bench(a) => bench::run(&a),
+    }
+}
