@@ -1076,3 +1076,63 @@ impl SynthModel {
 pub fn model(seed: u64) -> SmplhModel {
     generate(seed).to_model(&format!("synthetic (seed {seed})"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    #[test]
+    fn layout_topology_and_body_spots() {
+        let m = generate(0);
+        assert_eq!(m.v_template.dim(), (NUM_VERTICES, 3));
+        assert_eq!(m.faces.len(), NUM_FACES);
+        // A closed, consistently oriented, genus-0 surface: every directed edge once, with its twin.
+        let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
+        for f in &m.faces {
+            for k in 0..3 {
+                *edges.entry((f[k], f[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        assert!(edges.values().all(|&c| c == 1), "a directed edge repeats");
+        assert!(edges.keys().all(|&(a, b)| edges.contains_key(&(b, a))), "an open edge");
+        assert_eq!(NUM_VERTICES as i64 - edges.len() as i64 / 2 + NUM_FACES as i64, 2);
+
+        let v = |i: usize| V3::new(m.v_template[[i, 0]], m.v_template[[i, 1]], m.v_template[[i, 2]]);
+        let ys: Vec<f64> = (0..NUM_VERTICES).map(|i| v(i).y).collect();
+        let height = ys.iter().copied().fold(f64::MIN, f64::max) - ys.iter().copied().fold(f64::MAX, f64::min);
+        assert!((1.6..1.85).contains(&height), "height {height}");
+        let kp = |name: &str| v(VERTEX_KEYPOINTS.iter().find(|k| k.0 == name).unwrap().1);
+        // Face forward (+Z) and high; the subject's left on +X.
+        assert!(kp("nose").z > 0.08 && kp("nose").y > 0.35);
+        assert!(kp("left_eye").x > 0.01 && kp("right_eye").x < -0.01);
+        assert!(kp("left_ear").x > 0.06 && kp("right_ear").x < -0.06);
+        assert!(kp("left_big_toe").z > kp("left_heel").z + 0.15);
+        assert!(kp("left_heel").y < -1.1 && kp("right_small_toe").x < -0.05);
+        assert!(kp("left_middle_tip").x > 0.85 && kp("right_middle_tip").x < -0.85);
+        assert!(kp("left_thumb_tip").z > kp("left_pinky_tip").z + 0.05);
+        // Weights: 1-4 joints, summing to 1; regressor rows: non-negative, summing to 1, and the
+        // regressed joint sits where designed.
+        for r in m.weights.outer_iter() {
+            let nz = r.iter().filter(|&&x| x > 0.0).count();
+            assert!((1..=4).contains(&nz));
+            assert!((r.sum() - 1.0).abs() < 1e-12);
+        }
+        let design = design_joints();
+        for (j, r) in m.j_regressor.outer_iter().enumerate() {
+            assert!(r.iter().all(|&x| x >= 0.0));
+            assert!((r.sum() - 1.0).abs() < 1e-9);
+            let p: V3 = (0..NUM_VERTICES).map(|i| v(i) * r[i]).sum();
+            assert!((p - design[j]).norm() < 1e-6, "joint {j}");
+        }
+    }
+
+    #[test]
+    fn seeds_differ_only_in_blend_directions() {
+        let (a, b) = (generate(1), generate(2));
+        assert_eq!(a.v_template, b.v_template);
+        assert_eq!(a.faces, b.faces);
+        assert_ne!(a.posedirs, b.posedirs);
+        assert_eq!(generate(1).posedirs, a.posedirs);
+    }
+}
