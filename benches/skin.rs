@@ -21,14 +21,16 @@ fn skin(c: &mut Criterion) {
         let frames = if b.is_gpu() { 512 } else { 256 };
         let motion = Motion::random(frames, 1, 1.0);
         g.throughput(Throughput::Elements(frames as u64));
-        g.bench_function(format!("full mesh/{}", if b.is_gpu() { "gpu" } else { "cpu" }), |bench| {
-            bench.iter(|| b.skin(&model, &motion, SkinOutput::Discard).unwrap())
-        });
+        g.bench_function(
+            format!("full mesh/{}", if b.is_gpu() { "gpu" } else { "cpu" }),
+            |bench| bench.iter(|| b.skin(&model, &motion, SkinOutput::Discard).unwrap()),
+        );
         let motion = Motion::random(4 * frames, 2, 1.0);
         g.throughput(Throughput::Elements(4 * frames as u64));
-        g.bench_function(format!("joints only/{}", if b.is_gpu() { "gpu" } else { "cpu" }), |bench| {
-            bench.iter(|| b.skin(&model, &motion, SkinOutput::Joints).unwrap())
-        });
+        g.bench_function(
+            format!("joints only/{}", if b.is_gpu() { "gpu" } else { "cpu" }),
+            |bench| bench.iter(|| b.skin(&model, &motion, SkinOutput::Joints).unwrap()),
+        );
     }
     g.finish();
 }

@@ -6,5 +6,7 @@ pub mod error;
 pub mod geometry;
 pub mod io;
 pub mod model;
+pub mod progress;
+pub mod triangulate;
 
 pub use error::{Error, Result};

@@ -11,14 +11,22 @@ fn direct(m: &synth::SynthModel, motion: &Motion, t: usize) -> (Vec<[f64; 3]>, V
     let pose = motion.full_pose(t);
     let shaped: Vec<Vector3<f64>> = (0..nv)
         .map(|v| {
-            Vector3::from_fn(|k, _| m.v_template[[v, k]] + (0..16).map(|l| m.shapedirs[[v, k, l]] * betas[l]).sum::<f64>())
+            Vector3::from_fn(|k, _| {
+                m.v_template[[v, k]]
+                    + (0..16)
+                        .map(|l| m.shapedirs[[v, k, l]] * betas[l])
+                        .sum::<f64>()
+            })
         })
         .collect();
     let rest: Vec<Vector3<f64>> = (0..NUM_JOINTS)
         .map(|j| (0..nv).map(|v| shaped[v] * m.j_regressor[[j, v]]).sum())
         .collect();
     let rots: Vec<nalgebra::Matrix3<f64>> = (0..NUM_JOINTS)
-        .map(|j| Rotation3::from_scaled_axis(Vector3::new(pose[3 * j], pose[3 * j + 1], pose[3 * j + 2])).into_inner())
+        .map(|j| {
+            Rotation3::from_scaled_axis(Vector3::new(pose[3 * j], pose[3 * j + 1], pose[3 * j + 2]))
+                .into_inner()
+        })
         .collect();
     let mut feat = vec![0.0; 459];
     for j in 1..NUM_JOINTS {
@@ -31,20 +39,37 @@ fn direct(m: &synth::SynthModel, motion: &Motion, t: usize) -> (Vec<[f64; 3]>, V
     }
     let mut g: Vec<Matrix4<f64>> = Vec::with_capacity(NUM_JOINTS);
     for j in 0..NUM_JOINTS {
-        let off = if j == 0 { rest[0] } else { rest[j] - rest[PARENTS[j] as usize] };
+        let off = if j == 0 {
+            rest[0]
+        } else {
+            rest[j] - rest[PARENTS[j] as usize]
+        };
         let mut local = Matrix4::identity();
         local.fixed_view_mut::<3, 3>(0, 0).copy_from(&rots[j]);
         local.fixed_view_mut::<3, 1>(0, 3).copy_from(&off);
-        let gj = if j == 0 { local } else { g[PARENTS[j] as usize] * local };
+        let gj = if j == 0 {
+            local
+        } else {
+            g[PARENTS[j] as usize] * local
+        };
         g.push(gj);
     }
     let a: Vec<Matrix4<f64>> = (0..NUM_JOINTS)
         .map(|j| g[j] * Matrix4::new_translation(&-rest[j]))
         .collect();
-    let tr = Vector3::new(motion.trans[[t, 0]], motion.trans[[t, 1]], motion.trans[[t, 2]]);
+    let tr = Vector3::new(
+        motion.trans[[t, 0]],
+        motion.trans[[t, 1]],
+        motion.trans[[t, 2]],
+    );
     let verts: Vec<[f64; 3]> = (0..nv)
         .map(|v| {
-            let vp = shaped[v] + Vector3::from_fn(|k, _| (0..459).map(|e| m.posedirs[[v, k, e]] * feat[e]).sum::<f64>());
+            let vp = shaped[v]
+                + Vector3::from_fn(|k, _| {
+                    (0..459)
+                        .map(|e| m.posedirs[[v, k, e]] * feat[e])
+                        .sum::<f64>()
+                });
             let mut mv = Matrix4::zeros();
             for j in 0..NUM_JOINTS {
                 mv += a[j] * m.weights[[v, j]];
@@ -111,13 +136,24 @@ fn cpu_skinning_matches_direct_evaluation() {
         let dv = v
             .iter()
             .enumerate()
-            .map(|(i, x)| (0..3).map(|k| (x[k] - out.vertices[[t, i, k]]).abs()).fold(0.0, f64::max))
+            .map(|(i, x)| {
+                (0..3)
+                    .map(|k| (x[k] - out.vertices[[t, i, k]]).abs())
+                    .fold(0.0, f64::max)
+            })
             .fold(0.0, f64::max);
         let dj = j
             .iter()
             .enumerate()
-            .map(|(i, x)| (0..3).map(|k| (x[k] - out.joints[[t, i, k]]).abs()).fold(0.0, f64::max))
+            .map(|(i, x)| {
+                (0..3)
+                    .map(|k| (x[k] - out.joints[[t, i, k]]).abs())
+                    .fold(0.0, f64::max)
+            })
             .fold(0.0, f64::max);
-        assert!(dv < 1e-9 && dj < 1e-9, "frame {t}: vertices {dv:e}, joints {dj:e}");
+        assert!(
+            dv < 1e-9 && dj < 1e-9,
+            "frame {t}: vertices {dv:e}, joints {dj:e}"
+        );
     }
 }

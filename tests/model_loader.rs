@@ -39,14 +39,30 @@ fn faces() -> ArrayD<i64> {
 }
 
 fn kintree(sentinel: i64) -> ArrayD<i64> {
-    Array2::from_shape_fn((2, 52), |(r, j)| if r == 1 { j as i64 } else if j == 0 { sentinel } else { PARENTS[j] as i64 })
-        .into_dyn()
+    Array2::from_shape_fn((2, 52), |(r, j)| {
+        if r == 1 {
+            j as i64
+        } else if j == 0 {
+            sentinel
+        } else {
+            PARENTS[j] as i64
+        }
+    })
+    .into_dyn()
 }
 
 /// Writes a model file; `pick` chooses each key's entry (None = the standard f32 one).
 fn write(path: &Path, pick: impl Fn(&str) -> Option<Entry>) {
     let mut out = NpzOut::create(path).unwrap();
-    for key in ["v_template", "f", "J_regressor", "kintree_table", "weights", "shapedirs", "posedirs"] {
+    for key in [
+        "v_template",
+        "f",
+        "J_regressor",
+        "kintree_table",
+        "weights",
+        "shapedirs",
+        "posedirs",
+    ] {
         let e = pick(key).unwrap_or_else(|| match key {
             "f" => Entry::U32(faces()),
             "kintree_table" => Entry::I64(kintree(4294967295)),
@@ -71,7 +87,10 @@ fn load_err(name: &str, pick: impl Fn(&str) -> Option<Entry>) -> String {
     let p = dir.path().join(format!("{name}.npz"));
     write(&p, pick);
     let e = SmplhModel::load(&p).expect_err(name).to_string();
-    assert!(e.contains(&format!("{name}.npz")), "error does not name the file: {e}");
+    assert!(
+        e.contains(&format!("{name}.npz")),
+        "error does not name the file: {e}"
+    );
     e
 }
 
@@ -100,7 +119,11 @@ fn accepts_dtype_and_sentinel_variants() {
         "v_template" => Some(Entry::F64(standard(k))),
         "kintree_table" => Some(Entry::I32(kintree(-1))),
         "f" => Some(Entry::I64(faces())),
-        "shapedirs" => Some(Entry::F64(standard(k).slice_move(ndarray::s![.., .., 0..10]).into_dyn())),
+        "shapedirs" => Some(Entry::F64(
+            standard(k)
+                .slice_move(ndarray::s![.., .., 0..10])
+                .into_dyn(),
+        )),
         _ => None,
     });
     let m = SmplhModel::load(&p).unwrap();
@@ -108,7 +131,9 @@ fn accepts_dtype_and_sentinel_variants() {
     assert!(m.shapedirs.column(12).iter().all(|&x| x == 0.0));
     // uint32 kintree with the 4294967295 sentinel (as written by default).
     let q = dir.path().join("uint.npz");
-    write(&q, |k| (k == "kintree_table").then(|| Entry::U32(kintree(4294967295))));
+    write(&q, |k| {
+        (k == "kintree_table").then(|| Entry::U32(kintree(4294967295)))
+    });
     SmplhModel::load(&q).unwrap();
 }
 
@@ -121,11 +146,21 @@ fn rejects_missing_key() {
 #[test]
 fn rejects_wrong_shape() {
     let e = load_err("shape", |k| {
-        (k == "posedirs").then(|| Entry::F32(standard(k).slice_move(ndarray::s![.., .., 0..400]).into_dyn()))
+        (k == "posedirs").then(|| {
+            Entry::F32(
+                standard(k)
+                    .slice_move(ndarray::s![.., .., 0..400])
+                    .into_dyn(),
+            )
+        })
     });
-    assert!(e.contains("posedirs") && e.contains("(6890, 3, 459)") && e.contains("(6890, 3, 400)"), "{e}");
+    assert!(
+        e.contains("posedirs") && e.contains("(6890, 3, 459)") && e.contains("(6890, 3, 400)"),
+        "{e}"
+    );
     let e = load_err("verts", |k| {
-        (k == "v_template").then(|| Entry::F32(standard(k).slice_move(ndarray::s![0..6000, ..]).into_dyn()))
+        (k == "v_template")
+            .then(|| Entry::F32(standard(k).slice_move(ndarray::s![0..6000, ..]).into_dyn()))
     });
     assert!(e.contains("v_template") && e.contains("6000"), "{e}");
 }
@@ -144,9 +179,16 @@ fn rejects_nan() {
 
 #[test]
 fn rejects_wrong_dtype() {
-    let e = load_err("dtype", |k| (k == "J_regressor").then(|| Entry::I32(standard(k).mapv(|x| x as i64))));
-    assert!(e.contains("J_regressor") && e.contains("float") && e.contains("<i4"), "{e}");
-    let e = load_err("facedtype", |k| (k == "f").then(|| Entry::F32(faces().mapv(|x| x as f64))));
+    let e = load_err("dtype", |k| {
+        (k == "J_regressor").then(|| Entry::I32(standard(k).mapv(|x| x as i64)))
+    });
+    assert!(
+        e.contains("J_regressor") && e.contains("float") && e.contains("<i4"),
+        "{e}"
+    );
+    let e = load_err("facedtype", |k| {
+        (k == "f").then(|| Entry::F32(faces().mapv(|x| x as f64)))
+    });
     assert!(e.contains(": f:") && e.contains("integer"), "{e}");
 }
 
@@ -167,7 +209,10 @@ fn rejects_bad_values() {
             Entry::I64(a)
         })
     });
-    assert!(e.contains("kintree_table") && e.contains("parents[20]"), "{e}");
+    assert!(
+        e.contains("kintree_table") && e.contains("parents[20]"),
+        "{e}"
+    );
     let e = load_err("faces", |k| {
         (k == "f").then(|| {
             let mut a = faces();
@@ -184,7 +229,10 @@ fn rejects_truncated_and_non_archives() {
     let p = dir.path().join("full.npz");
     write(&p, |_| None);
     let bytes = std::fs::read(&p).unwrap();
-    for (name, len) in [("truncated_end.npz", bytes.len() - 100), ("truncated_half.npz", bytes.len() / 2)] {
+    for (name, len) in [
+        ("truncated_end.npz", bytes.len() - 100),
+        ("truncated_half.npz", bytes.len() / 2),
+    ] {
         let q = dir.path().join(name);
         std::fs::write(&q, &bytes[..len]).unwrap();
         let e = SmplhModel::load(&q).expect_err(name).to_string();
@@ -194,6 +242,8 @@ fn rejects_truncated_and_non_archives() {
     std::fs::write(&q, b"not a zip").unwrap();
     let e = SmplhModel::load(&q).unwrap_err().to_string();
     assert!(e.contains("text.npz") && e.contains("archive"), "{e}");
-    let e = SmplhModel::load(dir.path().join("absent.npz")).unwrap_err().to_string();
+    let e = SmplhModel::load(dir.path().join("absent.npz"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("absent.npz"), "{e}");
 }

@@ -12,6 +12,8 @@ pub use gpu::GpuBackend;
 
 use crate::error::Result;
 use crate::model::{Motion, SmplhModel};
+use crate::progress::Progress;
+use crate::triangulate::{TriInput, TriOptions, TriOutput};
 use ndarray::Array3;
 
 /// What skinning returns.
@@ -42,6 +44,13 @@ pub trait Backend: Send + Sync {
     fn is_gpu(&self) -> bool;
     /// Linear blend skinning of all frames of `motion` (spec/smplh.md 1.5).
     fn skin(&self, model: &SmplhModel, motion: &Motion, output: SkinOutput) -> Result<Skinned>;
+    /// Triangulation of every (frame, keypoint) of a take (stage 2).
+    fn triangulate(
+        &self,
+        input: &TriInput,
+        opts: &TriOptions,
+        progress: &Progress,
+    ) -> Result<TriOutput>;
 }
 
 /// The `--backend` choice.

@@ -43,6 +43,27 @@ impl Distortion {
         }
     }
 
+    /// Distorts normalised coordinates (x/z, y/z).
+    pub fn distort_point(&self, n: Vector2<f64>) -> Vector2<f64> {
+        match *self {
+            Distortion::None => n,
+            Distortion::Fisheye(k) => {
+                let r2 = n.norm_squared();
+                let r = r2.sqrt();
+                let th = r.atan();
+                let t2 = th * th;
+                let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
+                let scale = if r < 1e-6 {
+                    1.0 + r2 * (k[0] - 1.0 / 3.0)
+                } else {
+                    th * poly / r
+                };
+                n * scale
+            }
+            Distortion::RadTan(_) => self.distort(n).0,
+        }
+    }
+
     /// Distorts normalised coordinates (x/z, y/z); returns the distorted normalised point and its
     /// 2x2 Jacobian.
     pub fn distort(&self, n: Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
@@ -481,6 +502,48 @@ impl Camera {
             && uv.y >= 0.0
             && uv.x < self.intrinsics.width as f64
             && uv.y < self.intrinsics.height as f64
+    }
+}
+
+/// The cameras of a take: one per view, or one per view and frame when extrinsics move.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraTable {
+    /// Number of views.
+    pub views: usize,
+    /// Number of frames.
+    pub frames: usize,
+    /// Whether `cams` holds one camera per (view, frame) (view-major) or one per view.
+    pub per_frame: bool,
+    /// The cameras.
+    pub cams: Vec<Camera>,
+}
+
+impl CameraTable {
+    /// Static cameras, one per view, for `frames` frames.
+    pub fn fixed(cams: Vec<Camera>, frames: usize) -> Self {
+        CameraTable {
+            views: cams.len(),
+            frames,
+            per_frame: false,
+            cams,
+        }
+    }
+
+    /// The camera of `view` at `frame`.
+    pub fn get(&self, view: usize, frame: usize) -> &Camera {
+        if self.per_frame {
+            &self.cams[view * self.frames + frame]
+        } else {
+            &self.cams[view]
+        }
+    }
+
+    /// The mean camera centre: a take-local origin that keeps f32 coordinates small.
+    pub fn origin(&self) -> Vector3<f64> {
+        if self.cams.is_empty() {
+            return Vector3::zeros();
+        }
+        self.cams.iter().map(|c| c.center()).sum::<Vector3<f64>>() / self.cams.len() as f64
     }
 }
 

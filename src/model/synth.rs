@@ -1095,12 +1095,25 @@ mod tests {
             }
         }
         assert!(edges.values().all(|&c| c == 1), "a directed edge repeats");
-        assert!(edges.keys().all(|&(a, b)| edges.contains_key(&(b, a))), "an open edge");
-        assert_eq!(NUM_VERTICES as i64 - edges.len() as i64 / 2 + NUM_FACES as i64, 2);
+        assert!(
+            edges.keys().all(|&(a, b)| edges.contains_key(&(b, a))),
+            "an open edge"
+        );
+        assert_eq!(
+            NUM_VERTICES as i64 - edges.len() as i64 / 2 + NUM_FACES as i64,
+            2
+        );
 
-        let v = |i: usize| V3::new(m.v_template[[i, 0]], m.v_template[[i, 1]], m.v_template[[i, 2]]);
+        let v = |i: usize| {
+            V3::new(
+                m.v_template[[i, 0]],
+                m.v_template[[i, 1]],
+                m.v_template[[i, 2]],
+            )
+        };
         let ys: Vec<f64> = (0..NUM_VERTICES).map(|i| v(i).y).collect();
-        let height = ys.iter().copied().fold(f64::MIN, f64::max) - ys.iter().copied().fold(f64::MAX, f64::min);
+        let height = ys.iter().copied().fold(f64::MIN, f64::max)
+            - ys.iter().copied().fold(f64::MAX, f64::min);
         assert!((1.6..1.85).contains(&height), "height {height}");
         let kp = |name: &str| v(VERTEX_KEYPOINTS.iter().find(|k| k.0 == name).unwrap().1);
         // Face forward (+Z) and high; the subject's left on +X.

@@ -91,3 +91,82 @@ pub fn random_motion(frames: usize, seed: u64, max_angle: f64) -> ehm_gpu::model
     m.betas = ndarray::Array2::from_shape_fn((frames, 16), |_| rng.random_range(-2.0..2.0));
     m
 }
+
+use ehm_gpu::geometry::camera::{Camera, CameraTable, Distortion, Intrinsics, Pose};
+use nalgebra::Vector3;
+
+/// `views` GoPro-like fisheye cameras on a circle of radius 3 m at 1.5 m height, looking at the
+/// point (0, 0, 1) of a Z-up world.
+pub fn ring_cameras(views: usize) -> Vec<Camera> {
+    (0..views)
+        .map(|v| {
+            let a = std::f64::consts::TAU * v as f64 / views as f64 + 0.3;
+            let eye = Vector3::new(3.0 * a.cos(), 3.0 * a.sin(), 1.2 + 0.3 * (v % 3) as f64);
+            Camera {
+                intrinsics: Intrinsics {
+                    width: 3840,
+                    height: 2160,
+                    fx: 1800.0 + 10.0 * v as f64,
+                    fy: 1795.0 + 10.0 * v as f64,
+                    cx: 1920.0 + 3.0 * v as f64,
+                    cy: 1080.0 - 2.0 * v as f64,
+                    distortion: Distortion::Fisheye([0.04, -0.01, 0.002, -0.0004]),
+                },
+                pose: Pose::look_at(
+                    &eye,
+                    &Vector3::new(0.0, 0.0, 1.0),
+                    &Vector3::new(0.0, 0.0, 1.0),
+                ),
+            }
+        })
+        .collect()
+}
+
+/// A synthetic triangulation problem: ground-truth points (T, 67, 3) inside a body-sized box around
+/// (0, 0, 1), their projections with Gaussian noise `noise_px`, confidences 0.7..1, and a share
+/// `outliers` of gross outliers (uniform in the image, low-ish confidence).
+pub fn tri_scene(
+    frames: usize,
+    views: usize,
+    noise_px: f64,
+    outliers: f64,
+    seed: u64,
+) -> (CameraTable, ndarray::Array4<f32>, ndarray::Array3<f64>) {
+    use rand::{RngExt, SeedableRng};
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let cams = ring_cameras(views);
+    let mut gt = ndarray::Array3::zeros((frames, 67, 3));
+    let mut kp = ndarray::Array4::<f32>::zeros((views, frames, 67, 3));
+    for t in 0..frames {
+        for k in 0..67 {
+            let p = Vector3::new(
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+                rng.random_range(0.1..1.9),
+            );
+            for c in 0..3 {
+                gt[[t, k, c]] = p[c];
+            }
+            for (v, cam) in cams.iter().enumerate() {
+                let Some(uv) = cam.project(&p) else { continue };
+                let (mut x, mut y) = (uv.x, uv.y);
+                let mut conf = rng.random_range(0.7..1.0);
+                if rng.random::<f64>() < outliers {
+                    x = rng.random_range(0.0..3840.0);
+                    y = rng.random_range(0.0..2160.0);
+                    conf = rng.random_range(0.61..0.9);
+                } else {
+                    let nx: f64 = StandardNormal.sample(&mut rng);
+                    let ny: f64 = StandardNormal.sample(&mut rng);
+                    x += noise_px * nx;
+                    y += noise_px * ny;
+                }
+                kp[[v, t, k, 0]] = x as f32;
+                kp[[v, t, k, 1]] = y as f32;
+                kp[[v, t, k, 2]] = conf as f32;
+            }
+        }
+    }
+    (CameraTable::fixed(cams, frames), kp, gt)
+}

@@ -3,6 +3,8 @@
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
 use crate::model::{lbs, Motion, SmplhModel};
+use crate::progress::Progress;
+use crate::triangulate::{TriInput, TriOptions, TriOutput};
 use ndarray::Array3;
 
 /// The CPU reference backend.
@@ -48,5 +50,14 @@ impl Backend for CpuBackend {
             vertices,
             joints: joints.mapv(|x| x as f32),
         })
+    }
+
+    fn triangulate(
+        &self,
+        input: &TriInput,
+        opts: &TriOptions,
+        progress: &Progress,
+    ) -> Result<TriOutput> {
+        Ok(crate::triangulate::cpu::run(input, opts, progress))
     }
 }

@@ -1,14 +1,18 @@
 //! The GPU backend: WGSL compute kernels dispatched through wgpu, in f32.
 
+pub mod camera;
 pub mod context;
 pub mod shaders;
 pub mod skin;
+pub mod triangulate;
 
 pub use context::{AdapterRequest, GpuContext};
 
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
 use crate::model::{Motion, SmplhModel};
+use crate::progress::Progress;
+use crate::triangulate::{TriInput, TriOptions, TriOutput};
 use std::sync::{Arc, Mutex};
 
 /// The GPU backend: a device and the models uploaded to it.
@@ -52,5 +56,14 @@ impl Backend for GpuBackend {
         motion.validate("motion")?;
         let gm = self.model(model)?;
         skin::skin(&self.ctx, &gm, motion, output)
+    }
+
+    fn triangulate(
+        &self,
+        input: &TriInput,
+        opts: &TriOptions,
+        progress: &Progress,
+    ) -> Result<TriOutput> {
+        triangulate::run(&self.ctx, input, opts, progress)
     }
 }

@@ -25,15 +25,21 @@ shader_files!(
     "skin/blend.wgsl",
     "skin/lbs.wgsl",
     "skin/keypoints.wgsl",
+    "lib/camera.wgsl",
+    "tri/params.wgsl",
+    "tri/solve.wgsl",
+    "tri/prepare.wgsl",
+    "tri/hypotheses.wgsl",
+    "tri/refine.wgsl",
 );
 
-/// The kernels (files with an entry point), by path.
-pub const KERNELS: &[&str] = &[
-    "skin/pose.wgsl",
-    "skin/blend.wgsl",
-    "skin/lbs.wgsl",
-    "skin/keypoints.wgsl",
-];
+/// The kernels: the files with a compute entry point.
+pub fn kernels() -> impl Iterator<Item = &'static str> {
+    FILES
+        .iter()
+        .filter(|(_, src)| src.contains("@compute"))
+        .map(|(p, _)| *p)
+}
 
 fn file(path: &str) -> Result<&'static str> {
     FILES
@@ -81,7 +87,7 @@ mod tests {
     /// Every kernel parses and validates with naga.
     #[test]
     fn every_kernel_validates_with_naga() {
-        for k in KERNELS {
+        for k in kernels() {
             let src = source(k).unwrap();
             let module = naga::front::wgsl::parse_str(&src)
                 .unwrap_or_else(|e| panic!("{k}: {}", e.emit_to_string(&src)));
@@ -98,7 +104,7 @@ mod tests {
     #[test]
     fn library_has_no_orphans() {
         for (path, _) in FILES {
-            let used = KERNELS.iter().any(|k| {
+            let used = kernels().any(|k| {
                 let mut seen = Vec::new();
                 let mut s = String::new();
                 expand(k, &mut s, &mut seen).unwrap();

@@ -1,0 +1,115 @@
+// Triangulation, step 3 of 3: one thread per (frame, keypoint) picks the largest consensus
+// (lowest cost among equals), re-triangulates its inliers, refines by Gauss-Newton, updates the
+// inlier set once from the refined point, and writes the point, status, views and error.
+// #include common.wgsl
+// #include camera.wgsl
+// #include tri/params.wgsl
+// #include tri/solve.wgsl
+
+@group(0) @binding(0) var<uniform> params: TriParams;
+@group(0) @binding(1) var<storage, read> cams: array<Cam>;
+@group(0) @binding(2) var<storage, read> obs: array<f32>;
+@group(0) @binding(3) var<storage, read> hyps: array<u32>;
+// (frames, 67, 8): x, y, z, error, status, views, bad observations, unused.
+@group(0) @binding(4) var<storage, read_write> result: array<f32>;
+
+const VALID: u32 = 0u;
+const TOO_FEW_VIEWS: u32 = 1u;
+const DEGENERATE: u32 = 2u;
+const REFINE_FAILED: u32 = 3u;
+
+fn write(id: u32, x: vec3<f32>, err: f32, status: u32, views: u32, bad: u32) {
+    let o = id * 8u;
+    result[o] = x.x;
+    result[o + 1u] = x.y;
+    result[o + 2u] = x.z;
+    result[o + 3u] = err;
+    result[o + 4u] = f32(status);
+    result[o + 5u] = f32(views);
+    result[o + 6u] = f32(bad);
+    result[o + 7u] = 0.0;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) li: u32) {
+    let id = group_index(wg, nwg) * 64u + li;
+    if (id >= params.frames * NUM_KP) {
+        return;
+    }
+    let k = id % NUM_KP;
+    let t = id / NUM_KP;
+    var usable = 0u;
+    var bad = 0u;
+    for (var v = 0u; v < params.views; v++) {
+        let st = obs[obs_base(t, k, v) + 6u];
+        if (st == OBS_OK) {
+            usable |= 1u << v;
+        } else if (st == OBS_BAD) {
+            bad++;
+        }
+    }
+    let zero = vec3<f32>(0.0);
+    if (countOneBits(usable) < 2u) {
+        write(id, zero, 0.0, TOO_FEW_VIEWS, 0u, bad);
+        return;
+    }
+    let ransac = ransac_applies(k);
+    var mask = usable;
+    if (ransac) {
+        var best = NO_HYPOTHESIS;
+        var best_cost = 0.0;
+        for (var h = 0u; h < params.pairs; h++) {
+            let m = hyps[2u * (id * params.pairs + h)];
+            if (m == NO_HYPOTHESIS) {
+                continue;
+            }
+            let c = bitcast<f32>(hyps[2u * (id * params.pairs + h) + 1u]);
+            if (best == NO_HYPOTHESIS || countOneBits(m) > countOneBits(best)
+                || (countOneBits(m) == countOneBits(best) && c < best_cost)) {
+                best = m;
+                best_cost = c;
+            }
+        }
+        if (best == NO_HYPOTHESIS || countOneBits(best) < 2u) {
+            write(id, zero, 0.0, DEGENERATE, 0u, bad);
+            return;
+        }
+        mask = best;
+    }
+    let s0 = dlt(t, k, mask);
+    if (!s0.ok || !well_posed(t, k, s0.x, mask)) {
+        write(id, zero, 0.0, DEGENERATE, 0u, bad);
+        return;
+    }
+    let s1 = refine(t, k, s0.x, mask);
+    if (!s1.ok) {
+        write(id, zero, 0.0, REFINE_FAILED, 0u, bad);
+        return;
+    }
+    var x = s1.x;
+    if (ransac) {
+        let sc = score(t, k, x);
+        if (sc.mask != mask && countOneBits(sc.mask) >= 2u) {
+            let s2 = refine(t, k, x, sc.mask);
+            if (s2.ok) {
+                x = s2.x;
+                mask = sc.mask;
+            }
+        }
+    }
+    var err = 0.0;
+    for (var v = 0u; v < params.views; v++) {
+        if ((mask & (1u << v)) == 0u) {
+            continue;
+        }
+        let p = cam_project(cam_at(v, t), x);
+        if (!p.ok) {
+            write(id, zero, 0.0, REFINE_FAILED, 0u, bad);
+            return;
+        }
+        let o = obs_base(t, k, v);
+        err += length(p.uv - vec2<f32>(obs[o], obs[o + 1u]));
+    }
+    write(id, x, err / f32(countOneBits(mask)), VALID, mask, bad);
+}

@@ -1,0 +1,190 @@
+//! Triangulation on both backends: one test body, parity between them, accuracy, degenerate input.
+
+mod common;
+
+use ehm_gpu::backend::Backend;
+use ehm_gpu::progress::Progress;
+use ehm_gpu::triangulate::{self, baselines, Status, TriInput, TriOptions, TriOutput};
+
+fn run(
+    b: &dyn Backend,
+    cams: &ehm_gpu::geometry::camera::CameraTable,
+    kp: &ndarray::Array4<f32>,
+    opts: &TriOptions,
+) -> TriOutput {
+    let input = TriInput {
+        cameras: cams,
+        keypoints: kp.view(),
+    };
+    triangulate::triangulate(b, &input, opts, &Progress::hidden()).unwrap()
+}
+
+/// The one test body: accurate points and outliers rejected on noisy data with 5% outliers.
+fn check_accuracy(b: &dyn Backend) -> TriOutput {
+    let (cams, kp, gt) = common::tri_scene(60, 4, 4.0, 0.05, 3);
+    let out = run(b, &cams, &kp, &TriOptions::default());
+    let (med, p95, n) = baselines::error_stats(&out.points.view(), &gt.view());
+    println!(
+        "{}: {n} points, median {med:.1} mm, p95 {p95:.1} mm; {}",
+        b.name(),
+        out.summary()
+    );
+    assert!(n as f64 > 0.99 * (60.0 * 67.0), "too few points: {n}");
+    assert!(med < 12.0 && p95 < 25.0, "median {med} p95 {p95}");
+    out
+}
+
+#[test]
+fn accuracy_and_parity_across_backends() {
+    let outs: Vec<(String, TriOutput)> = common::backends()
+        .iter()
+        .map(|b| (b.name(), check_accuracy(b.as_ref())))
+        .collect();
+    let (_, cpu) = &outs[0];
+    for (name, gpu) in &outs[1..] {
+        let total = cpu.status.len();
+        let mut same = 0;
+        let mut worst: f64 = 0.0;
+        for t in 0..cpu.status.shape()[0] {
+            for k in 0..67 {
+                let a = cpu.inliers.slice(ndarray::s![t, k, ..]);
+                let b = gpu.inliers.slice(ndarray::s![t, k, ..]);
+                if a == b && cpu.status[[t, k]] == gpu.status[[t, k]] {
+                    same += 1;
+                    if cpu.status[[t, k]] == 0 {
+                        for c in 0..3 {
+                            worst = worst
+                                .max((cpu.points[[t, k, c]] - gpu.points[[t, k, c]]).abs() as f64);
+                        }
+                    }
+                }
+            }
+        }
+        let share = same as f64 / total as f64;
+        println!(
+            "{name}: same inliers and status on {:.2}% of points, worst point difference {:.3} mm",
+            100.0 * share,
+            1000.0 * worst
+        );
+        assert!(share >= 0.99, "{name}: inlier sets agree on only {share}");
+        assert!(worst < 1e-3, "{name}: points differ by {worst} m");
+        assert_eq!(cpu.counts.bad_observations, gpu.counts.bad_observations);
+    }
+}
+
+#[test]
+fn ransac_beats_plain_dlt_and_the_released_method() {
+    let (cams, kp, gt) = common::tri_scene(40, 4, 4.0, 0.1, 9);
+    let input = TriInput {
+        cameras: &cams,
+        keypoints: kp.view(),
+    };
+    let opts = TriOptions::default();
+    let ours = triangulate::cpu::run(&input, &opts, &Progress::hidden());
+    let (_, p95_ours, _) = baselines::error_stats(&ours.points.view(), &gt.view());
+    let (_, p95_dlt, _) =
+        baselines::error_stats(&baselines::dlt_all(&input, &opts).view(), &gt.view());
+    let (_, p95_rel, _) =
+        baselines::error_stats(&baselines::released(&input, &opts).view(), &gt.view());
+    println!("p95: ours {p95_ours:.1} mm, plain DLT {p95_dlt:.1} mm, released {p95_rel:.1} mm");
+    assert!(p95_ours < p95_dlt && p95_ours < p95_rel);
+}
+
+/// Degenerate and malformed observations give missing points with reasons, never NaN neighbours.
+fn check_degenerate(b: &dyn Backend) {
+    let (cams, mut kp, _) = common::tri_scene(4, 4, 0.0, 0.0, 5);
+    // Frame 0, keypoint 0: only one confident view.
+    for v in 1..4 {
+        kp[[v, 0, 0, 2]] = 0.3;
+    }
+    // Frame 0, keypoint 1: NaN coordinates and out-of-range confidences everywhere.
+    kp[[0, 0, 1, 0]] = f32::NAN;
+    kp[[1, 0, 1, 2]] = 1.5;
+    kp[[2, 0, 1, 2]] = -0.2;
+    kp[[3, 0, 1, 2]] = f32::NAN;
+    // Frame 1, keypoint 2: a point on the baseline of cameras 0 and 1, seen only by them.
+    let c0 = cams.get(0, 1).center();
+    let c1 = cams.get(1, 1).center();
+    let p = c0 + (c1 - c0) * 0.5;
+    for v in 0..4 {
+        kp[[v, 1, 2, 2]] = 0.0;
+    }
+    for v in 0..2 {
+        if let Some(uv) = cams.get(v, 1).project(&p) {
+            kp[[v, 1, 2, 0]] = uv.x as f32;
+            kp[[v, 1, 2, 1]] = uv.y as f32;
+            kp[[v, 1, 2, 2]] = 0.9;
+        }
+    }
+    let out = run(b, &cams, &kp, &TriOptions::default());
+    assert_eq!(out.status[[0, 0]], Status::TooFewViews as u8);
+    assert_eq!(out.status[[0, 1]], Status::TooFewViews as u8);
+    assert_ne!(out.status[[1, 2]], Status::Valid as u8, "{}", b.name());
+    assert_eq!(out.counts.bad_observations, 4);
+    // Every other point is valid and finite.
+    let mut valid = 0;
+    for t in 0..4 {
+        for k in 0..67 {
+            if (t, k) == (0, 0) || (t, k) == (0, 1) || (t, k) == (1, 2) {
+                assert!(out.points[[t, k, 0]].is_nan());
+                continue;
+            }
+            assert_eq!(out.status[[t, k]], 0, "{} ({t},{k})", b.name());
+            assert!(out
+                .points
+                .slice(ndarray::s![t, k, ..])
+                .iter()
+                .all(|x| x.is_finite()));
+            valid += 1;
+        }
+    }
+    assert_eq!(valid, 4 * 67 - 3);
+    assert!(
+        out.summary().contains("too_few_views 2"),
+        "{}",
+        out.summary()
+    );
+}
+
+#[test]
+fn degenerate_input_on_every_backend() {
+    for b in common::backends() {
+        check_degenerate(b.as_ref());
+    }
+}
+
+#[test]
+fn cameras_at_one_place_are_degenerate() {
+    let (mut cams, kp, _) = common::tri_scene(2, 3, 1.0, 0.0, 6);
+    let first = cams.cams[0].pose;
+    for c in cams.cams.iter_mut() {
+        c.pose = first;
+    }
+    for b in common::backends() {
+        let out = run(b.as_ref(), &cams, &kp, &TriOptions::default());
+        assert!(out.status.iter().all(|&s| s != 0), "{}", b.name());
+        assert!(out.points.iter().all(|x| x.is_nan()));
+    }
+}
+
+#[test]
+#[ignore = "timing probe, run by hand"]
+fn speed_probe() {
+    let n: usize = std::env::var("PROBE_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10000);
+    let (cams, kp, _) = common::tri_scene(n, 4, 4.0, 0.05, 1);
+    let input = TriInput {
+        cameras: &cams,
+        keypoints: kp.view(),
+    };
+    let t0 = std::time::Instant::now();
+    let out = triangulate::cpu::run(&input, &TriOptions::default(), &Progress::hidden());
+    let s = t0.elapsed().as_secs_f64();
+    println!(
+        "{} points in {s:.3} s: {:.0} points/s",
+        out.status.len(),
+        out.status.len() as f64 / s
+    );
+}
