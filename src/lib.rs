@@ -3,6 +3,7 @@
 
 pub mod backend;
 pub mod error;
+pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod model;

@@ -11,6 +11,7 @@ pub use cpu::CpuBackend;
 pub use gpu::GpuBackend;
 
 use crate::error::Result;
+use crate::fit::{FitEngine, FitProblem, FitState};
 use crate::model::{Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -51,6 +52,12 @@ pub trait Backend: Send + Sync {
         opts: &TriOptions,
         progress: &Progress,
     ) -> Result<TriOutput>;
+    /// A fitting engine for `problem` starting at `start` (stage 3).
+    fn fit_engine<'a>(
+        &'a self,
+        problem: &'a FitProblem,
+        start: FitState,
+    ) -> Result<Box<dyn FitEngine + 'a>>;
 }
 
 /// The `--backend` choice.

@@ -170,3 +170,44 @@ pub fn tri_scene(
     }
     (CameraTable::fixed(cams, frames), kp, gt)
 }
+
+/// A plausible random motion: each non-root joint inside its limits (a random point of the middle
+/// half of each range), a Z-up root facing a random heading, translations near the origin.
+pub fn limited_motion(frames: usize, seed: u64) -> ehm_gpu::model::Motion {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let lim = ehm_gpu::model::limits::limits();
+    let mut m = ehm_gpu::model::Motion::zeros(frames);
+    let base: Vec<f64> = (0..153)
+        .map(|i| {
+            let (lo, hi) = lim[i / 3][i % 3];
+            let mid = 0.5 * (lo + hi);
+            mid + rng.random_range(-0.25..0.25) * (hi - lo)
+        })
+        .collect();
+    for t in 0..frames {
+        let mut p = [0.0; 156];
+        // Y-up model to Z-up world, then a heading.
+        let yaw = 0.3 + 0.02 * t as f64;
+        let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw)
+            * nalgebra::Rotation3::from_axis_angle(
+                &nalgebra::Vector3::x_axis(),
+                std::f64::consts::FRAC_PI_2,
+            );
+        let w = r.scaled_axis();
+        p[..3].copy_from_slice(w.as_slice());
+        for i in 0..153 {
+            let (lo, hi) = lim[i / 3][i % 3];
+            let x = base[i] + 0.05 * (hi - lo) * ((t as f64) * 0.2 + i as f64).sin();
+            p[3 + i] = x.clamp(lo + 0.01, hi - 0.01);
+        }
+        m.set_full_pose(t, &p);
+        m.trans[[t, 0]] = 0.1 * (t as f64 * 0.1).sin();
+        m.trans[[t, 1]] = 0.05 * t as f64 * 0.1;
+        m.trans[[t, 2]] = 1.0;
+    }
+    for l in 0..16 {
+        m.betas[[0, l]] = rng.random_range(-0.8..0.8);
+    }
+    m
+}

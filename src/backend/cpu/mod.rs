@@ -2,6 +2,7 @@
 
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
+use crate::fit::{FitEngine, FitProblem, FitState};
 use crate::model::{lbs, Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -59,5 +60,13 @@ impl Backend for CpuBackend {
         progress: &Progress,
     ) -> Result<TriOutput> {
         Ok(crate::triangulate::cpu::run(input, opts, progress))
+    }
+
+    fn fit_engine<'a>(
+        &'a self,
+        problem: &'a FitProblem,
+        start: FitState,
+    ) -> Result<Box<dyn FitEngine + 'a>> {
+        Ok(Box::new(crate::fit::solver::CpuEngine::new(problem, start)))
     }
 }

@@ -10,6 +10,7 @@ pub use context::{AdapterRequest, GpuContext};
 
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
+use crate::fit::{FitEngine, FitProblem, FitState};
 use crate::model::{Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -65,5 +66,14 @@ impl Backend for GpuBackend {
         progress: &Progress,
     ) -> Result<TriOutput> {
         triangulate::run(&self.ctx, input, opts, progress)
+    }
+
+    fn fit_engine<'a>(
+        &'a self,
+        problem: &'a FitProblem,
+        start: FitState,
+    ) -> Result<Box<dyn FitEngine + 'a>> {
+        // Placeholder until the GPU engine lands: the CPU engine.
+        Ok(Box::new(crate::fit::solver::CpuEngine::new(problem, start)))
     }
 }

@@ -1,0 +1,202 @@
+//! Fit settings: term weights and scales, robust functions, stages.
+
+use super::layout::Active;
+use crate::error::{Error, Result};
+
+/// Which unknowns a stage frees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageScope {
+    /// Translation and root orientation.
+    Root,
+    /// Translation, root and the 21 body joints.
+    Body,
+    /// Everything, betas included.
+    All,
+}
+
+impl StageScope {
+    /// The active unknowns.
+    pub fn active(&self) -> Active {
+        match self {
+            StageScope::Root => Active::root(),
+            StageScope::Body => Active::body(),
+            StageScope::All => Active::all(true),
+        }
+    }
+}
+
+/// One stage of Levenberg-Marquardt iterations.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Stage {
+    /// What it frees.
+    pub scope: StageScope,
+    /// Largest number of iterations.
+    pub max_iters: usize,
+    /// Multiplier on every robust scale (large: nearly quadratic, for a far-off start).
+    pub robust_mult: f64,
+}
+
+/// Term weights and scales of the fit. Pixel values are for a 1920 px wide image and scale with
+/// each view's width; residuals are divided by their sigma, so a weight of 1 means "one sigma
+/// costs one".
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FitOptions {
+    /// Weight of the 2D reprojection term.
+    pub w_2d: f64,
+    /// Pixel noise of the 2D keypoints (at 1920 px width).
+    pub sigma_2d_px: f64,
+    /// Geman-McClure scale of body keypoints (px at 1920 width; SLAHMR: 100).
+    pub robust_body_px: f64,
+    /// Geman-McClure scale of hand keypoints (px at 1920 width; SLAHMR: 20).
+    pub robust_hand_px: f64,
+    /// Body observations need at least this confidence (SLAHMR: 0.4).
+    pub min_conf_body: f64,
+    /// Hand observations need at least this confidence (the released code: 0.6).
+    pub min_conf_hand: f64,
+    /// Drop 2D observations that triangulation rejected as outliers of a valid point.
+    pub mask_tri_outliers: bool,
+    /// SLAHMR's hip adjustment of the model's hip keypoints (for COCO-style detections).
+    pub hip_adjust: bool,
+    /// Weight of the 3D term (distance to the triangulated points).
+    pub w_3d: f64,
+    /// Sigma of the 3D term, metres.
+    pub sigma_3d: f64,
+    /// Geman-McClure scale of the 3D term, metres.
+    pub robust_3d: f64,
+    /// Weight of the head term (the model's head follows the Aria head track).
+    pub w_head: f64,
+    /// Sigma of the head term, metres.
+    pub sigma_head: f64,
+    /// Geman-McClure scale of the head term, metres.
+    pub robust_head: f64,
+    /// Weight of temporal smoothness.
+    pub w_smooth: f64,
+    /// Sigma of a joint rotation change between frames at 30 fps, radians.
+    pub sigma_smooth_rot: f64,
+    /// Sigma of a translation change between frames at 30 fps, metres.
+    pub sigma_smooth_trans: f64,
+    /// Sigma of the body pose magnitude prior, radians.
+    pub sigma_pose_body: f64,
+    /// Sigma of the hand pose magnitude prior, radians.
+    pub sigma_pose_hand: f64,
+    /// Sigma of a joint-limit excess, radians.
+    pub sigma_limits: f64,
+    /// Sigma of the shape prior.
+    pub sigma_betas: f64,
+    /// Stop a stage when an accepted step lowers the cost by less than this fraction.
+    pub tol: f64,
+    /// The stages.
+    pub stages: Vec<Stage>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            w_2d: 1.0,
+            sigma_2d_px: 2.0,
+            robust_body_px: 100.0,
+            robust_hand_px: 20.0,
+            min_conf_body: 0.4,
+            min_conf_hand: 0.6,
+            mask_tri_outliers: true,
+            hip_adjust: false,
+            w_3d: 1.0,
+            sigma_3d: 0.02,
+            robust_3d: 0.15,
+            w_head: 1.0,
+            sigma_head: 0.03,
+            robust_head: 0.2,
+            w_smooth: 1.0,
+            sigma_smooth_rot: 0.05,
+            sigma_smooth_trans: 0.02,
+            sigma_pose_body: 1.5,
+            sigma_pose_hand: 1.0,
+            sigma_limits: 0.02,
+            sigma_betas: 1.0,
+            tol: 1e-5,
+            stages: vec![
+                Stage {
+                    scope: StageScope::Root,
+                    max_iters: 15,
+                    robust_mult: 10.0,
+                },
+                Stage {
+                    scope: StageScope::Body,
+                    max_iters: 20,
+                    robust_mult: 3.0,
+                },
+                Stage {
+                    scope: StageScope::All,
+                    max_iters: 30,
+                    robust_mult: 1.0,
+                },
+            ],
+        }
+    }
+}
+
+impl FitOptions {
+    /// Checks that every weight is non-negative and every scale positive.
+    pub fn validate(&self) -> Result<()> {
+        let weights = [
+            ("w_2d", self.w_2d),
+            ("w_3d", self.w_3d),
+            ("w_head", self.w_head),
+            ("w_smooth", self.w_smooth),
+        ];
+        for (n, v) in weights {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Error::usage(format!(
+                    "fit option {n} must be a non-negative number, got {v}"
+                )));
+            }
+        }
+        let scales = [
+            ("sigma_2d_px", self.sigma_2d_px),
+            ("robust_body_px", self.robust_body_px),
+            ("robust_hand_px", self.robust_hand_px),
+            ("sigma_3d", self.sigma_3d),
+            ("robust_3d", self.robust_3d),
+            ("sigma_head", self.sigma_head),
+            ("robust_head", self.robust_head),
+            ("sigma_smooth_rot", self.sigma_smooth_rot),
+            ("sigma_smooth_trans", self.sigma_smooth_trans),
+            ("sigma_pose_body", self.sigma_pose_body),
+            ("sigma_pose_hand", self.sigma_pose_hand),
+            ("sigma_limits", self.sigma_limits),
+            ("sigma_betas", self.sigma_betas),
+        ];
+        for (n, v) in scales {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(Error::usage(format!(
+                    "fit option {n} must be positive, got {v}"
+                )));
+            }
+        }
+        for (n, v) in [
+            ("min_conf_body", self.min_conf_body),
+            ("min_conf_hand", self.min_conf_hand),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(Error::usage(format!(
+                    "fit option {n} must lie in [0, 1], got {v}"
+                )));
+            }
+        }
+        if self.stages.is_empty() || self.stages.iter().any(|s| !(s.robust_mult > 0.0)) {
+            return Err(Error::usage(
+                "fit options need at least one stage, each with a positive robust_mult",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Geman-McClure on a normalised residual e with scale s: rho = s^2 e^2 / (s^2 + e^2), and the
+/// iteratively-reweighted least-squares weight rho'(e) / (2 e) = s^4 / (s^2 + e^2)^2.
+pub fn geman_mcclure(e2: f64, s: f64) -> (f64, f64) {
+    let s2 = s * s;
+    let d = s2 + e2;
+    (s2 * e2 / d, s2 * s2 / (d * d))
+}

@@ -1,0 +1,261 @@
+//! The fitting problem of a take: cameras, weighted observations, triangulated points, head track,
+//! the model's fit view, and the parameter state.
+
+use super::kinematics::FitModel;
+use super::layout::{joint_block, BETA_DIM, FRAME_DIM};
+use super::options::FitOptions;
+use super::points;
+use crate::error::{Error, Result};
+use crate::geometry::camera::CameraTable;
+use crate::geometry::rotation::{exp_so3_slice, log_so3};
+use crate::model::{is_hand_keypoint, Motion, SmplhModel, NUM_BETAS, NUM_JOINTS, NUM_KEYPOINTS};
+use crate::triangulate::TriOutput;
+use ndarray::{Array2, Array3, Array4, ArrayView4};
+
+/// What a take gives the fit.
+pub struct FitData<'a> {
+    /// Observation cameras per view and frame.
+    pub cameras: &'a CameraTable,
+    /// 2D keypoints (V, T, 67, 3): x, y, confidence.
+    pub keypoints: ArrayView4<'a, f32>,
+    /// Triangulated points (and their inlier views), if any.
+    pub tri: Option<&'a TriOutput>,
+    /// The wearer's head per frame, if known.
+    pub head: Option<&'a [Option<[f64; 3]>]>,
+    /// Frames per second.
+    pub fps: f64,
+}
+
+/// A Gaussian prior on the pose: mean and the Cholesky factor L of the precision (P = L^T L), over
+/// the first `dim` values of body pose then hand pose (63 or 153).
+#[derive(Clone, Debug)]
+pub struct PosePrior {
+    /// Mean.
+    pub mean: Vec<f64>,
+    /// Upper-triangular factor, row-major dim x dim.
+    pub factor: Vec<f64>,
+    /// 63 or 153.
+    pub dim: usize,
+}
+
+/// The problem, ready for a backend.
+pub struct FitProblem {
+    /// Frames.
+    pub frames: usize,
+    /// Views.
+    pub views: usize,
+    /// Observation cameras.
+    pub cameras: CameraTable,
+    /// (V, T, 67, 3): x, y, weight (confidence squared, 0 when unused).
+    pub obs: Array4<f32>,
+    /// Per view, its width over 1920 (pixel scales multiply by it).
+    pub view_scale: Vec<f64>,
+    /// Triangulated points (T, 67, 3), NaN where missing.
+    pub tri: Option<Array3<f64>>,
+    /// Head per frame (T, 3), NaN where missing.
+    pub head: Option<Array2<f64>>,
+    /// Frames per second.
+    pub fps: f64,
+    /// Fit points as combinations of model joints.
+    pub combos: Vec<Vec<(usize, f64)>>,
+    /// The model's fit view.
+    pub model: FitModel,
+    /// Settings.
+    pub opts: FitOptions,
+    /// Optional Gaussian pose prior.
+    pub prior: Option<PosePrior>,
+}
+
+impl FitProblem {
+    /// Builds the problem from a take's data.
+    pub fn new(
+        model: &SmplhModel,
+        data: &FitData,
+        opts: &FitOptions,
+        prior: Option<PosePrior>,
+    ) -> Result<Self> {
+        opts.validate()?;
+        let (v_n, t_n) = (data.cameras.views, data.cameras.frames);
+        let s = data.keypoints.shape();
+        if s != [v_n, t_n, NUM_KEYPOINTS, 3] {
+            return Err(Error::usage(format!(
+                "fit input: keypoints {s:?} do not match {v_n} views x {t_n} frames"
+            )));
+        }
+        if t_n == 0 {
+            return Err(Error::usage("fit input: the take has no frames"));
+        }
+        if !(data.fps > 0.0 && data.fps.is_finite()) {
+            return Err(Error::usage(format!(
+                "fit input: fps must be positive, got {}",
+                data.fps
+            )));
+        }
+        let mut obs = Array4::<f32>::zeros((v_n, t_n, NUM_KEYPOINTS, 3));
+        for v in 0..v_n {
+            for t in 0..t_n {
+                for k in 0..NUM_KEYPOINTS {
+                    let (x, y, c) = (
+                        data.keypoints[[v, t, k, 0]],
+                        data.keypoints[[v, t, k, 1]],
+                        data.keypoints[[v, t, k, 2]],
+                    );
+                    let min = if is_hand_keypoint(k) {
+                        opts.min_conf_hand
+                    } else {
+                        opts.min_conf_body
+                    };
+                    let ok = c.is_finite()
+                        && (c as f64) >= min
+                        && c <= 1.0
+                        && x.is_finite()
+                        && y.is_finite();
+                    let masked = opts.mask_tri_outliers
+                        && data
+                            .tri
+                            .is_some_and(|tr| tr.status[[t, k]] == 0 && tr.inliers[[t, k, v]] == 0);
+                    if ok && !masked {
+                        obs[[v, t, k, 0]] = x;
+                        obs[[v, t, k, 1]] = y;
+                        obs[[v, t, k, 2]] = c * c;
+                    }
+                }
+            }
+        }
+        let tri = data.tri.map(|tr| tr.points.mapv(|x| x as f64));
+        let head = match data.head {
+            Some(h) if h.len() != t_n => {
+                return Err(Error::usage(format!(
+                    "fit input: head track has {} frames, the take {t_n}",
+                    h.len()
+                )))
+            }
+            Some(h) => Some(Array2::from_shape_fn((t_n, 3), |(t, c)| {
+                h[t].map_or(f64::NAN, |p| p[c])
+            })),
+            None => None,
+        };
+        if let Some(p) = &prior {
+            if !(p.dim == 63 || p.dim == 153)
+                || p.mean.len() != p.dim
+                || p.factor.len() != p.dim * p.dim
+            {
+                return Err(Error::usage(
+                    "pose prior: expected dimension 63 or 153 with a matching factor",
+                ));
+            }
+        }
+        Ok(FitProblem {
+            frames: t_n,
+            views: v_n,
+            cameras: data.cameras.clone(),
+            obs,
+            view_scale: (0..v_n)
+                .map(|v| data.cameras.get(v, 0).intrinsics.width as f64 / 1920.0)
+                .collect(),
+            tri,
+            head,
+            fps: data.fps,
+            combos: points::combinations(opts.hip_adjust),
+            model: FitModel::new(model),
+            opts: opts.clone(),
+            prior,
+        })
+    }
+
+    /// Per-frame smoothness sigmas scaled to the take's frame rate: (rotation, translation).
+    pub fn smooth_sigmas(&self) -> (f64, f64) {
+        let f = 30.0 / self.fps;
+        (
+            self.opts.sigma_smooth_rot * f,
+            self.opts.sigma_smooth_trans * f,
+        )
+    }
+}
+
+/// The unknowns: per frame (translation, 52 axis-angles), and the betas.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitState {
+    /// (T, 159).
+    pub frames: Array2<f64>,
+    /// Shape.
+    pub betas: [f64; NUM_BETAS],
+}
+
+impl FitState {
+    /// The state of a motion (its first betas row).
+    pub fn from_motion(m: &Motion) -> Self {
+        let t_n = m.frames();
+        let mut frames = Array2::zeros((t_n, FRAME_DIM));
+        for t in 0..t_n {
+            let p = m.full_pose(t);
+            let tr = m.trans_at(t);
+            for c in 0..3 {
+                frames[[t, c]] = tr[c];
+            }
+            for (i, v) in p.iter().enumerate() {
+                frames[[t, 3 + i]] = *v;
+            }
+        }
+        FitState {
+            frames,
+            betas: m.betas_at(0),
+        }
+    }
+
+    /// The motion of this state.
+    pub fn to_motion(&self) -> Motion {
+        let t_n = self.frames.nrows();
+        let mut m = Motion::zeros(t_n);
+        for t in 0..t_n {
+            let row = self.frames.row(t);
+            m.set_full_pose(t, &row.as_slice().expect("contiguous")[3..]);
+            for c in 0..3 {
+                m.trans[[t, c]] = row[c];
+            }
+        }
+        for (l, b) in self.betas.iter().enumerate() {
+            m.betas[[0, l]] = *b;
+        }
+        m
+    }
+
+    /// This state moved by `step` (per frame 159, then 16 betas): translations add, rotations
+    /// compose on the right, R <- R exp([d]x).
+    pub fn apply(&self, step: &[f64]) -> FitState {
+        let t_n = self.frames.nrows();
+        let mut out = self.clone();
+        for t in 0..t_n {
+            let d = &step[t * FRAME_DIM..(t + 1) * FRAME_DIM];
+            for c in 0..3 {
+                out.frames[[t, c]] += d[c];
+            }
+            for j in 0..NUM_JOINTS {
+                let b = 3 * joint_block(j);
+                let w = [
+                    self.frames[[t, b]],
+                    self.frames[[t, b + 1]],
+                    self.frames[[t, b + 2]],
+                ];
+                let r = exp_so3_slice(&w) * exp_so3_slice(&d[b..b + 3]);
+                let nw = log_so3(&r);
+                for c in 0..3 {
+                    out.frames[[t, b + c]] = nw[c];
+                }
+            }
+        }
+        let off = t_n * FRAME_DIM;
+        for l in 0..BETA_DIM {
+            out.betas[l] += step[off + l];
+        }
+        out
+    }
+
+    /// Frame t's parameters.
+    pub fn frame(&self, t: usize) -> &[f64] {
+        self.frames
+            .row(t)
+            .to_slice()
+            .expect("rows of a standard-layout array are contiguous")
+    }
+}

@@ -1,0 +1,139 @@
+//! The fit's analytic derivatives against finite differences (CPU, f64): every model joint's
+//! Jacobian for every parameter group, and the gradient of the whole cost (2D, 3D, head,
+//! smoothness, priors, joint limits, shape prior) for every unknown.
+
+mod common;
+
+use ehm_gpu::fit::kinematics::{FitModel, FrameKin};
+use ehm_gpu::fit::layout::{Active, BLOCKS, FRAME_DIM};
+use ehm_gpu::fit::{system, FitData, FitOptions, FitProblem, FitState};
+use ehm_gpu::geometry::camera::CameraTable;
+use ehm_gpu::model::{synth, NUM_MODEL_JOINTS};
+use ehm_gpu::triangulate::TriOutput;
+
+#[test]
+fn model_joint_jacobians_match_finite_differences() {
+    let model = synth::model(4);
+    let fm = FitModel::new(&model);
+    let state = FitState::from_motion(&common::limited_motion(1, 3));
+    let kin = FrameKin::new(&fm, state.frame(0), &state.betas);
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for b in 0..BLOCKS {
+        for c in 0..3 {
+            let mut step = vec![0.0; FRAME_DIM + 16];
+            step[3 * b + c] = eps;
+            let plus = state.apply(&step);
+            step[3 * b + c] = -eps;
+            let minus = state.apply(&step);
+            let kp = FrameKin::new(&fm, plus.frame(0), &plus.betas);
+            let km = FrameKin::new(&fm, minus.frame(0), &minus.betas);
+            for m in 0..NUM_MODEL_JOINTS {
+                let fd = (kp.x[m] - km.x[m]) / (2.0 * eps);
+                let an = kin.jac_block(&fm, m, b).column(c).into_owned();
+                let err = (fd - an).norm();
+                worst = worst.max(err);
+                assert!(
+                    err < 1e-6,
+                    "joint {m} block {b} axis {c}: fd {fd:?} analytic {an:?}"
+                );
+            }
+        }
+    }
+    for l in 0..16 {
+        let mut s2 = state.clone();
+        s2.betas[l] += eps;
+        let kp = FrameKin::new(&fm, s2.frame(0), &s2.betas);
+        s2.betas[l] -= 2.0 * eps;
+        let km = FrameKin::new(&fm, s2.frame(0), &s2.betas);
+        for m in 0..NUM_MODEL_JOINTS {
+            let fd = (kp.x[m] - km.x[m]) / (2.0 * eps);
+            let an = kin.jac_betas(&fm, m).column(l).into_owned();
+            assert!((fd - an).norm() < 1e-6, "joint {m} beta {l}");
+        }
+    }
+    println!("worst joint Jacobian error {worst:.2e}");
+}
+
+#[test]
+fn cost_gradient_matches_finite_differences() {
+    let model = synth::model(4);
+    let truth = common::limited_motion(3, 8);
+    let cams = CameraTable::fixed(common::ring_cameras(3), 3);
+    // Observations from a perturbed truth, so every residual is non-zero.
+    let out = ehm_gpu::model::lbs::skin(&model, &truth, false);
+    let kps = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
+    let mut kp = ndarray::Array4::<f32>::zeros((3, 3, 67, 3));
+    let mut tri = TriOutput::empty(3, 3);
+    for t in 0..3 {
+        for k in 0..67 {
+            let x = nalgebra::Vector3::new(kps[[t, k, 0]], kps[[t, k, 1]], kps[[t, k, 2]]);
+            for v in 0..3 {
+                if let Some(uv) = cams.get(v, t).project(&x) {
+                    kp[[v, t, k, 0]] = (uv.x + 7.0 * ((k + v) as f64).sin()) as f32;
+                    kp[[v, t, k, 1]] = (uv.y + 5.0 * ((k * 3 + t) as f64).cos()) as f32;
+                    kp[[v, t, k, 2]] = 0.9;
+                }
+                tri.inliers[[t, k, v]] = 1;
+            }
+            tri.status[[t, k]] = 0;
+            for c in 0..3 {
+                tri.points[[t, k, c]] = (x[c] + 0.01 * ((k + c) as f64).sin()) as f32;
+            }
+        }
+    }
+    let head: Vec<Option<[f64; 3]>> = (0..3).map(|t| Some([0.05 * t as f64, 0.2, 1.6])).collect();
+    let data = FitData {
+        cameras: &cams,
+        keypoints: kp.view(),
+        tri: Some(&tri),
+        head: Some(&head),
+        fps: 30.0,
+    };
+    let opts = FitOptions::default();
+    let problem = FitProblem::new(&model, &data, &opts, None).unwrap();
+    // Evaluate away from the truth so priors, limits and smoothness all act.
+    let mut state = FitState::from_motion(&truth);
+    for t in 0..3 {
+        for i in 0..FRAME_DIM {
+            state.frames[[t, i]] += 0.02 * ((t * 31 + i * 7) as f64).sin();
+        }
+    }
+    state.betas[2] = 0.7;
+    let sys = system::build(&problem, &state, &Active::all(true), 1.0);
+    let n = 3 * FRAME_DIM + 16;
+    let grad = |i: usize| -> f64 {
+        if i < 3 * FRAME_DIM {
+            sys.frames[i / FRAME_DIM].g[i % FRAME_DIM]
+        } else {
+            sys.gb[i - 3 * FRAME_DIM]
+        }
+    };
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for i in 0..n {
+        let mut step = vec![0.0; n];
+        step[i] = eps;
+        let cp = system::cost(&problem, &state.apply(&step), 1.0);
+        step[i] = -eps;
+        let cm = system::cost(&problem, &state.apply(&step), 1.0);
+        let fd = (cp - cm) / (2.0 * eps);
+        let an = 2.0 * grad(i);
+        let rel = (fd - an).abs() / (1.0 + fd.abs());
+        worst = worst.max(rel);
+        assert!(
+            rel < 1e-4,
+            "unknown {i} (frame {}, index {}): fd {fd} analytic {an}",
+            i / FRAME_DIM,
+            i % FRAME_DIM
+        );
+    }
+    println!("worst relative gradient error {worst:.2e}");
+    // The cost at the linearisation point is the same as the cost function's.
+    let c = system::cost(&problem, &state, 1.0);
+    assert!(
+        (c - sys.cost).abs() < 1e-9 * c.max(1.0),
+        "{c} vs {}",
+        sys.cost
+    );
+}
