@@ -1,5 +1,21 @@
 //! Readers and writers: npz archives, meshes, Ego-Exo4D and OpenPose files.
+//!
+//! One small module per format. Every reader validates its input and reports bad data as
+//! [`crate::Error::Invalid`] naming the file and the field (CSV line and column, JSON path, npz
+//! key); every writer writes atomically and produces what the matching reader accepts.
 
 pub mod atomic;
+pub mod camera_pose;
+pub mod cameras_npz;
+pub mod ego_pose;
+pub mod gopro_calibs;
+pub mod json;
+pub mod manifest;
 pub mod mesh;
 pub mod npz;
+pub mod openpose;
+pub mod released;
+pub mod table;
+pub mod takes_json;
+pub mod timesync;
+pub mod trajectory;
