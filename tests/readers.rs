@@ -9,7 +9,7 @@ use ehm_gpu::io::gopro_calibs::{read_gopro_calibs, write_gopro_calibs, ExoCalib,
 use ehm_gpu::io::npz::NpzOut;
 use ehm_gpu::io::openpose::{self, Keypoints67, Layout, PersonSelect, EMPTY};
 use ehm_gpu::io::released::{read_released, write_released, Released};
-use ehm_gpu::io::takes_json::{find_take, read_takes};
+use ehm_gpu::io::takes_json::{find_take, read_takes, write_takes};
 use ehm_gpu::io::timesync::{aria_rgb_column, Timesync};
 use ehm_gpu::io::trajectory::{Sample, Trajectory};
 use ehm_gpu::model::Motion;
@@ -17,6 +17,9 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use ndarray::{Array2, Array3, Array4};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+#[path = "readers/take.rs"]
+mod take;
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
@@ -29,6 +32,7 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 #[track_caller]
 fn assert_err<T: std::fmt::Debug>(r: ehm_gpu::Result<T>, parts: &[&str]) {
     let e = r.expect_err("expected an error").to_string();
+    eprintln!("ERR {e}");
     for p in parts {
         assert!(e.contains(p), "error {e:?} does not name {p:?}");
     }
@@ -364,6 +368,32 @@ fn timesync_reads_nan_and_empty_and_maps_frames() {
             "aria01",
         ],
     );
+    // Frame k -> row -> timestamp -> nearest trajectory sample.
+    let traj = Trajectory::new(
+        (0..3)
+            .map(|i| Sample {
+                graph_uid: "g".into(),
+                tracking_timestamp_us: 1_000_000 + 50_000 * i,
+                utc_timestamp_ns: -1,
+                t_world_device: [i as f64, 0.0, 0.0],
+                q_world_device: [0.0, 0.0, 0.0, 1.0],
+                linear_velocity_device: None,
+                angular_velocity_device: None,
+                gravity_world: None,
+                quality_score: None,
+            })
+            .collect(),
+    );
+    let s0 = t.frame_sample(&traj, "aria01", 0, 0, 20_000_000).unwrap();
+    assert_eq!(s0.unwrap().t_world_device[0], 1.0); // 1.0333 s -> sample at 1.05 s
+    assert!(t
+        .frame_sample(&traj, "aria01", 0, 1, 20_000_000)
+        .unwrap()
+        .is_none()); // empty cell
+    let too_far = t.frame_sample(&traj, "aria01", 0, 0, 1_000).unwrap();
+    assert!(too_far.is_none());
+    let exact = t.frame_sample(&traj, "aria01", 0, 2, 0).unwrap().unwrap();
+    assert_eq!(exact.t_world_device[0], 2.0);
     let p = d.path().join("t2.csv");
     t.write(&p).unwrap();
     assert_eq!(Timesync::read(&p).unwrap().columns, t.columns);
@@ -408,6 +438,9 @@ fn takes_json_fields_and_aria_resolution() {
         find_take(&takes, "nope", "takes.json"),
         &["takes.json", "nope"],
     );
+    let p2 = d.path().join("takes2.json");
+    write_takes(&p2, &takes).unwrap();
+    assert_eq!(read_takes(&p2).unwrap(), takes);
 }
 
 #[test]
@@ -740,7 +773,10 @@ fn openpose_malformed() {
         &["people[1].pose_keypoints_2d", "finite x and y"],
     );
     case(
-        &format!(r#"{{"people": [{{"pose_keypoints_2d": ["a", {}]}}]}}"#, n(74)),
+        &format!(
+            r#"{{"people": [{{"pose_keypoints_2d": ["a", {}]}}]}}"#,
+            n(74)
+        ),
         &["people[0].pose_keypoints_2d[0]", "number"],
     );
     case(r#"{"version": 1.3}"#, &["people", "missing"]);

@@ -141,7 +141,8 @@ pub fn read_npz_strings(path: &Path, key: &str) -> Result<Option<Vec<String>>> {
         _ => return Err(bad("a scalar or 1-D array")),
     };
     let data = &bytes[start + hlen..];
-    if data.len() < count * n * 4 {
+    let need = count.checked_mul(n).and_then(|x| x.checked_mul(4));
+    if need.is_none_or(|need| data.len() < need) {
         return Err(bad("truncated data"));
     }
     let mut out = vec![];

@@ -375,6 +375,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn line_normalizer_across_buffer_boundaries() {
+        let text = b"a,b\r\n\r\n\"x\r\ny\",2\r\rz\r";
+        let mut r = LineNormalizer::new(BufReader::with_capacity(1, &text[..]));
+        let mut out = vec![];
+        let mut byte = [0u8; 1];
+        while r.read(&mut byte).unwrap() == 1 {
+            out.push(byte[0]);
+        }
+        assert_eq!(out, b"a,b\n \n\"x\ny\",2\r\rz\r");
+    }
+
+    #[test]
     fn header_bom_crlf_quotes() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.csv");

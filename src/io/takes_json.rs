@@ -2,8 +2,9 @@
 //! needs are read; unknown fields are ignored and optional ones may be missing.
 
 use crate::error::{Error, Result};
-use crate::io::json::{read_json, At};
+use crate::io::json::{read_json, write_json, At};
 use crate::io::timesync;
+use serde_json::{json, Map, Value};
 use std::path::Path;
 
 /// A camera of the take's capture.
@@ -169,4 +170,40 @@ pub fn find_take<'a>(takes: &'a [TakeInfo], name_or_uid: &str, file: &str) -> Re
                 ),
             )
         })
+}
+
+/// Writes a `takes.json` holding the fields [`read_takes`] reads (synthetic releases).
+pub fn write_takes(path: impl AsRef<Path>, takes: &[TakeInfo]) -> Result<()> {
+    let list: Vec<Value> = takes
+        .iter()
+        .map(|t| {
+            let mut o = Map::new();
+            o.insert("take_uid".into(), json!(t.take_uid));
+            o.insert("take_name".into(), json!(t.take_name));
+            o.insert("root_dir".into(), json!(t.root_dir));
+            let opt = |v: Option<usize>| v.map_or(Value::Null, |v| json!(v));
+            o.insert("timesync_start_idx".into(), opt(t.timesync_start_idx));
+            o.insert("timesync_end_idx".into(), opt(t.timesync_end_idx));
+            if let Some(b) = &t.best_exo {
+                o.insert("best_exo".into(), json!(b));
+            }
+            let cams: Vec<Value> = t
+                .cameras
+                .iter()
+                .map(|c| json!({"cam_id": c.cam_id, "is_ego": c.is_ego, "device_type": c.device_type}))
+                .collect();
+            o.insert(
+                "capture".into(),
+                json!({"capture_name": t.capture_name, "cameras": cams}),
+            );
+            let videos: Map<String, Value> = t
+                .frame_aligned_videos
+                .iter()
+                .map(|k| (k.clone(), json!({})))
+                .collect();
+            o.insert("frame_aligned_videos".into(), Value::Object(videos));
+            Value::Object(o)
+        })
+        .collect();
+    write_json(path, &Value::Array(list), true)
 }

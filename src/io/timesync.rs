@@ -13,6 +13,7 @@
 
 use crate::error::{Error, Result};
 use crate::io::table::{fmt_opt, write_csv, CsvIn};
+use crate::io::trajectory::{Sample, Trajectory};
 use std::path::Path;
 
 /// The Aria RGB stream id.
@@ -98,6 +99,21 @@ impl Timesync {
             .collect()
     }
 
+    /// The `<aria>_214-1_capture_timestamp_ns` column; an error naming it if absent.
+    fn aria_column(&self, aria: &str) -> Result<&[Option<f64>]> {
+        let name = aria_rgb_column(aria);
+        self.column(&name).ok_or_else(|| {
+            Error::invalid(
+                &self.file,
+                format!("column {name}"),
+                format!(
+                    "the Aria RGB timestamp column, but the Aria cameras here are [{}]",
+                    self.aria_cameras().join(", ")
+                ),
+            )
+        })
+    }
+
     /// Device-time timestamps (ns) of `frames` take frames of Aria camera `aria`: frame k reads
     /// row `timesync_start_idx + 1 + k` of `<aria>_214-1_capture_timestamp_ns`. Empty/NaN cells
     /// and rows past the end are `None`. A missing column is an error.
@@ -107,26 +123,33 @@ impl Timesync {
         timesync_start_idx: usize,
         frames: usize,
     ) -> Result<Vec<Option<i64>>> {
-        let name = aria_rgb_column(aria);
-        let col = self.column(&name).ok_or_else(|| {
-            Error::invalid(
-                &self.file,
-                format!("column {name}"),
-                format!(
-                    "the Aria RGB timestamp column, but the Aria cameras here are [{}]",
-                    self.aria_cameras().join(", ")
-                ),
-            )
-        })?;
+        let col = self.aria_column(aria)?;
         Ok((0..frames)
-            .map(|k| {
-                col.get(frame_row(timesync_start_idx, k))
-                    .copied()
-                    .flatten()
-                    .map(|v| v.round() as i64)
-            })
+            .map(|k| cell_ns(col, frame_row(timesync_start_idx, k)))
             .collect())
     }
+
+    /// The trajectory sample of take frame `k`: row `timesync_start_idx + 1 + k` of
+    /// `<aria>_214-1_capture_timestamp_ns`, then the sample with the nearest
+    /// `tracking_timestamp_us * 1000`, if it is at most `max_gap_ns` away. `Ok(None)` where the
+    /// timestamp is missing (empty/NaN cell or past the table).
+    pub fn frame_sample<'a>(
+        &self,
+        trajectory: &'a Trajectory,
+        aria: &str,
+        timesync_start_idx: usize,
+        k: usize,
+        max_gap_ns: u64,
+    ) -> Result<Option<&'a Sample>> {
+        let col = self.aria_column(aria)?;
+        Ok(cell_ns(col, frame_row(timesync_start_idx, k))
+            .and_then(|t| trajectory.nearest_within(t, max_gap_ns)))
+    }
+}
+
+/// A cell as integer nanoseconds.
+fn cell_ns(col: &[Option<f64>], row: usize) -> Option<i64> {
+    col.get(row).copied().flatten().map(|v| v.round() as i64)
 }
 
 /// Writes a timesync CSV for one Aria camera's RGB stream only (synthetic takes): one column

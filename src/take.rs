@@ -1,0 +1,906 @@
+//! The [`Take`]: cameras, 2D keypoints, head track and ground truth of one capture, as every
+//! later stage consumes them.
+//!
+//! # Take folder
+//! ```text
+//! take.json                               optional manifest (crate::io::manifest)
+//! trajectory/gopro_calibs.csv             cameras (KB4, quality 1 only) ... or
+//! cameras.npz                             ... cameras (Ego-Exo4D-HM layout)
+//! keypoints2d/<view>/%06d_keypoints.json  OpenPose JSON per frame (0-based), one folder per view
+//! trajectory/closed_loop_trajectory.csv   optional Aria trajectory -> head track
+//! timesync.csv                            optional, used when take.json names a timesync mapping
+//! annotations/body.json, hand.json        optional Ego-Exo4D pose annotations -> ground truth
+//! annotations/camera_pose.json            optional: per-frame extrinsics, camera_pose-only views
+//! annotations/smplh_gt.npz                optional ground-truth motion (synthetic takes)
+//! ```
+//! Without take.json: 30 fps; the frame count is the cameras.npz frame count when it has more
+//! than one, else 1 + the largest keypoint file index over all views; keypoints are raw pixels
+//! (distorted pixels of the gopro_calibs camera at its calibration size; for cameras.npz, pixels
+//! of its pinhole camera with the stated radial-tangential distortion). Every keypoint folder
+//! needs a camera and every calibrated camera a keypoint folder, unless take.json lists `views`.
+//! A keypoint folder with no calibrated camera but an entry in camera_pose.json becomes a view
+//! with that pinhole K (and distortion) and its extrinsics.
+//!
+//! Head track: per frame the Aria device translation at the frame's device time, from
+//! take.json `head_timestamps_ns`, or its `timesync` mapping, or else by fps from the first
+//! trajectory sample (frame k at first + k/fps). A frame whose nearest sample is more than
+//! [`HEAD_MAX_GAP_NS`] away has no head position.
+
+use crate::error::{Error, Result};
+use crate::geometry::camera::{Camera, Distortion, Intrinsics, Pose};
+use crate::io::camera_pose::{CameraPoses, Extrinsics};
+use crate::io::cameras_npz::{size_from_principal_point, CamerasNpz};
+use crate::io::ego_pose::{Annotation, GroundTruth, Part};
+use crate::io::gopro_calibs::read_gopro_calibs;
+use crate::io::manifest::{SpaceSpec, TakeManifest};
+use crate::io::openpose;
+use crate::io::takes_json::{find_take, read_takes};
+use crate::io::timesync::Timesync;
+use crate::io::trajectory::Trajectory;
+use crate::model::skeleton::{kp, NUM_KEYPOINTS};
+use crate::model::Motion;
+use ndarray::Array4;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Frame rate when nothing says otherwise (every Ego-Exo4D frame-aligned video runs at 30 fps).
+pub const DEFAULT_FPS: f64 = 30.0;
+
+/// The largest distance in time from a frame to its nearest trajectory sample (50 ms).
+pub const HEAD_MAX_GAP_NS: u64 = 50_000_000;
+
+/// How a view's keypoint pixels relate to its calibrated camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum KeypointSpace {
+    /// Distorted pixels of the calibrated camera at its image size.
+    Raw,
+    /// Pinhole pixels of `intrinsics` (no distortion), e.g. new_K with balance 0.8 at 1920x1080.
+    Undistorted {
+        /// The pinhole camera of the keypoint images.
+        intrinsics: Intrinsics,
+    },
+}
+
+/// One camera view of a take.
+#[derive(Clone, Debug, PartialEq)]
+pub struct View {
+    /// Camera id (`cam01`, ...).
+    pub name: String,
+    /// The camera as calibrated (e.g. KB4 at 3840x2160), with its (first) world-to-camera pose.
+    pub calib: Camera,
+    /// The pixel space of this view's keypoints.
+    pub space: KeypointSpace,
+    /// Per-frame world-to-camera poses when the source has them (one per take frame).
+    pub per_frame: Option<Vec<Pose>>,
+}
+
+impl View {
+    /// The world-to-camera pose at `frame` (past the end: the last per-frame pose).
+    pub fn pose(&self, frame: usize) -> Pose {
+        match &self.per_frame {
+            Some(p) if !p.is_empty() => p[frame.min(p.len() - 1)],
+            _ => self.calib.pose,
+        }
+    }
+
+    /// The intrinsics of the keypoint pixel space.
+    pub fn observation_intrinsics(&self) -> Intrinsics {
+        match self.space {
+            KeypointSpace::Raw => self.calib.intrinsics,
+            KeypointSpace::Undistorted { intrinsics } => intrinsics,
+        }
+    }
+
+    /// The observation camera at `frame`: world points project through it to keypoint pixels.
+    pub fn camera(&self, frame: usize) -> Camera {
+        Camera {
+            intrinsics: self.observation_intrinsics(),
+            pose: self.pose(frame),
+        }
+    }
+}
+
+/// A take: everything the reconstruction stages consume.
+#[derive(Clone, Debug)]
+pub struct Take {
+    /// Take name.
+    pub name: String,
+    /// Frame rate.
+    pub fps: f64,
+    /// Number of frames.
+    pub frames: usize,
+    /// Camera views, in keypoint order.
+    pub views: Vec<View>,
+    /// (V, T, 67, 3): x, y, confidence; missing observations are (0, 0, 0).
+    pub keypoints: Array4<f32>,
+    /// Per frame the wearer's head position in world, when a trajectory is present.
+    pub head: Option<Vec<Option<[f64; 3]>>>,
+    /// Annotated 3D body (17) and hand (42) joints.
+    pub ground_truth: Option<GroundTruth>,
+    /// Ground-truth SMPL-H motion (synthetic takes).
+    pub gt_motion: Option<Motion>,
+    /// Things the user should know (skipped cameras, sanitised confidences, ...).
+    pub warnings: Vec<String>,
+}
+
+/// A calibrated camera available to a take, before view selection.
+struct Source {
+    name: String,
+    calib: Camera,
+    per_frame: Option<Vec<Pose>>,
+}
+
+/// How frame times for the head track are found.
+enum HeadTimes {
+    Given(Vec<Option<i64>>),
+    FromTimesync {
+        table: Timesync,
+        aria: Option<String>,
+        start_idx: usize,
+    },
+    ByFps,
+}
+
+/// Everything gathered from disk, to be assembled into a [`Take`].
+struct Parts {
+    name: String,
+    manifest: TakeManifest,
+    sources: Vec<Source>,
+    skipped: Vec<String>,
+    camera_pose: Option<CameraPoses>,
+    keypoints_dir: PathBuf,
+    strict: bool,
+    default_frames: Option<usize>,
+    trajectory: Option<Trajectory>,
+    head_times: HeadTimes,
+    ground_truth: Option<GroundTruth>,
+    gt_motion: Option<Motion>,
+    warnings: Vec<String>,
+}
+
+impl Parts {
+    /// Adds a source for every keypoint folder that has no calibrated camera but a
+    /// camera_pose.json entry; returns their names.
+    fn add_camera_pose_views(&mut self, kp_names: &[String]) -> Vec<String> {
+        let Some(cp) = &self.camera_pose else {
+            return vec![];
+        };
+        let mut added = vec![];
+        for n in kp_names {
+            if self.sources.iter().any(|s| &s.name == n) {
+                continue;
+            }
+            let Some(e) = cp.cameras.get(n) else { continue };
+            let pose = match &e.extrinsics {
+                Extrinsics::Static(p) => Some(*p),
+                Extrinsics::PerFrame(m) => m.values().next().copied(),
+            };
+            let Some(pose) = pose else { continue };
+            let (w, h) = self
+                .manifest
+                .image_size
+                .map(|s| (s[0], s[1]))
+                .unwrap_or_else(|| size_from_principal_point(e.k[(0, 2)], e.k[(1, 2)]));
+            self.sources.push(Source {
+                name: n.clone(),
+                calib: Camera {
+                    intrinsics: e.intrinsics(w, h),
+                    pose,
+                },
+                per_frame: None,
+            });
+            added.push(n.clone());
+        }
+        added
+    }
+
+    fn no_camera(&self, view: &str) -> Error {
+        let why = if self.skipped.iter().any(|s| s == view) {
+            "its camera was skipped for calibration quality != 1"
+        } else {
+            "there is no calibrated camera of that name"
+        };
+        Error::invalid(
+            self.keypoints_dir.display(),
+            view,
+            format!("a view with a camera, but {why}"),
+        )
+    }
+
+    /// The view names: take.json's `views`, else the calibrated cameras with keypoints (in
+    /// calibration order). Strict: a keypoint folder without camera or a camera without
+    /// keypoints is an error; otherwise a warning.
+    fn select_views(&mut self, kp_names: &[String]) -> Result<Vec<String>> {
+        let kp_file = self.keypoints_dir.display().to_string();
+        let has_camera = |n: &str| self.sources.iter().any(|s| s.name == n);
+        let has_kp = |n: &str| kp_names.iter().any(|k| k == n);
+        let names: Vec<String> = if let Some(v) = &self.manifest.views {
+            if let Some(n) = v.iter().find(|n| !has_camera(n)) {
+                return Err(self.no_camera(n));
+            }
+            if let Some(n) = v.iter().find(|n| !has_kp(n)) {
+                return Err(Error::invalid(
+                    &kp_file,
+                    n,
+                    "a keypoint folder for this view (listed in take.json views)",
+                ));
+            }
+            v.clone()
+        } else {
+            let mut warnings = vec![];
+            for n in kp_names.iter().filter(|n| !has_camera(n)) {
+                if self.strict {
+                    return Err(self.no_camera(n));
+                }
+                warnings.push(format!(
+                    "{kp_file}: {n} has keypoints but no usable camera; left out"
+                ));
+            }
+            let mut names = vec![];
+            for s in &self.sources {
+                if has_kp(&s.name) {
+                    names.push(s.name.clone());
+                } else if self.strict {
+                    return Err(Error::invalid(
+                        &kp_file,
+                        &s.name,
+                        "a keypoint folder for every calibrated camera (or take.json views)",
+                    ));
+                } else {
+                    warnings.push(format!(
+                        "{}: calibrated but has no keypoints; left out",
+                        s.name
+                    ));
+                }
+            }
+            self.warnings.extend(warnings);
+            names
+        };
+        if names.is_empty() {
+            return Err(Error::invalid(
+                &kp_file,
+                "views",
+                "at least one view with a camera and keypoints",
+            ));
+        }
+        Ok(names)
+    }
+
+    /// take.json's frame count, else the source's, else 1 + the largest keypoint file index.
+    fn frame_count(&self, names: &[String]) -> Result<usize> {
+        if let Some(f) = self.manifest.frames.or(self.default_frames) {
+            return Ok(f);
+        }
+        let mut n = 0;
+        for v in names {
+            if let Some(&last) = openpose::list_frames(self.keypoints_dir.join(v))?.last() {
+                n = n.max(last + 1);
+            }
+        }
+        if n == 0 {
+            return Err(Error::invalid(
+                self.keypoints_dir.display(),
+                "frames",
+                "at least one %06d_keypoints.json file (or a frame count in take.json)",
+            ));
+        }
+        Ok(n)
+    }
+
+    /// Builds view `n`: its calibration, per-frame poses and keypoint space.
+    fn view(&mut self, n: &str, frames: usize, pose_only: bool) -> Result<View> {
+        let Some(src) = self.sources.iter().find(|s| s.name == n) else {
+            return Err(self.no_camera(n));
+        };
+        let mut per_frame = src.per_frame.clone();
+        if let Some(pf) = &per_frame {
+            if pf.len() != frames {
+                return Err(Error::invalid(
+                    "cameras.npz",
+                    format!("frames of view {n}"),
+                    format!(
+                        "{frames} per-frame cameras as the take has frames, found {}",
+                        pf.len()
+                    ),
+                ));
+            }
+        }
+        if let Some(e) = self.camera_pose.as_ref().and_then(|c| c.cameras.get(n)) {
+            match &e.extrinsics {
+                Extrinsics::PerFrame(m) if per_frame.is_none() => per_frame = fill_poses(m, frames),
+                Extrinsics::Static(p) if !pose_only => {
+                    let c = Camera {
+                        intrinsics: src.calib.intrinsics,
+                        pose: *p,
+                    };
+                    let d = (c.center() - src.calib.center()).norm();
+                    if d > 0.05 {
+                        self.warnings.push(format!(
+                            "camera_pose.json: {n} is {d:.3} m from its calibration; using the calibration"
+                        ));
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(View {
+            name: n.to_string(),
+            calib: src.calib,
+            space: KeypointSpace::from_spec(&self.manifest.space_of(n), &src.calib, n)?,
+            per_frame,
+        })
+    }
+}
+
+fn opt_path(p: PathBuf) -> Option<PathBuf> {
+    p.is_file().then_some(p)
+}
+
+fn gopro_sources(path: &Path, warnings: &mut Vec<String>) -> Result<(Vec<Source>, Vec<String>)> {
+    let g = read_gopro_calibs(path)?;
+    warnings.extend(g.warnings);
+    let sources = g
+        .cameras
+        .into_iter()
+        .map(|c| Source {
+            name: c.cam_uid,
+            calib: c.camera,
+            per_frame: None,
+        })
+        .collect();
+    Ok((sources, g.skipped))
+}
+
+/// Views from cameras.npz; names from the file, else the sorted keypoint folders (same count).
+fn npz_sources(
+    path: &Path,
+    image_size: Option<[u32; 2]>,
+    kp_names: &[String],
+    warnings: &mut Vec<String>,
+) -> Result<Vec<Source>> {
+    let file = path.display().to_string();
+    let c = CamerasNpz::read(path, image_size.map(|s| (s[0], s[1])))?;
+    let names = match c.names.clone() {
+        Some(n) => n,
+        None if kp_names.len() == c.views() => {
+            warnings.push(format!(
+                "{file}: no view names; assuming the sorted keypoints2d folders [{}]",
+                kp_names.join(", ")
+            ));
+            kp_names.to_vec()
+        }
+        None => {
+            return Err(Error::invalid(
+                &file,
+                "names",
+                format!(
+                    "view names (the file has {} views and keypoints2d has {} folders)",
+                    c.views(),
+                    kp_names.len()
+                ),
+            ))
+        }
+    };
+    let mut out = vec![];
+    for (name, cams) in names.into_iter().zip(c.cameras) {
+        let first = cams[0];
+        if cams.iter().any(|k| k.intrinsics != first.intrinsics) {
+            return Err(Error::invalid(
+                &file,
+                format!("intrins / dist of view {name}"),
+                "the same intrinsics in every frame (per-frame intrinsics are not supported)",
+            ));
+        }
+        out.push(Source {
+            name,
+            calib: first,
+            per_frame: (cams.len() > 1).then(|| cams.iter().map(|k| k.pose).collect()),
+        });
+    }
+    Ok(out)
+}
+
+/// Subfolder names of `dir`, sorted.
+fn subdirs(dir: &Path) -> Result<Vec<String>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut out = vec![];
+    for e in rd {
+        let e = e.map_err(|e| Error::io(dir, e))?;
+        if e.path().is_dir() {
+            if let Some(n) = e.file_name().to_str() {
+                out.push(n.to_string());
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Fills per-frame poses for `frames` frames from a sparse map: each frame takes the nearest
+/// earlier entry, frames before the first entry take the first.
+fn fill_poses(map: &BTreeMap<usize, Pose>, frames: usize) -> Option<Vec<Pose>> {
+    let first = *map.values().next()?;
+    Some(
+        (0..frames)
+            .map(|f| map.range(..=f).next_back().map_or(first, |(_, p)| *p))
+            .collect(),
+    )
+}
+
+fn ground_truth(body: Option<PathBuf>, hand: Option<PathBuf>) -> Result<Option<GroundTruth>> {
+    let gt = GroundTruth {
+        body: body.map(|p| Annotation::read(p, Part::Body)).transpose()?,
+        hand: hand.map(|p| Annotation::read(p, Part::Hand)).transpose()?,
+    };
+    Ok((gt.body.is_some() || gt.hand.is_some()).then_some(gt))
+}
+
+impl KeypointSpace {
+    fn from_spec(spec: &SpaceSpec, calib: &Camera, view: &str) -> Result<Self> {
+        let i = &calib.intrinsics;
+        match spec {
+            SpaceSpec::Raw => Ok(KeypointSpace::Raw),
+            SpaceSpec::Undistorted {
+                balance,
+                width,
+                height,
+            } => {
+                let size = match (width, height) {
+                    (Some(w), Some(h)) if (i.height > i.width) != (h > w) && w != h => (*h, *w),
+                    (Some(w), Some(h)) => (*w, *h),
+                    _ => (i.width, i.height),
+                };
+                let k = i.new_camera_matrix(*balance, Some(size)).ok_or_else(|| {
+                    Error::invalid(
+                        "take.json",
+                        format!("keypoint_space of view {view}"),
+                        "a camera whose new camera matrix exists (undistortion failed)",
+                    )
+                })?;
+                Ok(KeypointSpace::Undistorted { intrinsics: k })
+            }
+            SpaceSpec::Pinhole { k, width, height } => {
+                let m = nalgebra::Matrix3::from_fn(|r, c| k[r][c]);
+                Ok(KeypointSpace::Undistorted {
+                    intrinsics: Intrinsics::pinhole(&m, *width, *height),
+                })
+            }
+        }
+    }
+}
+
+impl Take {
+    /// Opens a take folder (see the module docs for the layout).
+    pub fn open(dir: impl AsRef<Path>) -> Result<Take> {
+        let dir = dir.as_ref();
+        if !dir.is_dir() {
+            return Err(Error::io(
+                dir,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "no such take folder"),
+            ));
+        }
+        let manifest = match opt_path(dir.join("take.json")) {
+            Some(p) => TakeManifest::read(p)?,
+            None => TakeManifest::default(),
+        };
+        let mut warnings = vec![];
+        let kp_dir = dir.join("keypoints2d");
+        let kp_names = if kp_dir.is_dir() {
+            subdirs(&kp_dir)?
+        } else {
+            vec![]
+        };
+        let calib_csv = dir.join("trajectory").join("gopro_calibs.csv");
+        let npz = dir.join("cameras.npz");
+        let (sources, skipped, default_frames) = if calib_csv.is_file() {
+            if npz.is_file() {
+                warnings.push(format!(
+                    "{}: both gopro_calibs.csv and cameras.npz; using gopro_calibs.csv",
+                    dir.display()
+                ));
+            }
+            let (s, k) = gopro_sources(&calib_csv, &mut warnings)?;
+            (s, k, None)
+        } else if npz.is_file() {
+            let s = npz_sources(&npz, manifest.image_size, &kp_names, &mut warnings)?;
+            let t = s.iter().find_map(|s| s.per_frame.as_ref().map(Vec::len));
+            (s, vec![], t)
+        } else {
+            return Err(Error::invalid(
+                dir.display(),
+                "cameras",
+                "trajectory/gopro_calibs.csv or cameras.npz in the take folder",
+            ));
+        };
+        let ann = dir.join("annotations");
+        let head_times = if let Some(t) = &manifest.head_timestamps_ns {
+            HeadTimes::Given(t.clone())
+        } else if let Some(ts) = &manifest.timesync {
+            let p = dir.join("timesync.csv");
+            HeadTimes::FromTimesync {
+                table: Timesync::read(&p)?,
+                aria: ts.aria.clone(),
+                start_idx: ts.start_idx,
+            }
+        } else {
+            HeadTimes::ByFps
+        };
+        let name = manifest.name.clone().unwrap_or_else(|| {
+            dir.canonicalize()
+                .ok()
+                .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .unwrap_or_else(|| "take".to_string())
+        });
+        Take::assemble(Parts {
+            name,
+            sources,
+            skipped,
+            camera_pose: opt_path(ann.join("camera_pose.json"))
+                .map(CameraPoses::read)
+                .transpose()?,
+            keypoints_dir: kp_dir,
+            strict: true,
+            default_frames,
+            trajectory: opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv"))
+                .map(Trajectory::read)
+                .transpose()?,
+            head_times,
+            ground_truth: ground_truth(
+                opt_path(ann.join("body.json")),
+                opt_path(ann.join("hand.json")),
+            )?,
+            gt_motion: opt_path(ann.join("smplh_gt.npz"))
+                .map(Motion::load)
+                .transpose()?,
+            manifest,
+            warnings,
+        })
+    }
+
+    /// Opens a take of an Ego-Exo4D release at `root` by name or uid, with 2D keypoints from
+    /// `keypoints_dir/<cam>/%06d_keypoints.json` (and an optional `keypoints_dir/take.json`
+    /// manifest for the keypoint space, views, person selection, ...).
+    ///
+    /// Resolved through `takes.json`: cameras from `takes/<take>/trajectory/gopro_calibs.csv`
+    /// (else the capture's `trajectory/`), the trajectory likewise, `captures/<capture>/
+    /// timesync.csv` for frame times (frame k = row `timesync_start_idx + 1 + k`, +-1 frame
+    /// caveat in [`crate::io::timesync`]), and `annotations/ego_pose/<split>/{body,hand}/
+    /// annotation/<uid>.json` and `camera_pose/<uid>.json` from whichever split has them. The
+    /// frame count is `timesync_end_idx - timesync_start_idx - 1`. Views are the calibrated
+    /// cameras that have keypoints; the others are reported as warnings.
+    pub fn open_egoexo(
+        root: impl AsRef<Path>,
+        take_name_or_uid: &str,
+        keypoints_dir: impl AsRef<Path>,
+    ) -> Result<Take> {
+        let root = root.as_ref();
+        let kp_dir = keypoints_dir.as_ref().to_path_buf();
+        let takes_path = root.join("takes.json");
+        let takes = read_takes(&takes_path)?;
+        let info = find_take(&takes, take_name_or_uid, &takes_path.display().to_string())?;
+        let take_dir = root.join(&info.root_dir);
+        let capture_dir = info
+            .capture_name
+            .as_ref()
+            .map(|c| root.join("captures").join(c));
+        let in_take_or_capture = |rel: &str| {
+            opt_path(take_dir.join("trajectory").join(rel)).or_else(|| {
+                capture_dir
+                    .as_ref()
+                    .and_then(|c| opt_path(c.join("trajectory").join(rel)))
+            })
+        };
+        let calib = in_take_or_capture("gopro_calibs.csv").ok_or_else(|| {
+            Error::invalid(
+                take_dir.display(),
+                "trajectory/gopro_calibs.csv",
+                "the exo calibration in the take or its capture folder",
+            )
+        })?;
+        let manifest = match opt_path(kp_dir.join("take.json")) {
+            Some(p) => TakeManifest::read(p)?,
+            None => TakeManifest::default(),
+        };
+        let mut warnings = vec![];
+        let (sources, skipped) = gopro_sources(&calib, &mut warnings)?;
+        let annotation = |kind: &str| {
+            ["train", "val", "test"].iter().find_map(|split| {
+                opt_path(
+                    root.join("annotations/ego_pose")
+                        .join(split)
+                        .join(kind)
+                        .join(format!("{}.json", info.take_uid)),
+                )
+            })
+        };
+        let timesync = capture_dir
+            .as_ref()
+            .and_then(|c| opt_path(c.join("timesync.csv")));
+        let head_times = match (&manifest.head_timestamps_ns, &manifest.timesync) {
+            (Some(t), _) => HeadTimes::Given(t.clone()),
+            (None, Some(ts)) => HeadTimes::FromTimesync {
+                table: Timesync::read(timesync.as_ref().ok_or_else(|| {
+                    Error::invalid(root.display(), "captures/<capture>/timesync.csv", "present")
+                })?)?,
+                aria: ts.aria.clone(),
+                start_idx: ts.start_idx,
+            },
+            (None, None) => match (&timesync, info.timesync_start_idx) {
+                (Some(p), Some(start_idx)) => HeadTimes::FromTimesync {
+                    table: Timesync::read(p)?,
+                    aria: info.aria_camera(),
+                    start_idx,
+                },
+                _ => HeadTimes::ByFps,
+            },
+        };
+        Take::assemble(Parts {
+            name: manifest
+                .name
+                .clone()
+                .unwrap_or_else(|| info.take_name.clone()),
+            sources,
+            skipped,
+            camera_pose: annotation("camera_pose")
+                .map(CameraPoses::read)
+                .transpose()?,
+            keypoints_dir: kp_dir,
+            strict: false,
+            default_frames: info.frame_count(),
+            trajectory: in_take_or_capture("closed_loop_trajectory.csv")
+                .map(Trajectory::read)
+                .transpose()?,
+            head_times,
+            ground_truth: ground_truth(
+                annotation("body/annotation"),
+                annotation("hand/annotation"),
+            )?,
+            gt_motion: None,
+            manifest,
+            warnings,
+        })
+    }
+
+    /// Picks the views, reads the keypoints and builds the head track.
+    fn assemble(mut p: Parts) -> Result<Take> {
+        let kp_names = if p.keypoints_dir.is_dir() {
+            subdirs(&p.keypoints_dir)?
+        } else {
+            vec![]
+        };
+        let pose_only = p.add_camera_pose_views(&kp_names);
+        let names = p.select_views(&kp_names)?;
+        let frames = p.frame_count(&names)?;
+        let person = p.manifest.person.unwrap_or_default();
+        let mut keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
+        let mut views = Vec::with_capacity(names.len());
+        for (vi, n) in names.iter().enumerate() {
+            views.push(p.view(n, frames, pose_only.contains(n))?);
+            let seq = openpose::read_dir(p.keypoints_dir.join(n), person, Some(frames))?;
+            if seq.sanitized > 0 {
+                p.warnings.push(format!(
+                    "{n}: {} keypoint confidences were NaN or outside [0, 1]; set to 0 or clamped",
+                    seq.sanitized
+                ));
+            }
+            if seq.beyond > 0 {
+                p.warnings.push(format!(
+                    "{n}: {} keypoint files at or past frame {frames} ignored",
+                    seq.beyond
+                ));
+            }
+            for (t, k) in seq.frames.iter().enumerate() {
+                for (j, pt) in k.iter().enumerate() {
+                    for c in 0..3 {
+                        keypoints[[vi, t, j, c]] = pt[c] as f32;
+                    }
+                }
+            }
+        }
+        let fps = p.manifest.fps.unwrap_or(DEFAULT_FPS);
+        let head = match p.trajectory.take() {
+            Some(traj) => {
+                let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
+                Some(head_track(&traj, times, frames, fps, &mut p.warnings)?)
+            }
+            None => None,
+        };
+        if let Some(gt) = &p.ground_truth {
+            let past = gt.frames().iter().filter(|&&f| f >= frames).count();
+            if past > 0 {
+                p.warnings.push(format!(
+                    "ground truth: {past} annotated frames are past the take's {frames} frames"
+                ));
+            }
+        }
+        Ok(Take {
+            name: p.name,
+            fps,
+            frames,
+            views,
+            keypoints,
+            head,
+            ground_truth: p.ground_truth,
+            gt_motion: p.gt_motion,
+            warnings: p.warnings,
+        })
+    }
+
+    /// The observation camera of `view` at `frame` (see [`View::camera`]). Panics if `view` is
+    /// out of range.
+    pub fn camera(&self, view: usize, frame: usize) -> Camera {
+        self.views[view].camera(frame)
+    }
+
+    /// The index of the view called `name`.
+    pub fn view_index(&self, name: &str) -> Option<usize> {
+        self.views.iter().position(|v| v.name == name)
+    }
+
+    /// Share of body (BODY_25) and hand (2 x 21) keypoints with confidence > 0 in `view`.
+    pub fn coverage(&self, view: usize) -> (f64, f64) {
+        let k = self.keypoints.index_axis(ndarray::Axis(0), view);
+        let (mut body, mut hand) = (0usize, 0usize);
+        for t in 0..self.frames {
+            for j in 0..NUM_KEYPOINTS {
+                if k[[t, j, 2]] > 0.0 {
+                    if j < kp::LEFT_HAND {
+                        body += 1;
+                    } else {
+                        hand += 1;
+                    }
+                }
+            }
+        }
+        let share = |n: usize, per: usize| {
+            if self.frames == 0 {
+                0.0
+            } else {
+                n as f64 / (per * self.frames) as f64
+            }
+        };
+        (
+            share(body, kp::LEFT_HAND),
+            share(hand, NUM_KEYPOINTS - kp::LEFT_HAND),
+        )
+    }
+
+    /// A human-readable summary (what `ehm-gpu info --take` prints).
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "take {}: {} frames at {} fps ({:.1} s), {} views",
+            self.name,
+            self.frames,
+            self.fps,
+            self.frames as f64 / self.fps,
+            self.views.len()
+        );
+        for (i, v) in self.views.iter().enumerate() {
+            let c = &v.calib.intrinsics;
+            let space = match v.space {
+                KeypointSpace::Raw => "raw pixels".to_string(),
+                KeypointSpace::Undistorted { intrinsics: k } => format!(
+                    "undistorted pinhole {}x{} (fx {:.1}, fy {:.1})",
+                    k.width, k.height, k.fx, k.fy
+                ),
+            };
+            let (body, hand) = self.coverage(i);
+            let _ = writeln!(
+                s,
+                "  {:<8} {:<8} {}x{}  keypoints: {}{}; body {:.1}%, hands {:.1}%",
+                v.name,
+                model_name(&c.distortion),
+                c.width,
+                c.height,
+                space,
+                if v.per_frame.is_some() {
+                    ", per-frame extrinsics"
+                } else {
+                    ""
+                },
+                100.0 * body,
+                100.0 * hand
+            );
+        }
+        match &self.head {
+            Some(h) => {
+                let n = h.iter().flatten().count();
+                let _ = writeln!(s, "head track: {n}/{} frames", self.frames);
+            }
+            None => s.push_str("head track: none\n"),
+        }
+        match &self.ground_truth {
+            Some(gt) => {
+                let [(bf, bj), (hf, hj)] = gt.counts();
+                let _ = writeln!(
+                    s,
+                    "ground truth: {} frames; body {bf} frames, {bj} joints; hands {hf} frames, {hj} joints",
+                    gt.frames().len()
+                );
+            }
+            None => s.push_str("ground truth: none\n"),
+        }
+        if let Some(m) = &self.gt_motion {
+            let _ = writeln!(s, "ground-truth motion: {} frames", m.frames());
+        }
+        for w in &self.warnings {
+            let _ = writeln!(s, "warning: {w}");
+        }
+        s
+    }
+}
+
+fn model_name(d: &Distortion) -> &'static str {
+    match d {
+        Distortion::None => "pinhole",
+        Distortion::Fisheye(_) => "KB4",
+        Distortion::RadTan(_) => "radtan",
+    }
+}
+
+/// The head position per frame from the trajectory and the frames' device times.
+fn head_track(
+    traj: &Trajectory,
+    times: HeadTimes,
+    frames: usize,
+    fps: f64,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<Option<[f64; 3]>>> {
+    let ts: Vec<Option<i64>> = match times {
+        HeadTimes::Given(t) => {
+            if t.len() != frames {
+                return Err(Error::invalid(
+                    "take.json",
+                    "head_timestamps_ns",
+                    format!("{frames} timestamps (one per frame), found {}", t.len()),
+                ));
+            }
+            t
+        }
+        HeadTimes::FromTimesync {
+            table,
+            aria,
+            start_idx,
+        } => {
+            let aria = match aria {
+                Some(a) => a,
+                None => match table.aria_cameras().as_slice() {
+                    [one] => one.clone(),
+                    other => {
+                        return Err(Error::invalid(
+                            &table.file,
+                            "aria camera",
+                            format!(
+                                "exactly one <aria>_214-1_capture_timestamp_ns column, found [{}]",
+                                other.join(", ")
+                            ),
+                        ))
+                    }
+                },
+            };
+            table.frame_timestamps_ns(&aria, start_idx, frames)?
+        }
+        HeadTimes::ByFps => {
+            let Some(first) = traj.samples.first() else {
+                return Ok(vec![None; frames]);
+            };
+            warnings.push(format!(
+                "head track: no frame timestamps; frame k mapped to the first trajectory sample + k / {fps} s"
+            ));
+            let t0 = first.timestamp_ns();
+            (0..frames)
+                .map(|k| Some(t0.saturating_add((k as f64 * 1e9 / fps).round() as i64)))
+                .collect()
+        }
+    };
+    Ok(ts
+        .into_iter()
+        .map(|t| {
+            t.and_then(|t| traj.nearest_within(t, HEAD_MAX_GAP_NS))
+                .map(|s| s.head())
+        })
+        .collect())
+}
