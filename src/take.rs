@@ -447,7 +447,11 @@ impl KeypointSpace {
                 height,
             } => {
                 let size = match (width, height) {
-                    (Some(w), Some(h)) if (i.height > i.width) != (h > w) && w != h => (*h, *w),
+                    (Some(w), Some(h))
+                        if i.width != i.height && w != h && (i.height > i.width) != (h > w) =>
+                    {
+                        (*h, *w) // keep the calibration's orientation (vertical GoPros)
+                    }
                     (Some(w), Some(h)) => (*w, *h),
                     _ => (i.width, i.height),
                 };
@@ -903,4 +907,50 @@ fn head_track(
                 .map(|s| s.head())
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn undistorted_space_keeps_the_calibration_orientation() {
+        let portrait = Camera {
+            intrinsics: Intrinsics {
+                width: 2160,
+                height: 3840,
+                fx: 1800.0,
+                fy: 1800.0,
+                cx: 1080.0,
+                cy: 1920.0,
+                distortion: Distortion::Fisheye([0.03, -0.01, 0.002, -0.0005]),
+            },
+            pose: Pose::identity(),
+        };
+        let spec = SpaceSpec::Undistorted {
+            balance: 0.8,
+            width: Some(1920),
+            height: Some(1080),
+        };
+        let KeypointSpace::Undistorted { intrinsics } =
+            KeypointSpace::from_spec(&spec, &portrait, "cam01").unwrap()
+        else {
+            panic!("undistorted")
+        };
+        assert_eq!((intrinsics.width, intrinsics.height), (1080, 1920));
+        assert_eq!(intrinsics.distortion, Distortion::None);
+    }
+
+    #[test]
+    fn sparse_poses_are_held() {
+        let at = |x: f64| Pose {
+            r: nalgebra::Matrix3::identity(),
+            t: Vector3::new(x, 0.0, 0.0),
+        };
+        let m: BTreeMap<usize, Pose> = [(2, at(2.0)), (4, at(4.0))].into();
+        let xs: Vec<f64> = fill_poses(&m, 6).unwrap().iter().map(|p| p.t.x).collect();
+        assert_eq!(xs, [2.0, 2.0, 2.0, 2.0, 4.0, 4.0]);
+        assert!(fill_poses(&BTreeMap::new(), 3).is_none());
+    }
 }

@@ -3,8 +3,8 @@
 //!
 //! Optional keys (written by ehm-gpu): `names`, the view names as a numpy unicode array (V,) or a
 //! scalar string with one name per line; `image_size` (V,2) integers (width, height). Without
-//! `image_size` the size is the caller's default or, failing that, estimated as twice the
-//! principal point (rounded). `dist` may be absent (pinhole). T = 1 means static cameras.
+//! `image_size` the size is the caller's default or, failing that, estimated from the principal
+//! point ([`size_from_principal_point`]). `dist` may be absent (pinhole). T = 1 means static cameras.
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::{Camera, Distortion, Intrinsics};
@@ -25,9 +25,15 @@ pub struct CamerasNpz {
     pub sizes_from_file: bool,
 }
 
-/// Image size estimated from a principal point: (round(2 cx), round(2 cy)), at least 1.
+/// Image size estimated from a principal point: 2c rounded, or 2c + 1 when 2c is an odd
+/// integer (the c = (W - 1) / 2 convention, e.g. 255.5 for the 512-pixel Aria image); at least 1.
 pub fn size_from_principal_point(cx: f64, cy: f64) -> (u32, u32) {
-    let f = |c: f64| (2.0 * c).round().clamp(1.0, u32::MAX as f64) as u32;
+    let f = |c: f64| {
+        let v = 2.0 * c;
+        let r = v.round();
+        let odd = (v - r).abs() < 1e-6 && r.rem_euclid(2.0) == 1.0;
+        (if odd { r + 1.0 } else { r }).clamp(1.0, u32::MAX as f64) as u32
+    };
     (f(cx), f(cy))
 }
 
@@ -264,54 +270,86 @@ impl CamerasNpz {
     /// Writes `intrins`, `w2c`, `dist` (f64), `image_size` and, when set, `names`. Every view
     /// must have the same number of frames; distortion must be pinhole or radial-tangential.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
-        let (nv, nt) = (self.views(), self.frames());
-        if self.cameras.iter().any(|c| c.len() != nt) {
-            return Err(Error::usage(
-                "cameras.npz: every view needs the same frame count",
-            ));
-        }
-        let mut k = Array4::<f64>::zeros((nv, nt, 3, 3));
+        let a = CameraArrays::new(&self.cameras, "cameras.npz")?;
+        let (nv, nt) = (a.k.shape()[0], a.k.shape()[1]);
         let mut w2c = Array4::<f64>::zeros((nv, nt, 4, 4));
-        let mut dist = Array3::<f64>::zeros((nv, nt, 5));
+        w2c.slice_mut(ndarray::s![.., .., 0..3, 0..3]).assign(&a.r);
+        w2c.slice_mut(ndarray::s![.., .., 0..3, 3]).assign(&a.t);
+        w2c.slice_mut(ndarray::s![.., .., 3, 3]).fill(1.0);
         let mut size = Array2::<i64>::zeros((nv, 2));
         for (v, row) in self.cameras.iter().enumerate() {
+            if let Some(c) = row.first() {
+                size[[v, 0]] = i64::from(c.intrinsics.width);
+                size[[v, 1]] = i64::from(c.intrinsics.height);
+            }
+        }
+        let mut out = NpzOut::create(path)?;
+        out.add("intrins", &a.k)?;
+        out.add("w2c", &w2c)?;
+        out.add("dist", &a.dist)?;
+        out.add("image_size", &size)?;
+        if let Some(n) = &self.names {
+            if n.iter().any(|s| s.contains('\n')) {
+                return Err(Error::usage(
+                    "cameras.npz: view names cannot contain newlines",
+                ));
+            }
+            out.add_str("names", &n.join("\n"))?;
+        }
+        out.finish()
+    }
+}
+
+/// The arrays of `cameras[v][t]`: K (V,T,3,3), R (V,T,3,3), t (V,T,3) and the OpenCV
+/// k1, k2, p1, p2, k3 (V,T,5), zero for pinhole cameras.
+pub(crate) struct CameraArrays {
+    pub k: Array4<f64>,
+    pub r: Array4<f64>,
+    pub t: Array3<f64>,
+    pub dist: Array3<f64>,
+}
+
+impl CameraArrays {
+    /// Fails (naming `what`) if the views differ in frame count or a camera is fisheye.
+    pub fn new(cameras: &[Vec<Camera>], what: &str) -> Result<Self> {
+        let (nv, nt) = (cameras.len(), cameras.first().map_or(0, Vec::len));
+        let mut a = CameraArrays {
+            k: Array4::zeros((nv, nt, 3, 3)),
+            r: Array4::zeros((nv, nt, 3, 3)),
+            t: Array3::zeros((nv, nt, 3)),
+            dist: Array3::zeros((nv, nt, 5)),
+        };
+        for (v, row) in cameras.iter().enumerate() {
+            if row.len() != nt {
+                return Err(Error::usage(format!(
+                    "{what}: view {v} has {} frames, view 0 has {nt}",
+                    row.len()
+                )));
+            }
             for (f, c) in row.iter().enumerate() {
                 let km = c.intrinsics.k_matrix();
                 for i in 0..3 {
                     for j in 0..3 {
-                        k[[v, f, i, j]] = km[(i, j)];
-                        w2c[[v, f, i, j]] = c.pose.r[(i, j)];
+                        a.k[[v, f, i, j]] = km[(i, j)];
+                        a.r[[v, f, i, j]] = c.pose.r[(i, j)];
                     }
-                    w2c[[v, f, i, 3]] = c.pose.t[i];
+                    a.t[[v, f, i]] = c.pose.t[i];
                 }
-                w2c[[v, f, 3, 3]] = 1.0;
                 match c.intrinsics.distortion {
                     Distortion::None => {}
                     Distortion::RadTan(d) => {
                         for (i, x) in d.iter().enumerate() {
-                            dist[[v, f, i]] = *x;
+                            a.dist[[v, f, i]] = *x;
                         }
                     }
                     Distortion::Fisheye(_) => {
-                        return Err(Error::usage(
-                            "cameras.npz holds pinhole or radial-tangential cameras, not fisheye",
-                        ))
+                        return Err(Error::usage(format!(
+                            "{what} holds pinhole or radial-tangential cameras, not fisheye"
+                        )))
                     }
                 }
             }
-            if let Some(c) = row.first() {
-                size[[v, 0]] = c.intrinsics.width as i64;
-                size[[v, 1]] = c.intrinsics.height as i64;
-            }
         }
-        let mut out = NpzOut::create(path)?;
-        out.add("intrins", &k)?;
-        out.add("w2c", &w2c)?;
-        out.add("dist", &dist)?;
-        out.add("image_size", &size)?;
-        if let Some(n) = &self.names {
-            out.add_str("names", &n.join("\n"))?;
-        }
-        out.finish()
+        Ok(a)
     }
 }

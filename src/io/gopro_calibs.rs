@@ -85,7 +85,7 @@ struct Cols {
     width: Col,
     height: Col,
     kind: Option<Col>,
-    k: Vec<Col>,
+    k: [Col; 8],
     start: Option<Col>,
     end: Option<Col>,
     quality: Option<Col>,
@@ -115,9 +115,10 @@ impl Cols {
             width: t.col(&["image_width"])?,
             height: t.col(&["image_height"])?,
             kind: needed("intrinsics_type")?,
-            k: (0..8)
-                .map(|i| t.col(&[&format!("intrinsics_{i}") as &str]))
-                .collect::<Result<_>>()?,
+            k: {
+                let names: [String; 8] = std::array::from_fn(|i| format!("intrinsics_{i}"));
+                t.cols(names.each_ref().map(String::as_str))?
+            },
             start: needed("start_frame_idx")?,
             end: needed("end_frame_idx")?,
             quality: needed("quality")?,
@@ -139,31 +140,14 @@ impl Cols {
                 .ok_or_else(|| r.err(c, format!("a positive image size, found {v}")))
         };
         let (width, height) = (size(&self.width)?, size(&self.height)?);
-        let mut k = [0.0; 8];
-        for (v, c) in k.iter_mut().zip(&self.k) {
-            *v = r.f64(c)?;
-        }
+        let k: [f64; 8] = r.f64s(&self.k)?;
         for (v, c) in k[..2].iter().zip(&self.k) {
             if *v <= 0.0 {
                 return Err(r.err(c, format!("a positive focal length, found {v}")));
             }
         }
-        let mut t = [0.0; 3];
-        for (v, c) in t.iter_mut().zip(&self.t) {
-            *v = r.f64(c)?;
-        }
-        let mut q = [0.0; 4];
-        for (v, c) in q.iter_mut().zip(&self.q) {
-            *v = r.f64(c)?;
-        }
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if !(0.5..=2.0).contains(&norm) {
-            return Err(r.err(
-                &self.q[3],
-                format!("a unit quaternion (qx, qy, qz, qw), found norm {norm}"),
-            ));
-        }
-        let q = q.map(|v| v / norm);
+        let t = r.f64s(&self.t)?;
+        let q = r.unit_quaternion(&self.q)?;
         Ok(Camera {
             intrinsics: Intrinsics {
                 width,

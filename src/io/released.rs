@@ -7,11 +7,12 @@
 //! licensed basis they cannot become axis-angle, so the motion then has flat hands); the cameras
 //! `cam_R` (V,T,3,3), `cam_t` (V,T,3), `intrins` (V,T,3,3) and `cam_dist` (V,T,5), which come
 //! together (`cam_dist` may be absent); `joints3d` (1,T,67,3), `joints2d` (V,T,67,2), `valid`
-//! (1,T). The image size is not stored: it is estimated as twice the principal point.
+//! (1,T). The image size is not stored: it is estimated from the principal point
+//! ([`crate::io::cameras_npz::size_from_principal_point`]).
 
 use crate::error::{Error, Result};
-use crate::geometry::camera::{Camera, Distortion};
-use crate::io::cameras_npz::build_cameras;
+use crate::geometry::camera::Camera;
+use crate::io::cameras_npz::{build_cameras, CameraArrays};
 use crate::io::npz::{NpzIn, NpzOut};
 use crate::model::skeleton::NUM_KEYPOINTS;
 use crate::model::Motion;
@@ -154,46 +155,18 @@ pub fn write_released(path: impl AsRef<Path>, r: &Released) -> Result<()> {
         out.add("hand_pose", &f32b(h))?;
     }
     if let Some(cams) = &r.cameras {
-        let v = cams.len();
-        let mut cr = Array4::<f32>::zeros((v, t, 3, 3));
-        let mut ct = Array3::<f32>::zeros((v, t, 3));
-        let mut k = Array4::<f32>::zeros((v, t, 3, 3));
-        let mut d = Array3::<f32>::zeros((v, t, 5));
-        for (vi, row) in cams.iter().enumerate() {
-            if row.len() != t {
-                return Err(Error::usage(format!(
-                    "released npz: view {vi} has {} cameras for {t} frames",
-                    row.len()
-                )));
-            }
-            for (f, c) in row.iter().enumerate() {
-                let km = c.intrinsics.k_matrix();
-                for i in 0..3 {
-                    for j in 0..3 {
-                        cr[[vi, f, i, j]] = c.pose.r[(i, j)] as f32;
-                        k[[vi, f, i, j]] = km[(i, j)] as f32;
-                    }
-                    ct[[vi, f, i]] = c.pose.t[i] as f32;
-                }
-                match c.intrinsics.distortion {
-                    Distortion::None => {}
-                    Distortion::RadTan(dd) => {
-                        for (i, x) in dd.iter().enumerate() {
-                            d[[vi, f, i]] = *x as f32;
-                        }
-                    }
-                    Distortion::Fisheye(_) => {
-                        return Err(Error::usage(
-                            "released npz: fisheye cameras cannot be stored",
-                        ))
-                    }
-                }
-            }
+        let a = CameraArrays::new(cams, "released npz")?;
+        if a.k.shape()[1] != t {
+            return Err(Error::usage(format!(
+                "released npz: {} cameras per view for {t} frames",
+                a.k.shape()[1]
+            )));
         }
-        out.add("cam_R", &cr)?;
-        out.add("cam_t", &ct)?;
-        out.add("intrins", &k)?;
-        out.add("cam_dist", &d)?;
+        let f32s = |x: &f64| *x as f32;
+        out.add("cam_R", &a.r.map(f32s))?;
+        out.add("cam_t", &a.t.map(f32s))?;
+        out.add("intrins", &a.k.map(f32s))?;
+        out.add("cam_dist", &a.dist.map(f32s))?;
     }
     if let Some(j) = &r.joints3d {
         out.add("joints3d", &j.mapv(|x| x as f32).insert_axis(Axis(0)))?;

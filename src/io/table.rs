@@ -214,6 +214,16 @@ impl CsvIn {
         })
     }
 
+    /// Several required columns, one name each.
+    pub fn cols<const N: usize>(&self, names: [&str; N]) -> Result<[Col; N]> {
+        let v = names
+            .iter()
+            .map(|n| self.col(&[n]))
+            .collect::<Result<Vec<_>>>()?;
+        v.try_into()
+            .map_err(|_| Error::usage("internal: column count mismatch"))
+    }
+
     /// Calls `f` on every data row, in file order. Rows must have as many fields as the header.
     pub fn for_each_row(&mut self, mut f: impl FnMut(&Row) -> Result<()>) -> Result<()> {
         let mut rec = csv::StringRecord::new();
@@ -321,6 +331,29 @@ impl Row<'_> {
     pub fn f64(&self, c: &Col) -> Result<f64> {
         self.opt_f64(c)?
             .ok_or_else(|| self.err(c, format!("a finite number, found {:?}", self.str(c))))
+    }
+
+    /// Finite numbers from several columns.
+    pub fn f64s<const N: usize>(&self, cols: &[Col; N]) -> Result<[f64; N]> {
+        let mut out = [0.0; N];
+        for (v, c) in out.iter_mut().zip(cols) {
+            *v = self.f64(c)?;
+        }
+        Ok(out)
+    }
+
+    /// A quaternion (x, y, z, w) from four columns, normalised; a norm outside [0.5, 2] is an
+    /// error (reported at the last column).
+    pub fn unit_quaternion(&self, cols: &[Col; 4]) -> Result<[f64; 4]> {
+        let q = self.f64s(cols)?;
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(0.5..=2.0).contains(&norm) {
+            return Err(self.err(
+                &cols[3],
+                format!("a unit quaternion (x, y, z, w), found norm {norm}"),
+            ));
+        }
+        Ok(q.map(|v| v / norm))
     }
 
     /// An integer that may be empty or NaN (`None` then); `"12.0"` is accepted as 12.

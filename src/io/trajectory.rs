@@ -105,21 +105,15 @@ impl Trajectory {
     /// Reads `closed_loop_trajectory.csv`.
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let mut t = CsvIn::open(path)?;
-        let c = |n: &str| t.col(&[n]);
-        let graph = c("graph_uid")?;
-        let ts = c("tracking_timestamp_us")?;
-        let utc = c("utc_timestamp_ns")?;
-        let tr = [
-            c("tx_world_device")?,
-            c("ty_world_device")?,
-            c("tz_world_device")?,
-        ];
-        let q = [
-            c("qx_world_device")?,
-            c("qy_world_device")?,
-            c("qz_world_device")?,
-            c("qw_world_device")?,
-        ];
+        let [graph, ts, utc] =
+            t.cols(["graph_uid", "tracking_timestamp_us", "utc_timestamp_ns"])?;
+        let tr = t.cols(["tx_world_device", "ty_world_device", "tz_world_device"])?;
+        let q = t.cols([
+            "qx_world_device",
+            "qy_world_device",
+            "qz_world_device",
+            "qw_world_device",
+        ])?;
         let opt = |names: [&str; 3]| -> Result<Option<[Col; 3]>> {
             let cols = [
                 t.opt_col(&[names[0]])?,
@@ -137,27 +131,14 @@ impl Trajectory {
         let quality = t.opt_col(&["quality_score"])?;
         let mut samples = vec![];
         t.for_each_row(|r| {
-            let mut p = [0.0; 3];
-            for (v, col) in p.iter_mut().zip(&tr) {
-                *v = r.f64(col)?;
-            }
-            let mut qv = [0.0; 4];
-            for (v, col) in qv.iter_mut().zip(&q) {
-                *v = r.f64(col)?;
-            }
-            let norm = qv.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if !(0.5..=2.0).contains(&norm) {
-                return Err(r.err(
-                    &q[3],
-                    format!("a unit quaternion (qx, qy, qz, qw), found norm {norm}"),
-                ));
-            }
+            let p = r.f64s(&tr)?;
+            let qv = r.unit_quaternion(&q)?;
             samples.push(Sample {
                 graph_uid: r.str(&graph).to_string(),
                 tracking_timestamp_us: r.i64(&ts)?,
                 utc_timestamp_ns: r.opt_i64(&utc)?.unwrap_or(-1),
                 t_world_device: p,
-                q_world_device: qv.map(|v| v / norm),
+                q_world_device: qv,
                 linear_velocity_device: opt3(r, &vel)?,
                 angular_velocity_device: opt3(r, &ang)?,
                 gravity_world: opt3(r, &grav)?,

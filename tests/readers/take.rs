@@ -484,7 +484,7 @@ fn egoexo_release_layout() {
     write_view(&kp, "cam01", frames, |_| cams[0]);
     write_view(&kp, "cam02", frames, |_| cams[1]);
     write_view(&kp, "aria01", frames, |t| Camera {
-        intrinsics: Intrinsics::pinhole(&aria_k, 511, 511),
+        intrinsics: Intrinsics::pinhole(&aria_k, 512, 512),
         pose: if t < 3 { p0 } else { p3 },
     });
 
@@ -497,6 +497,14 @@ fn egoexo_release_layout() {
         .iter()
         .any(|w| w.contains("cam03") && w.contains("no keypoints")));
     assert_reprojects(&take);
+    // The camera_pose-only Aria view: pinhole 512x512, extrinsics held between entries.
+    let aria = &take.views[2];
+    assert_eq!(
+        (aria.calib.intrinsics.width, aria.calib.intrinsics.height),
+        (512, 512)
+    );
+    let near = |a: Pose, b: Pose| (a.r - b.r).norm() + (a.t - b.t).norm() < 1e-12;
+    assert!(near(take.camera(2, 2).pose, p0) && near(take.camera(2, 4).pose, p3));
     // Head: frame k -> timesync row start + 1 + k -> nearest 1 kHz sample.
     let head = take.head.as_ref().unwrap();
     assert_eq!(head.len(), frames);
