@@ -223,6 +223,21 @@ fn traj_row(ts_us: i64, x: f64) -> String {
     format!("g1,{ts_us},-1,{x},0.5,1.6,0,0,0,1,0.1,0.2,0.3,0,0,0,0,0,-9.81,1.0,0,1,2,3,0,0,0,1")
 }
 
+/// A trajectory sample with identity rotation and no optional values.
+fn sample(tracking_timestamp_us: i64, t_world_device: [f64; 3]) -> Sample {
+    Sample {
+        graph_uid: "g".into(),
+        tracking_timestamp_us,
+        utc_timestamp_ns: -1,
+        t_world_device,
+        q_world_device: [0.0, 0.0, 0.0, 1.0],
+        linear_velocity_device: None,
+        angular_velocity_device: None,
+        gravity_world: None,
+        quality_score: None,
+    }
+}
+
 #[test]
 fn trajectory_documented_layout_unsorted_with_duplicates() {
     let d = tempfile::tempdir().unwrap();
@@ -371,17 +386,7 @@ fn timesync_reads_nan_and_empty_and_maps_frames() {
     // Frame k -> row -> timestamp -> nearest trajectory sample.
     let traj = Trajectory::new(
         (0..3)
-            .map(|i| Sample {
-                graph_uid: "g".into(),
-                tracking_timestamp_us: 1_000_000 + 50_000 * i,
-                utc_timestamp_ns: -1,
-                t_world_device: [i as f64, 0.0, 0.0],
-                q_world_device: [0.0, 0.0, 0.0, 1.0],
-                linear_velocity_device: None,
-                angular_velocity_device: None,
-                gravity_world: None,
-                quality_score: None,
-            })
+            .map(|i| sample(1_000_000 + 50_000 * i, [i as f64, 0.0, 0.0]))
             .collect(),
     );
     let s0 = t.frame_sample(&traj, "aria01", 0, 0, 20_000_000).unwrap();

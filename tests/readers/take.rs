@@ -1,7 +1,7 @@
 //! Take folders written with the writers open with `Take::open` / `Take::open_egoexo`, and the
 //! observation cameras reproduce the written 2D keypoints.
 
-use super::{assert_err, pinhole_rig, rig, write};
+use super::{assert_err, pinhole_rig, rig, sample, write};
 use ehm_gpu::geometry::camera::{Camera, Intrinsics, Pose};
 use ehm_gpu::io::camera_pose::{CameraPoseEntry, CameraPoses, Extrinsics};
 use ehm_gpu::io::cameras_npz::CamerasNpz;
@@ -10,7 +10,7 @@ use ehm_gpu::io::gopro_calibs::{write_gopro_calibs, ExoCalib};
 use ehm_gpu::io::manifest::{SpaceSpec, TakeManifest};
 use ehm_gpu::io::openpose::{self, Keypoints67, Layout, PersonSelect, EMPTY};
 use ehm_gpu::io::timesync::Timesync;
-use ehm_gpu::io::trajectory::{Sample, Trajectory};
+use ehm_gpu::io::trajectory::Trajectory;
 use ehm_gpu::model::Motion;
 use ehm_gpu::take::{KeypointSpace, Take};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -75,17 +75,7 @@ fn write_view(kp_dir: &Path, name: &str, frames: usize, cam_at: impl Fn(usize) -
 fn trajectory(t0_ns: i64, n: usize) -> Trajectory {
     Trajectory::new(
         (0..n)
-            .map(|i| Sample {
-                graph_uid: "g".into(),
-                tracking_timestamp_us: t0_ns / 1000 + i as i64 * 1000,
-                utc_timestamp_ns: -1,
-                t_world_device: [0.001 * i as f64, 0.0, 1.7],
-                q_world_device: [0.0, 0.0, 0.0, 1.0],
-                linear_velocity_device: None,
-                angular_velocity_device: None,
-                gravity_world: None,
-                quality_score: None,
-            })
+            .map(|i| sample(t0_ns / 1000 + i as i64 * 1000, [0.001 * i as f64, 0.0, 1.7]))
             .collect(),
     )
 }
