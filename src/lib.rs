@@ -8,6 +8,7 @@ pub mod geometry;
 pub mod io;
 pub mod model;
 pub mod progress;
+pub mod take;
 pub mod triangulate;
 
 pub use error::{Error, Result};
