@@ -100,7 +100,12 @@ fn cost_gradient_matches_finite_differences() {
         }
     }
     state.betas[2] = 0.7;
-    let sys = system::build(&problem, &state, &Active::all(true), 1.0);
+    let sys = system::build(
+        &problem,
+        &state,
+        &Active::all(true),
+        ehm_gpu::fit::Terms::full(),
+    );
     let n = 3 * FRAME_DIM + 16;
     let grad = |i: usize| -> f64 {
         if i < 3 * FRAME_DIM {
@@ -114,9 +119,9 @@ fn cost_gradient_matches_finite_differences() {
     for i in 0..n {
         let mut step = vec![0.0; n];
         step[i] = eps;
-        let cp = system::cost(&problem, &state.apply(&step), 1.0);
+        let cp = system::cost(&problem, &state.apply(&step), ehm_gpu::fit::Terms::full());
         step[i] = -eps;
-        let cm = system::cost(&problem, &state.apply(&step), 1.0);
+        let cm = system::cost(&problem, &state.apply(&step), ehm_gpu::fit::Terms::full());
         let fd = (cp - cm) / (2.0 * eps);
         let an = 2.0 * grad(i);
         let rel = (fd - an).abs() / (1.0 + fd.abs());
@@ -130,10 +135,28 @@ fn cost_gradient_matches_finite_differences() {
     }
     println!("worst relative gradient error {worst:.2e}");
     // The cost at the linearisation point is the same as the cost function's.
-    let c = system::cost(&problem, &state, 1.0);
+    let c = system::cost(&problem, &state, ehm_gpu::fit::Terms::full());
     assert!(
         (c - sys.cost).abs() < 1e-9 * c.max(1.0),
         "{c} vs {}",
         sys.cost
     );
+}
+
+#[test]
+fn frame_kinematics_match_skinning() {
+    let model = synth::model(4);
+    let fm = FitModel::new(&model);
+    let motion = common::limited_motion(3, 2);
+    let state = FitState::from_motion(&motion);
+    let out = ehm_gpu::model::lbs::skin(&model, &motion, false);
+    for t in 0..3 {
+        let kin = FrameKin::new(&fm, state.frame(t), &state.betas);
+        for m in 0..NUM_MODEL_JOINTS {
+            for c in 0..3 {
+                let d = (kin.x[m][c] - out.joints[[t, m, c]]).abs();
+                assert!(d < 1e-10, "frame {t} joint {m}: {d}");
+            }
+        }
+    }
 }

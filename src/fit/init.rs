@@ -1,7 +1,9 @@
-//! Initialisation from the triangulated points: per frame, the rigid transform that best maps the
-//! model's rest torso (hips and shoulders) onto the triangulated torso (weighted Procrustes)
-//! gives the root orientation and translation; pose and shape start at zero. Frames without
-//! enough torso points take the nearest frame that has them.
+//! Initialisation from the triangulated points. Per frame: the rigid transform that best maps the
+//! model's rest torso (hips and shoulders) onto the triangulated torso (Procrustes) gives the root
+//! orientation and translation (frames without enough torso points take the nearest frame that has
+//! them); then, down the kinematic tree, each limb and finger joint gets the smallest rotation that
+//! turns its rest bone towards the triangulated child point (swing only, no twist), clamped to the
+//! joint limits. Shape starts at zero.
 
 use super::kinematics::FrameKin;
 use super::layout::FRAME_DIM;
@@ -86,8 +88,117 @@ pub fn initial_state(p: &FitProblem) -> Result<FitState> {
             frames[[t, i]] = trans[i];
             frames[[t, 3 + i]] = w[i];
         }
+        let pose = swing_pose(&kin, tri, t, &r, &trans);
+        for (i, v) in pose.iter().enumerate() {
+            frames[[t, 6 + i]] = *v;
+        }
     }
     Ok(FitState { frames, betas })
+}
+
+/// Joints posed by swing towards a target model joint (73-joint index) in the initialisation.
+fn swing_targets() -> Vec<(usize, usize)> {
+    use crate::model::joint::*;
+    let mut v = vec![
+        (LEFT_HIP, LEFT_KNEE),
+        (RIGHT_HIP, RIGHT_KNEE),
+        (LEFT_KNEE, LEFT_ANKLE),
+        (RIGHT_KNEE, RIGHT_ANKLE),
+        (LEFT_ANKLE, 57),
+        (RIGHT_ANKLE, 60),
+        (NECK, 52),
+        (LEFT_SHOULDER, LEFT_ELBOW),
+        (RIGHT_SHOULDER, RIGHT_ELBOW),
+        (LEFT_ELBOW, LEFT_WRIST),
+        (RIGHT_ELBOW, RIGHT_WRIST),
+        (LEFT_WRIST, LEFT_HAND_FIRST + 3),
+        (RIGHT_WRIST, RIGHT_HAND_FIRST + 3),
+    ];
+    // Fingers (index, middle, pinky, ring, thumb) and their tip vertex keypoints.
+    for (first, tips) in [(LEFT_HAND_FIRST, 63), (RIGHT_HAND_FIRST, 68)] {
+        for (f, tip) in [(0, 1), (1, 2), (2, 4), (3, 3), (4, 0)] {
+            let b = first + 3 * f;
+            v.extend([(b, b + 1), (b + 1, b + 2), (b + 2, tips + tip)]);
+        }
+    }
+    v
+}
+
+/// The smallest rotation taking unit vector `a` to unit vector `b`.
+fn rotation_between(a: &Vector3<f64>, b: &Vector3<f64>) -> Matrix3<f64> {
+    let axis = a.cross(b);
+    let s = axis.norm();
+    let c = a.dot(b);
+    if s < 1e-12 {
+        return if c > 0.0 {
+            Matrix3::identity()
+        } else {
+            // Half turn about any axis perpendicular to a.
+            let p = if a.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let n = a.cross(&p).normalize();
+            crate::geometry::rotation::exp_so3(&(n * std::f64::consts::PI))
+        };
+    }
+    crate::geometry::rotation::exp_so3(&(axis / s * s.atan2(c)))
+}
+
+/// Body and hand pose (153 values) of frame `t` by swinging bones towards the triangulated points.
+fn swing_pose(
+    rest_kin: &FrameKin,
+    tri: &ndarray::Array3<f64>,
+    t: usize,
+    root: &Matrix3<f64>,
+    trans: &Vector3<f64>,
+) -> Vec<f64> {
+    use crate::model::{NUM_JOINTS, OPENPOSE_MAP, PARENTS};
+    let target_point = |m: usize| -> Option<Vector3<f64>> {
+        let k = OPENPOSE_MAP.iter().position(|&x| x == m)?;
+        let x = Vector3::new(tri[[t, k, 0]], tri[[t, k, 1]], tri[[t, k, 2]]);
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    };
+    let rest = &rest_kin.rest;
+    let rest_of = |m: usize| rest_kin.x[m];
+    let targets = swing_targets();
+    let mut g = [Matrix3::identity(); NUM_JOINTS];
+    let mut o = [Vector3::zeros(); NUM_JOINTS];
+    let mut pose = vec![0.0; 153];
+    for j in 0..NUM_JOINTS {
+        let mut local = Matrix3::identity();
+        if j == 0 {
+            g[0] = *root;
+            o[0] = rest[0] + trans;
+            continue;
+        }
+        let q = PARENTS[j] as usize;
+        o[j] = o[q] + g[q] * (rest[j] - rest[q]);
+        if let Some(&(_, m)) = targets.iter().find(|(jj, _)| *jj == j) {
+            if let Some(x) = target_point(m) {
+                let bone = rest_of(m) - rest[j];
+                let d = x - o[j];
+                if bone.norm() > 1e-6 && d.norm() > 1e-6 {
+                    local =
+                        rotation_between(&bone.normalize(), &(g[q].transpose() * d).normalize());
+                }
+            }
+        }
+        let w = log_so3(&local);
+        pose[3 * (j - 1)..3 * j].copy_from_slice(w.as_slice());
+        let mut clamped = pose[3 * (j - 1)..3 * j].to_vec();
+        // Clamp this joint's components to its limits (the limits index the 153-vector).
+        for (c, v) in clamped.iter_mut().enumerate() {
+            if let Some((lo, hi)) = crate::model::limits::range_of(3 * (j - 1) + c) {
+                *v = v.clamp(lo, hi);
+            }
+        }
+        pose[3 * (j - 1)..3 * j].copy_from_slice(&clamped);
+        local = crate::geometry::rotation::exp_so3_slice(&clamped);
+        g[j] = g[q] * local;
+    }
+    pose
 }
 
 fn nearest(

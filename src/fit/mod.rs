@@ -17,7 +17,7 @@ pub mod problem;
 pub mod solver;
 pub mod system;
 
-pub use options::{FitOptions, Stage, StageScope};
+pub use options::{FitOptions, PointSet, Stage, StageScope, Terms};
 pub use problem::{FitData, FitProblem, FitState, PosePrior};
 pub use solver::{FitEngine, StageLog};
 

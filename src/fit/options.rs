@@ -11,6 +11,8 @@ pub enum StageScope {
     Root,
     /// Translation, root and the 21 body joints.
     Body,
+    /// Every pose and the translation, not the betas.
+    Pose,
     /// Everything, betas included.
     All,
 }
@@ -21,7 +23,59 @@ impl StageScope {
         match self {
             StageScope::Root => Active::root(),
             StageScope::Body => Active::body(),
+            StageScope::Pose => Active::all(false),
             StageScope::All => Active::all(true),
+        }
+    }
+}
+
+/// Which fit points a stage's data terms use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PointSet {
+    /// Hips, shoulders, neck and mid-hip: what the root alone can explain.
+    Torso,
+    /// The 25 body keypoints and the head.
+    Body,
+    /// All 67 keypoints and the head.
+    All,
+}
+
+impl PointSet {
+    /// Whether fit point `k` (67 keypoints, then the head) takes part.
+    pub fn includes(&self, k: usize) -> bool {
+        use crate::model::kp;
+        match self {
+            PointSet::Torso => [
+                kp::R_HIP,
+                kp::L_HIP,
+                kp::R_SHOULDER,
+                kp::L_SHOULDER,
+                kp::NECK,
+                kp::MID_HIP,
+            ]
+            .contains(&k),
+            PointSet::Body => k < 25 || k == super::points::HEAD,
+            PointSet::All => true,
+        }
+    }
+}
+
+/// What the data terms of a stage use: the robust scale multiplier and the points.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Terms {
+    /// Multiplier on every robust scale (large: nearly quadratic, for a far-off start).
+    pub robust_mult: f64,
+    /// The points.
+    pub points: PointSet,
+}
+
+impl Terms {
+    /// The final terms: every point, the robust scales as set.
+    pub fn full() -> Self {
+        Terms {
+            robust_mult: 1.0,
+            points: PointSet::All,
         }
     }
 }
@@ -31,10 +85,22 @@ impl StageScope {
 pub struct Stage {
     /// What it frees.
     pub scope: StageScope,
+    /// Which points its data terms use.
+    pub points: PointSet,
     /// Largest number of iterations.
     pub max_iters: usize,
     /// Multiplier on every robust scale (large: nearly quadratic, for a far-off start).
     pub robust_mult: f64,
+}
+
+impl Stage {
+    /// The stage's terms.
+    pub fn terms(&self) -> Terms {
+        Terms {
+            robust_mult: self.robust_mult,
+            points: self.points,
+        }
+    }
 }
 
 /// Term weights and scales of the fit. Pixel values are for a 1920 px wide image and scale with
@@ -118,16 +184,25 @@ impl Default for FitOptions {
             stages: vec![
                 Stage {
                     scope: StageScope::Root,
-                    max_iters: 15,
+                    points: PointSet::Torso,
+                    max_iters: 10,
                     robust_mult: 10.0,
                 },
                 Stage {
                     scope: StageScope::Body,
+                    points: PointSet::Body,
                     max_iters: 20,
                     robust_mult: 3.0,
                 },
                 Stage {
+                    scope: StageScope::Pose,
+                    points: PointSet::All,
+                    max_iters: 20,
+                    robust_mult: 1.5,
+                },
+                Stage {
                     scope: StageScope::All,
+                    points: PointSet::All,
                     max_iters: 30,
                     robust_mult: 1.0,
                 },

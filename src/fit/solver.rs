@@ -1,7 +1,7 @@
 //! Levenberg-Marquardt over the whole take, written once against [`FitEngine`].
 
 use super::layout::Active;
-use super::options::FitOptions;
+use super::options::{FitOptions, Terms};
 use super::problem::{FitProblem, FitState};
 use super::system::{self, System};
 use crate::error::Result;
@@ -11,11 +11,11 @@ use crate::progress::Progress;
 /// GPU backend), and per iteration only scalars come back.
 pub trait FitEngine {
     /// The cost at the current state.
-    fn cost(&mut self, robust_mult: f64) -> Result<f64>;
+    fn cost(&mut self, terms: Terms) -> Result<f64>;
     /// Builds the normal equations at the current state for `active` unknowns.
-    fn linearize(&mut self, active: &Active, robust_mult: f64) -> Result<()>;
+    fn linearize(&mut self, active: &Active, terms: Terms) -> Result<()>;
     /// Solves the damped system and forms the candidate state; returns the candidate's cost.
-    fn propose(&mut self, lambda: f64, robust_mult: f64) -> Result<f64>;
+    fn propose(&mut self, lambda: f64, terms: Terms) -> Result<f64>;
     /// Makes the candidate the current state.
     fn accept(&mut self) -> Result<()>;
     /// The current state.
@@ -44,7 +44,7 @@ pub fn run(
     let mut logs = Vec::new();
     for stage in &opts.stages {
         let active = stage.scope.active();
-        let mult = stage.robust_mult;
+        let mult = stage.terms();
         let mut cost = engine.cost(mult)?;
         let start = cost;
         let mut lambda = 1e-4;
@@ -62,6 +62,12 @@ pub fn run(
                 lambda *= 10.0;
             }
             progress.inc(1);
+            if std::env::var_os("EHM_FIT_TRACE").is_some() {
+                eprintln!(
+                    "{:?} it cost {cost:.6e} -> {:?} lambda {lambda:.1e}",
+                    stage.scope, improved
+                );
+            }
             let Some(c) = improved else { break };
             engine.accept()?;
             accepted += 1;
@@ -108,25 +114,20 @@ impl<'a> CpuEngine<'a> {
 }
 
 impl FitEngine for CpuEngine<'_> {
-    fn cost(&mut self, robust_mult: f64) -> Result<f64> {
-        Ok(system::cost(self.problem, &self.state, robust_mult))
+    fn cost(&mut self, terms: Terms) -> Result<f64> {
+        Ok(system::cost(self.problem, &self.state, terms))
     }
 
-    fn linearize(&mut self, active: &Active, robust_mult: f64) -> Result<()> {
-        self.system = Some(system::build(
-            self.problem,
-            &self.state,
-            active,
-            robust_mult,
-        ));
+    fn linearize(&mut self, active: &Active, terms: Terms) -> Result<()> {
+        self.system = Some(system::build(self.problem, &self.state, active, terms));
         Ok(())
     }
 
-    fn propose(&mut self, lambda: f64, robust_mult: f64) -> Result<f64> {
+    fn propose(&mut self, lambda: f64, terms: Terms) -> Result<f64> {
         let sys = self.system.as_ref().expect("linearize before propose");
         let (step, _) = sys.solve(lambda)?;
         let cand = self.state.apply(&step);
-        let c = system::cost(self.problem, &cand, robust_mult);
+        let c = system::cost(self.problem, &cand, terms);
         self.candidate = Some(cand);
         Ok(c)
     }

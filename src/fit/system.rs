@@ -8,7 +8,7 @@
 
 use super::kinematics::{FitModel, FrameKin};
 use super::layout::{joint_block, Active, BETA_DIM, BLOCKS, FRAME_DIM};
-use super::options::geman_mcclure;
+use super::options::{geman_mcclure, Terms};
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
 use crate::error::{Error, Result};
@@ -99,19 +99,17 @@ pub fn point_position(p: &FitProblem, kin: &FrameKin, k: usize) -> Vector3<f64> 
 }
 
 /// The data terms (2D, 3D, head) acting on fit point `k` of frame `t` at `x`.
-pub fn point_info(
-    p: &FitProblem,
-    t: usize,
-    k: usize,
-    x: &Vector3<f64>,
-    robust_mult: f64,
-) -> PointInfo {
+pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: Terms) -> PointInfo {
     let o = &p.opts;
+    let robust_mult = terms.robust_mult;
     let mut info = PointInfo {
         m: Matrix3::zeros(),
         b: Vector3::zeros(),
         cost: 0.0,
     };
+    if !terms.points.includes(k) {
+        return info;
+    }
     let add = |info: &mut PointInfo, r: &Vector3<f64>, w: f64, sigma: f64, scale: f64| {
         let e2 = r.norm_squared() / (sigma * sigma);
         let (rho, irls) = geman_mcclure(e2, scale / sigma);
@@ -335,14 +333,14 @@ pub fn frame_blocks(
     state: &FitState,
     t: usize,
     active: &Active,
-    robust_mult: f64,
+    terms: Terms,
 ) -> FrameBlocks {
     let mut fb = FrameBlocks::new();
     let params = state.frame(t);
     let kin = FrameKin::new(&p.model, params, &state.betas);
     for k in 0..NUM_POINTS {
         let x = point_position(p, &kin, k);
-        let info = point_info(p, t, k, &x, robust_mult);
+        let info = point_info(p, t, k, &x, terms);
         fb.cost += info.cost;
         if info.m == Matrix3::zeros() {
             continue;
@@ -397,8 +395,8 @@ pub fn frame_blocks(
     fb
 }
 
-/// The total cost at `state` (robust scales multiplied by `robust_mult`).
-pub fn cost(p: &FitProblem, state: &FitState, robust_mult: f64) -> f64 {
+/// The total cost at `state` under `terms`.
+pub fn cost(p: &FitProblem, state: &FitState, terms: Terms) -> f64 {
     let none = Active {
         blocks: [false; BLOCKS],
         betas: false,
@@ -410,7 +408,7 @@ pub fn cost(p: &FitProblem, state: &FitState, robust_mult: f64) -> f64 {
             let kin = FrameKin::new(&p.model, params, &state.betas);
             let mut c = 0.0;
             for k in 0..NUM_POINTS {
-                c += point_info(p, t, k, &point_position(p, &kin, k), robust_mult).cost;
+                c += point_info(p, t, k, &point_position(p, &kin, k), terms).cost;
             }
             let mut fb = FrameBlocks::new();
             priors(p, params, &none, &mut fb);
@@ -432,10 +430,10 @@ fn shape_cost(p: &FitProblem, betas: &[f64]) -> f64 {
 }
 
 /// Assembles the normal equations at `state`.
-pub fn build(p: &FitProblem, state: &FitState, active: &Active, robust_mult: f64) -> System {
+pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) -> System {
     let frames: Vec<FrameBlocks> = (0..p.frames)
         .into_par_iter()
-        .map(|t| frame_blocks(p, state, t, active, robust_mult))
+        .map(|t| frame_blocks(p, state, t, active, terms))
         .collect();
     let off: Vec<[Matrix3<f64>; BLOCKS]> = (0..p.frames.saturating_sub(1))
         .into_par_iter()

@@ -828,7 +828,7 @@ pub fn generate(seed: u64) -> SynthModel {
             (0..3)
                 .map(|_| {
                     let c = verts[rng.random_range(0..NUM_VERTICES)];
-                    let sigma = rng.random_range(0.08..0.2);
+                    let sigma = rng.random_range(0.25..0.5);
                     let amp = V3::new(
                         rng.random_range(-1.0..1.0),
                         rng.random_range(-1.0..1.0),

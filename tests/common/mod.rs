@@ -211,3 +211,47 @@ pub fn limited_motion(frames: usize, seed: u64) -> ehm_gpu::model::Motion {
     }
     m
 }
+
+/// A fit scene: the 2D keypoints of `motion` seen by `views` ring cameras with `noise_px` pixel
+/// noise and a share `outliers` of gross outliers, plus the ground-truth keypoints (T, 67, 3).
+pub fn fit_scene(
+    model: &ehm_gpu::model::SmplhModel,
+    motion: &ehm_gpu::model::Motion,
+    views: usize,
+    noise_px: f64,
+    outliers: f64,
+    seed: u64,
+) -> (CameraTable, ndarray::Array4<f32>, ndarray::Array3<f64>) {
+    use rand::{RngExt, SeedableRng};
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let t_n = motion.frames();
+    let cams = CameraTable::fixed(ring_cameras(views), t_n);
+    let out = ehm_gpu::model::lbs::skin(model, motion, false);
+    let gt = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
+    let mut kp = ndarray::Array4::<f32>::zeros((views, t_n, 67, 3));
+    for v in 0..views {
+        for t in 0..t_n {
+            for k in 0..67 {
+                let x = Vector3::new(gt[[t, k, 0]], gt[[t, k, 1]], gt[[t, k, 2]]);
+                let Some(uv) = cams.get(v, t).project(&x) else {
+                    continue;
+                };
+                let (mut a, mut b) = (uv.x, uv.y);
+                if rng.random::<f64>() < outliers {
+                    a = rng.random_range(0.0..3840.0);
+                    b = rng.random_range(0.0..2160.0);
+                } else {
+                    let n1: f64 = StandardNormal.sample(&mut rng);
+                    let n2: f64 = StandardNormal.sample(&mut rng);
+                    a += noise_px * n1;
+                    b += noise_px * n2;
+                }
+                kp[[v, t, k, 0]] = a as f32;
+                kp[[v, t, k, 1]] = b as f32;
+                kp[[v, t, k, 2]] = rng.random_range(0.7..1.0) as f32;
+            }
+        }
+    }
+    (cams, kp, gt)
+}
