@@ -160,3 +160,85 @@ fn frame_kinematics_match_skinning() {
         }
     }
 }
+
+#[test]
+fn block_solve_matches_a_dense_solve() {
+    let model = synth::model(4);
+    for frames in [1usize, 2, 5] {
+        let truth = common::limited_motion(frames, 8);
+        let (cams, kp, gt) = common::fit_scene(&model, &truth, 3, 3.0, 0.0, 2);
+        let mut tri = TriOutput::empty(frames, 3);
+        for t in 0..frames {
+            for k in 0..67 {
+                tri.status[[t, k]] = 0;
+                for c in 0..3 {
+                    tri.points[[t, k, c]] = gt[[t, k, c]] as f32;
+                }
+                for v in 0..3 {
+                    tri.inliers[[t, k, v]] = 1;
+                }
+            }
+        }
+        let data = FitData {
+            cameras: &cams,
+            keypoints: kp.view(),
+            tri: Some(&tri),
+            head: None,
+            fps: 30.0,
+        };
+        let problem = FitProblem::new(&model, &data, &FitOptions::default(), None).unwrap();
+        let state = FitState::from_motion(&truth);
+        for active in [Active::all(true), Active::body()] {
+            let sys = system::build(&problem, &state, &active, ehm_gpu::fit::Terms::full());
+            let lambda = 0.01;
+            let (step, _) = sys.solve(lambda).unwrap();
+            // Dense assembly of the same damped system over the active unknowns.
+            let fidx = active.frame_indices();
+            let mut gi: Vec<usize> = Vec::new();
+            for t in 0..frames {
+                gi.extend(fidx.iter().map(|i| t * FRAME_DIM + i));
+            }
+            if active.betas {
+                gi.extend((0..16).map(|l| frames * FRAME_DIM + l));
+            }
+            let n = gi.len();
+            let get = |a: usize, b: usize| -> f64 {
+                let (ta, ia, tb, ib) = (a / FRAME_DIM, a % FRAME_DIM, b / FRAME_DIM, b % FRAME_DIM);
+                let nf = frames * FRAME_DIM;
+                match (a >= nf, b >= nf) {
+                    (true, true) => sys.hbb[(a - nf, b - nf)],
+                    (false, true) => sys.frames[ta].hb[ia * 16 + (b - nf)],
+                    (true, false) => sys.frames[tb].hb[ib * 16 + (a - nf)],
+                    (false, false) if ta == tb => sys.frames[ta].h[ia * FRAME_DIM + ib],
+                    (false, false) if ta + 1 == tb && ia / 3 == ib / 3 => {
+                        sys.off[ta][ia / 3][(ia % 3, ib % 3)]
+                    }
+                    (false, false) if tb + 1 == ta && ia / 3 == ib / 3 => {
+                        sys.off[tb][ia / 3][(ib % 3, ia % 3)]
+                    }
+                    _ => 0.0,
+                }
+            };
+            let mut h = nalgebra::DMatrix::from_fn(n, n, |r, c| get(gi[r], gi[c]));
+            for i in 0..n {
+                h[(i, i)] = h[(i, i)] * (1.0 + lambda) + 1e-9;
+            }
+            let g = nalgebra::DVector::from_fn(n, |r, _| {
+                let a = gi[r];
+                if a >= frames * FRAME_DIM {
+                    sys.gb[a - frames * FRAME_DIM]
+                } else {
+                    sys.frames[a / FRAME_DIM].g[a % FRAME_DIM]
+                }
+            });
+            let x = h.lu().solve(&(-g)).unwrap();
+            let worst = (0..n)
+                .map(|r| (x[r] - step[gi[r]]).abs() / (1e-9 + x.amax()))
+                .fold(0.0, f64::max);
+            assert!(
+                worst < 1e-8,
+                "frames {frames}: block solve differs by {worst:e} (relative)"
+            );
+        }
+    }
+}

@@ -122,3 +122,57 @@ fn fit_probe() {
             .collect::<Vec<_>>()
     );
 }
+
+#[test]
+#[ignore = "probe"]
+fn phase_timing() {
+    let frames: usize = std::env::var("PROBE_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100);
+    let model = ehm_gpu::model::synth::model(0);
+    let motion = common::limited_motion(frames, 5);
+    let (cams, kp, _) = common::fit_scene(&model, &motion, 4, 4.0, 0.05, 1);
+    let b = CpuBackend::new();
+    let tri = triangulate::triangulate(
+        &b,
+        &TriInput {
+            cameras: &cams,
+            keypoints: kp.view(),
+        },
+        &TriOptions::default(),
+        &Progress::hidden(),
+    )
+    .unwrap();
+    let data = FitData {
+        cameras: &cams,
+        keypoints: kp.view(),
+        tri: Some(&tri),
+        head: None,
+        fps: 30.0,
+    };
+    let opts = FitOptions::default();
+    let problem = ehm_gpu::fit::FitProblem::new(&model, &data, &opts, None).unwrap();
+    let state = ehm_gpu::fit::FitState::from_motion(&motion);
+    let terms = ehm_gpu::fit::Terms::full();
+    for (name, active) in [
+        ("all", ehm_gpu::fit::layout::Active::all(true)),
+        ("body", ehm_gpu::fit::layout::Active::body()),
+    ] {
+        let t0 = std::time::Instant::now();
+        let sys = ehm_gpu::fit::system::build(&problem, &state, &active, terms);
+        let tb = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let _ = sys.solve(1e-3).unwrap();
+        let ts = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let _ = ehm_gpu::fit::system::cost(&problem, &state, terms);
+        let tc = t0.elapsed().as_secs_f64();
+        println!(
+            "{name}: build {:.2} ms/frame, solve {:.2} ms/frame, cost {:.3} ms/frame",
+            tb * 1e3 / frames as f64,
+            ts * 1e3 / frames as f64,
+            tc * 1e3 / frames as f64
+        );
+    }
+}

@@ -476,115 +476,224 @@ pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) ->
     }
 }
 
-impl System {
-    /// Solves (H + lambda D) x = -g exactly, D the diagonal of H (floored), over the active
-    /// unknowns; returns the full step (per frame 159, then 16 betas; inactive entries zero) and
-    /// the predicted cost decrease -g.x - x.H.x/2.
-    pub fn solve(&self, lambda: f64) -> Result<(Vec<f64>, f64)> {
-        let idx = self.active.frame_indices();
-        let n = idx.len();
-        let t_n = self.frames.len();
-        let nb = if self.active.betas { BETA_DIM } else { 0 };
-        let damp = |d: f64| d * (1.0 + lambda) + 1e-9;
-        // Off-diagonal coupling restricted to the active indices: block-diagonal, so store the
-        // 3 x 3 blocks in active order.
-        let blocks: Vec<usize> = (0..BLOCKS).filter(|&b| self.active.blocks[b]).collect();
-        let couple = |t: usize, m: &DMatrix<f64>| -> DMatrix<f64> {
-            // C_t^T * m, C_t = off[t] (rows frame t, columns frame t+1): returns (C^T m).
-            let mut out = DMatrix::zeros(n, m.ncols());
-            for (bi, &b) in blocks.iter().enumerate() {
-                let c = self.off[t][b].transpose();
+/// One frame's eliminated block: its inverse and its reduced right-hand sides.
+struct Eliminated {
+    inverse: faer::Mat<f64>,
+    rhs: faer::Mat<f64>,
+}
+
+/// The active part of a system, for the solve.
+struct Reduced<'a> {
+    sys: &'a System,
+    idx: Vec<usize>,
+    blocks: Vec<usize>,
+    nb: usize,
+    lambda: f64,
+}
+
+impl Reduced<'_> {
+    fn n(&self) -> usize {
+        self.idx.len()
+    }
+
+    fn damp(&self, d: f64) -> f64 {
+        d * (1.0 + self.lambda) + 1e-9
+    }
+
+    /// Block `b` of H_{a,c} for neighbouring frames a and c.
+    fn h_block(&self, a: usize, c: usize, b: usize) -> Matrix3<f64> {
+        if c == a + 1 {
+            self.sys.off[a][b]
+        } else {
+            self.sys.off[c][b].transpose()
+        }
+    }
+
+    /// H_{a,c} m for neighbouring frames a and c (block-diagonal coupling).
+    fn couple(&self, a: usize, c: usize, m: &faer::Mat<f64>) -> faer::Mat<f64> {
+        let mut out = faer::Mat::<f64>::zeros(self.n(), m.ncols());
+        for (bi, &b) in self.blocks.iter().enumerate() {
+            let h = self.h_block(a, c, b);
+            for col in 0..m.ncols() {
+                let src = m.col_as_slice(col);
+                let dst = out.col_as_slice_mut(col);
                 for r in 0..3 {
-                    for col in 0..m.ncols() {
-                        out[(3 * bi + r, col)] =
-                            (0..3).map(|e| c[(r, e)] * m[(3 * bi + e, col)]).sum();
+                    dst[3 * bi + r] = (0..3).map(|e| h[(r, e)] * src[3 * bi + e]).sum();
+                }
+            }
+        }
+        out
+    }
+
+    /// The damped frame block (column-major) and its right-hand sides [B_t | -g_t].
+    fn frame(&self, t: usize) -> (Vec<f64>, faer::Mat<f64>) {
+        let n = self.n();
+        let fb = &self.sys.frames[t];
+        let mut d = vec![0.0; n * n];
+        for (c, &ic) in self.idx.iter().enumerate() {
+            let row = &fb.h[ic * FRAME_DIM..(ic + 1) * FRAME_DIM];
+            let col = &mut d[c * n..(c + 1) * n];
+            for (r, &ir) in self.idx.iter().enumerate() {
+                col[r] = row[ir];
+            }
+            col[c] = self.damp(col[c]);
+        }
+        let nb = self.nb;
+        let rhs = faer::Mat::<f64>::from_fn(n, nb + 1, |r, c| {
+            if c < nb {
+                fb.hb[self.idx[r] * BETA_DIM + c]
+            } else {
+                -fb.g[self.idx[r]]
+            }
+        });
+        (d, rhs)
+    }
+
+    /// Removes an eliminated neighbour `p` from frame `t`: D -= H_{t,p} D_p^{-1} H_{p,t} and
+    /// R -= H_{t,p} D_p^{-1} R_p.
+    fn absorb(&self, t: usize, p: usize, e: &Eliminated, d: &mut [f64], rhs: &mut faer::Mat<f64>) {
+        let n = self.n();
+        let ks: Vec<Matrix3<f64>> = self.blocks.iter().map(|&b| self.h_block(p, t, b)).collect();
+        for (bj, kj) in ks.iter().enumerate() {
+            for (bi, ki) in ks.iter().enumerate() {
+                let mut dinv = Matrix3::zeros();
+                for c in 0..3 {
+                    let col = e.inverse.col_as_slice(3 * bj + c);
+                    for r in 0..3 {
+                        dinv[(r, c)] = col[3 * bi + r];
+                    }
+                }
+                let sblk = ki.transpose() * dinv * kj;
+                for c in 0..3 {
+                    let col = &mut d[(3 * bj + c) * n..(3 * bj + c + 1) * n];
+                    for r in 0..3 {
+                        col[3 * bi + r] -= sblk[(r, c)];
                     }
                 }
             }
-            out
-        };
-        let couple_n = |t: usize, m: &DMatrix<f64>| -> DMatrix<f64> {
-            // C_t * m.
-            let mut out = DMatrix::zeros(n, m.ncols());
-            for (bi, &b) in blocks.iter().enumerate() {
-                let c = &self.off[t][b];
-                for r in 0..3 {
-                    for col in 0..m.ncols() {
-                        out[(3 * bi + r, col)] =
-                            (0..3).map(|e| c[(r, e)] * m[(3 * bi + e, col)]).sum();
-                    }
-                }
-            }
-            out
-        };
-        // Forward elimination over frames with right-hand sides [B_t | -g_t].
-        let mut chols = Vec::with_capacity(t_n);
-        let mut rhs_fwd: Vec<DMatrix<f64>> = Vec::with_capacity(t_n);
-        let mut prev: Option<(nalgebra::Cholesky<f64, nalgebra::Dyn>, DMatrix<f64>)> = None;
-        for t in 0..t_n {
-            let fb = &self.frames[t];
-            let mut d = DMatrix::from_fn(n, n, |r, c| fb.h[idx[r] * FRAME_DIM + idx[c]]);
-            for i in 0..n {
-                d[(i, i)] = damp(d[(i, i)]);
-            }
-            let mut rhs = DMatrix::from_fn(n, nb + 1, |r, c| {
-                if c < nb {
-                    fb.hb[idx[r] * BETA_DIM + c]
-                } else {
-                    -fb.g[idx[r]]
-                }
-            });
-            if let Some((ch, prev_rhs)) = &prev {
-                // D_t -= C^T D'^{-1} C ; rhs_t -= C^T D'^{-1} rhs_{t-1}
-                let cmat = {
-                    let mut c = DMatrix::zeros(n, n);
-                    for (bi, &b) in blocks.iter().enumerate() {
-                        for r in 0..3 {
-                            for e in 0..3 {
-                                c[(3 * bi + r, 3 * bi + e)] = self.off[t - 1][b][(r, e)];
-                            }
-                        }
-                    }
-                    c
-                };
-                let w = ch.solve(&cmat);
-                d -= couple(t - 1, &w);
-                let wr = ch.solve(prev_rhs);
-                rhs -= couple(t - 1, &wr);
-            }
-            let ch = d.clone().cholesky().ok_or_else(|| {
+        }
+        let w = &e.inverse * &e.rhs;
+        *rhs -= self.couple(t, p, &w);
+    }
+
+    /// Factors and inverts a reduced frame block.
+    fn eliminate(&self, t: usize, d: Vec<f64>, rhs: faer::Mat<f64>) -> Result<Eliminated> {
+        use faer::linalg::solvers::DenseSolveCore;
+        let n = self.n();
+        let llt = faer::MatRef::from_column_major_slice(&d, n, n)
+            .llt(faer::Side::Lower)
+            .map_err(|_| {
                 Error::Numerical(format!(
                     "fit: the normal equations of frame {t} are not positive definite"
                 ))
             })?;
-            chols.push(ch.clone());
-            rhs_fwd.push(rhs.clone());
-            prev = Some((ch, rhs));
-        }
-        // Backward substitution: Z_t = D'^{-1} (rhs_t - C_t Z_{t+1}).
-        let mut z: Vec<DMatrix<f64>> = vec![DMatrix::zeros(0, 0); t_n];
-        for t in (0..t_n).rev() {
-            let mut r = rhs_fwd[t].clone();
-            if t + 1 < t_n {
-                r -= couple_n(t, &z[t + 1]);
+        Ok(Eliminated {
+            inverse: llt.inverse(),
+            rhs,
+        })
+    }
+
+    /// Eliminates frames in `order`, each absorbing the one before it.
+    fn sweep(&self, order: &[usize]) -> Result<Vec<Eliminated>> {
+        let mut out: Vec<Eliminated> = Vec::with_capacity(order.len());
+        for (i, &t) in order.iter().enumerate() {
+            let (mut d, mut rhs) = self.frame(t);
+            if i > 0 {
+                self.absorb(t, order[i - 1], &out[i - 1], &mut d, &mut rhs);
             }
-            z[t] = chols[t].solve(&r);
+            out.push(self.eliminate(t, d, rhs)?);
         }
+        Ok(out)
+    }
+
+    /// Back-substitution along a sweep, from the frame next to the solved `z_next`.
+    fn back(
+        &self,
+        order: &[usize],
+        elim: &[Eliminated],
+        next: usize,
+        z_next: &faer::Mat<f64>,
+    ) -> Vec<faer::Mat<f64>> {
+        let mut z: Vec<faer::Mat<f64>> = Vec::with_capacity(order.len());
+        let mut q = next;
+        let mut zq = z_next.clone();
+        for i in (0..order.len()).rev() {
+            let t = order[i];
+            let r = &elim[i].rhs - self.couple(t, q, &zq);
+            let zt = &elim[i].inverse * &r;
+            z.push(zt.clone());
+            q = t;
+            zq = zt;
+        }
+        z.reverse();
+        z
+    }
+}
+
+impl System {
+    /// Solves (H + lambda D) x = -g exactly, D the diagonal of H (floored), over the active
+    /// unknowns; returns the full step (per frame 159, then 16 betas; inactive entries zero) and
+    /// the predicted cost decrease -g.x - x.H.x/2.
+    ///
+    /// Block-tridiagonal elimination from both ends of the take at once (one sweep per thread)
+    /// meeting in the middle frame: each frame absorbs its eliminated neighbour,
+    /// D_t -= H_t,p D_p^{-1} H_p,t (block-diagonal coupling, so O(n^2)), with the right-hand sides
+    /// [B_t | -g_t]; then back-substitution outwards, and the 16 x 16 Schur complement of the
+    /// betas as a border.
+    pub fn solve(&self, lambda: f64) -> Result<(Vec<f64>, f64)> {
+        // Frame blocks are small: faer's own threading only adds overhead here.
+        faer::set_global_parallelism(faer::Par::Seq);
+        let red = Reduced {
+            sys: self,
+            idx: self.active.frame_indices(),
+            blocks: (0..BLOCKS).filter(|&b| self.active.blocks[b]).collect(),
+            nb: if self.active.betas { BETA_DIM } else { 0 },
+            lambda,
+        };
+        let t_n = self.frames.len();
+        let (n, nb) = (red.n(), red.nb);
+        let m = t_n / 2;
+        let top: Vec<usize> = (0..m).collect();
+        let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
+        let (up, down) = rayon::join(|| red.sweep(&top), || red.sweep(&bottom));
+        let (up, down) = (up?, down?);
+        let (mut d, mut rhs) = red.frame(m);
+        if let (Some(&p), Some(e)) = (top.last(), up.last()) {
+            red.absorb(m, p, e, &mut d, &mut rhs);
+        }
+        if let (Some(&p), Some(e)) = (bottom.last(), down.last()) {
+            red.absorb(m, p, e, &mut d, &mut rhs);
+        }
+        let mid = red.eliminate(m, d, rhs)?;
+        let zm = &mid.inverse * &mid.rhs;
+        let (zt, zb) = rayon::join(
+            || red.back(&top, &up, m, &zm),
+            || red.back(&bottom, &down, m, &zm),
+        );
+        let mut z: Vec<faer::Mat<f64>> = vec![faer::Mat::zeros(0, 0); t_n];
+        for (t, zz) in top.iter().zip(zt).chain(bottom.iter().zip(zb)) {
+            z[*t] = zz;
+        }
+        z[m] = zm;
         // Border: (H_bb + damp - B^T X) db = -g_b - B^T y; then frames x = y - X db.
         let mut db = DVector::zeros(nb);
         if nb > 0 {
             let mut s = self.hbb.clone();
             for i in 0..nb {
-                s[(i, i)] = damp(s[(i, i)]);
+                s[(i, i)] = red.damp(s[(i, i)]);
             }
             let mut rb = -self.gb.clone();
-            for t in 0..t_n {
+            for (t, zt) in z.iter().enumerate() {
                 let fb = &self.frames[t];
-                let bt = DMatrix::from_fn(n, nb, |r, c| fb.hb[idx[r] * BETA_DIM + c]);
-                let x = z[t].columns(0, nb);
-                let y = z[t].column(nb);
-                s -= bt.transpose() * x;
-                rb -= bt.transpose() * y;
+                for r in 0..n {
+                    let brow = &fb.hb[red.idx[r] * BETA_DIM..(red.idx[r] + 1) * BETA_DIM];
+                    for a in 0..nb {
+                        rb[a] -= brow[a] * zt[(r, nb)];
+                        for c in 0..nb {
+                            s[(a, c)] -= brow[a] * zt[(r, c)];
+                        }
+                    }
+                }
             }
             db = s
                 .cholesky()
@@ -597,14 +706,13 @@ impl System {
                 .solve(&rb);
         }
         let mut step = vec![0.0; t_n * FRAME_DIM + BETA_DIM];
-        for t in 0..t_n {
-            let y = z[t].column(nb);
-            let mut x = y.clone_owned();
-            if nb > 0 {
-                x -= z[t].columns(0, nb) * &db;
-            }
-            for (i, &gi) in idx.iter().enumerate() {
-                step[t * FRAME_DIM + gi] = x[i];
+        for (t, zt) in z.iter().enumerate() {
+            for (i, &gi) in red.idx.iter().enumerate() {
+                let mut x = zt[(i, nb)];
+                for l in 0..nb {
+                    x -= zt[(i, l)] * db[l];
+                }
+                step[t * FRAME_DIM + gi] = x;
             }
         }
         for l in 0..nb {
