@@ -429,7 +429,8 @@ impl Pose {
     /// A camera at `eye` looking at `target` with image up roughly along `up` (world).
     pub fn look_at(eye: &Vector3<f64>, target: &Vector3<f64>, up: &Vector3<f64>) -> Self {
         let z = (target - eye).normalize();
-        let x = z.cross(&-up).normalize(); // image +x right, +y down
+        // Image +x right (forward x up), +y down (forward x right).
+        let x = z.cross(up).normalize();
         let y = z.cross(&x);
         let r = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
         Pose { r, t: -(r * eye) }
@@ -650,5 +651,18 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn look_at_is_upright() {
+        // Looking along +X with Z up: world up is image up (-v), world right (-Y) is image +u.
+        let eye = Vector3::new(-3.0, 0.0, 1.0);
+        let p = Pose::look_at(&eye, &Vector3::new(0.0, 0.0, 1.0), &Vector3::z());
+        assert!((p.r.determinant() - 1.0).abs() < 1e-12);
+        let up = p.apply(&Vector3::new(0.0, 0.0, 2.0));
+        let right = p.apply(&Vector3::new(0.0, -1.0, 1.0));
+        assert!(up.y < -0.9 && up.x.abs() < 1e-12 && up.z > 0.0);
+        assert!(right.x > 0.9 && right.y.abs() < 1e-12);
+        assert!((p.apply(&eye)).norm() < 1e-12);
     }
 }

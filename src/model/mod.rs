@@ -2,6 +2,7 @@
 //! (the CPU reference), motion parameters, and a synthetic model generator.
 
 pub mod lbs;
+pub mod limits;
 mod load;
 pub mod motion;
 pub mod skeleton;

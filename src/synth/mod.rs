@@ -1,0 +1,332 @@
+//! Realistic synthetic takes, in memory: seeded human motion of the camera wearer (and of a
+//! bystander), a GoPro-like exo rig, detector-like 2D keypoints, and the Aria head track, with the
+//! ground truth kept alongside for tests. Writing them as Ego-Exo4D files is the io module's job.
+//!
+//! Every component draws from its own ChaCha8 stream (the take seed mixed with a per-component
+//! tag), so the same seed gives bit-identical takes and changing one component's options leaves
+//! the others' random draws alone.
+
+mod actions;
+mod activity;
+pub mod detect;
+pub mod head;
+mod locomotion;
+pub mod motion;
+pub(crate) mod pose;
+pub mod rig;
+
+pub use detect::{DetectOptions, Detections, Person};
+pub use head::{DevicePose, HeadOptions, HeadSample};
+pub use motion::{ActivityKind, ActivitySpan, ActivityWeights, MotionOptions};
+pub use rig::RigOptions;
+
+use crate::error::{Error, Result};
+use crate::geometry::camera::Camera;
+use crate::model::lbs::{openpose_keypoints, skin};
+use crate::model::{Motion, SmplhModel};
+use detect::sub_seed;
+use ndarray::Array3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::PI;
+
+/// Stream tags of the components.
+const TAG_MOTION: u64 = 1;
+const TAG_RIG: u64 = 2;
+const TAG_DETECT: u64 = 3;
+const TAG_BYSTANDER: u64 = 4;
+
+/// Options of [`generate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthOptions {
+    /// Number of frames (default 300).
+    pub frames: usize,
+    /// Number of exo cameras (default 4).
+    pub views: usize,
+    /// The take's seed (default 0).
+    pub seed: u64,
+    /// Frame rate (default 30).
+    pub fps: f64,
+    /// Whether a bystander stands nearby (default true).
+    pub bystander: bool,
+    /// The wearer's motion.
+    pub motion: MotionOptions,
+    /// The exo rig.
+    pub rig: RigOptions,
+    /// The 2D detector.
+    pub detect: DetectOptions,
+    /// The Aria head track.
+    pub head: HeadOptions,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            frames: 300,
+            views: 4,
+            seed: 0,
+            fps: 30.0,
+            bystander: true,
+            motion: MotionOptions::default(),
+            rig: RigOptions::default(),
+            detect: DetectOptions::default(),
+            head: HeadOptions::default(),
+        }
+    }
+}
+
+/// A synthetic take: inputs (cameras, detections, head track, timestamps) and ground truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthTake {
+    /// The wearer's ground-truth motion (world frame, Z up).
+    pub motion: Motion,
+    /// What the wearer did when.
+    pub activities: Vec<ActivitySpan>,
+    /// The exo cameras, named `cam01`...
+    pub cameras: Vec<(String, Camera)>,
+    /// 2D detections per view and frame, with the wearer's clean projections and masks.
+    pub detections: Detections,
+    /// Ground-truth world OpenPose keypoints of the wearer (T, 67, 3).
+    pub keypoints3d: Array3<f64>,
+    /// Ground-truth world model joints of the wearer (T, 73, 3).
+    pub joints3d: Array3<f64>,
+    /// Device time of each video frame, ns (for the timesync table).
+    pub frame_timestamps_ns: Vec<i64>,
+    /// The Aria device pose at each video frame.
+    pub device_poses: Vec<DevicePose>,
+    /// The Aria closed-loop trajectory samples (1 kHz).
+    pub head: Vec<HeadSample>,
+    /// Frame rate.
+    pub fps: f64,
+    /// The seed it was made from.
+    pub seed: u64,
+    /// The bystander's motion, if there is one.
+    pub bystander: Option<Motion>,
+    /// The bystander's world OpenPose keypoints (T, 67, 3), if there is one.
+    pub bystander_keypoints3d: Option<Array3<f64>>,
+}
+
+/// Generates a take on `model` (for example `model::synth::model(seed)`).
+pub fn generate(model: &SmplhModel, opts: &SynthOptions) -> Result<SynthTake> {
+    if opts.views == 0 {
+        return Err(Error::usage("synthetic take: at least one view is needed"));
+    }
+    let (t, fps, seed) = (opts.frames, opts.fps, opts.seed);
+    let gen = motion::generate_logged(model, t, fps, sub_seed(seed, TAG_MOTION), &opts.motion)?;
+    let cameras = rig::gopro_rig(opts.views, sub_seed(seed, TAG_RIG), &opts.rig)?;
+    let joints3d = skin(model, &gen.motion, false).joints;
+    let keypoints3d = openpose_keypoints(&joints3d);
+
+    let bystander = if opts.bystander {
+        let m = bystander_motion(model, opts, &cameras)?;
+        let k = openpose_keypoints(&skin(model, &m, false).joints);
+        Some((m, k))
+    } else {
+        None
+    };
+    let detections = detect::detect(
+        &cameras,
+        &keypoints3d,
+        bystander.as_ref().map(|b| &b.1),
+        &opts.detect,
+        sub_seed(seed, TAG_DETECT),
+    )?;
+
+    opts.head.validate()?;
+    let frame_timestamps_ns = head::frame_timestamps_ns(t, fps, opts.head.start_ns);
+    let poses = head::device_poses(model, &gen.motion, &joints3d, opts.head.forward_m);
+    let head = head::track(&poses, &frame_timestamps_ns, &opts.head)?;
+    let (bystander, bystander_keypoints3d) = bystander.unzip();
+    Ok(SynthTake {
+        motion: gen.motion,
+        activities: gen.activities,
+        cameras,
+        detections,
+        keypoints3d,
+        joints3d,
+        frame_timestamps_ns,
+        device_poses: poses
+            .iter()
+            .map(|(q, p)| head::to_device_pose(q, p))
+            .collect(),
+        head,
+        fps,
+        seed,
+        bystander,
+        bystander_keypoints3d,
+    })
+}
+
+/// A second person with its own seed and shape, mostly standing and gesturing in a small area
+/// beyond the wearer's, between two cameras.
+fn bystander_motion(
+    model: &SmplhModel,
+    opts: &SynthOptions,
+    cameras: &[(String, Camera)],
+) -> Result<Motion> {
+    let seed = sub_seed(opts.seed, TAG_BYSTANDER);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let c = opts.motion.center;
+    let mut az: Vec<f64> = cameras
+        .iter()
+        .map(|(_, cam)| {
+            let p = cam.center();
+            (p.y - c[1]).atan2(p.x - c[0])
+        })
+        .collect();
+    az.sort_by(f64::total_cmp);
+    // The widest gap between camera azimuths, and its middle.
+    let (mut best, mut at) = (-1.0, 0.0);
+    for (k, a) in az.iter().enumerate() {
+        let b = if k + 1 < az.len() {
+            az[k + 1]
+        } else {
+            az[0] + 2.0 * PI
+        };
+        if b - a > best {
+            best = b - a;
+            at = 0.5 * (a + b);
+        }
+    }
+    let r = opts.motion.area_radius + rng.random_range(0.6..1.0);
+    let center = [c[0] + r * at.cos(), c[1] + r * at.sin()];
+    let mo = MotionOptions {
+        center,
+        area_radius: 0.4,
+        weights: ActivityWeights {
+            idle: 2.0,
+            walk: 0.5,
+            turn: 1.0,
+            squat: 0.3,
+            reach: 1.0,
+            gesture: 2.0,
+        },
+        start_heading: Some(rng.random_range(-PI..PI)),
+        ..opts.motion.clone()
+    };
+    motion::generate(model, opts.frames, opts.fps, sub_seed(seed, 1), &mo)
+}
+
+/// The synthetic model the tests share.
+#[cfg(test)]
+pub(crate) fn test_model() -> &'static SmplhModel {
+    static MODEL: std::sync::OnceLock<SmplhModel> = std::sync::OnceLock::new();
+    MODEL.get_or_init(|| crate::model::synth::model(3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::NUM_KEYPOINTS;
+    use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+    #[test]
+    fn same_seed_same_take() {
+        let model = test_model();
+        let o = SynthOptions {
+            frames: 90,
+            ..SynthOptions::default()
+        };
+        let a = generate(model, &o).expect("take");
+        assert_eq!(generate(model, &o).expect("take"), a);
+        let b = generate(
+            model,
+            &SynthOptions {
+                seed: 1,
+                ..o.clone()
+            },
+        )
+        .expect("take");
+        assert_ne!(b.motion, a.motion);
+        assert_ne!(b.cameras, a.cameras);
+        assert_ne!(b.detections, a.detections);
+        // Streams are independent: other detector settings leave motion and rig alone.
+        let mut o2 = o.clone();
+        o2.detect.outliers = 0.2;
+        o2.bystander = false;
+        let c = generate(model, &o2).expect("take");
+        assert_eq!(
+            (&c.motion, &c.cameras, &c.head),
+            (&a.motion, &a.cameras, &a.head)
+        );
+        assert_ne!(c.detections, a.detections);
+        assert!(c.bystander.is_none() && a.bystander.is_some());
+        // Shapes.
+        let d = &a.detections;
+        assert_eq!(d.clean.shape(), [4, 90, NUM_KEYPOINTS, 2]);
+        assert_eq!(a.keypoints3d.shape(), [90, NUM_KEYPOINTS, 3]);
+        assert_eq!(a.joints3d.shape(), [90, 73, 3]);
+        assert_eq!((d.people.len(), d.people[0].len()), (4, 90));
+        assert!(generate(model, &SynthOptions { views: 0, ..o }).is_err());
+    }
+
+    #[test]
+    fn body_in_frame_and_head_track() {
+        let model = test_model();
+        for seed in 0..3 {
+            let take = generate(
+                model,
+                &SynthOptions {
+                    seed,
+                    ..SynthOptions::default()
+                },
+            )
+            .expect("take");
+            let d = &take.detections;
+            for v in 0..take.cameras.len() {
+                let whole = (0..300)
+                    .filter(|&t| (0..NUM_KEYPOINTS).all(|k| d.visible[[v, t, k]]))
+                    .count();
+                assert!(
+                    whole > 240,
+                    "seed {seed} view {v}: whole body in {whole} of 300 frames"
+                );
+            }
+            // The bystander is somewhere else.
+            let b = take.bystander_keypoints3d.as_ref().expect("bystander");
+            for t in 0..300 {
+                let dx = b[[t, 8, 0]] - take.keypoints3d[[t, 8, 0]];
+                let dy = b[[t, 8, 1]] - take.keypoints3d[[t, 8, 1]];
+                assert!(dx.hypot(dy) > 0.8);
+            }
+            // The device sits just in front of the eyes, looking where the head faces.
+            assert_eq!(take.frame_timestamps_ns.len(), 300);
+            for (t, p) in take.device_poses.iter().enumerate() {
+                let eye = |j: usize| {
+                    Vector3::new(
+                        take.joints3d[[t, j, 0]],
+                        take.joints3d[[t, j, 1]],
+                        take.joints3d[[t, j, 2]],
+                    )
+                };
+                let mid = (eye(53) + eye(54)) * 0.5;
+                let pos = Vector3::from(p.t_world_device);
+                assert!(((pos - mid).norm() - 0.02).abs() < 1e-9);
+                let [x, y, z, w] = p.q_world_device;
+                let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+                let fwd = q * Vector3::z();
+                let nose = Vector3::new(
+                    take.joints3d[[t, 52, 0]],
+                    take.joints3d[[t, 52, 1]],
+                    take.joints3d[[t, 52, 2]],
+                );
+                let ears = (eye(55) + eye(56)) * 0.5;
+                assert!(fwd.dot(&(nose - ears).normalize()) > 0.9, "faces forward");
+                assert!((q * Vector3::y()).z > 0.5, "head up");
+            }
+            // 1 kHz samples covering every frame; the nearest one is within 0.5 ms.
+            let h = &take.head;
+            assert!(h
+                .windows(2)
+                .all(|w| w[1].tracking_timestamp_us - w[0].tracking_timestamp_us == 1000));
+            for &ns in &take.frame_timestamps_ns {
+                let i = h.partition_point(|s| s.tracking_timestamp_us * 1000 < ns);
+                let near = (i.saturating_sub(1)..(i + 1).min(h.len()))
+                    .map(|j| (h[j].tracking_timestamp_us * 1000 - ns).abs())
+                    .min()
+                    .expect("samples");
+                assert!(near <= 500_000);
+            }
+        }
+    }
+}
