@@ -169,7 +169,7 @@ pub struct Violation {
 /// alone, checks only its components and longer ones ignore the rest): one entry per component
 /// outside its range. A fitter adds `weight * excess` as residuals with Jacobian
 /// `weight * derivative` in column `index`.
-pub fn violations(pose: &[f64]) -> Vec<Violation> {
+pub fn hinge(pose: &[f64]) -> Vec<Violation> {
     pose.iter()
         .enumerate()
         .filter_map(|(index, &v)| {
@@ -195,7 +195,7 @@ pub fn violations(pose: &[f64]) -> Vec<Violation> {
 
 /// The largest excess of any component of `pose` (0 when all are within range).
 pub fn max_excess(pose: &[f64]) -> f64 {
-    violations(pose).iter().fold(0.0, |m, v| m.max(v.excess))
+    hinge(pose).iter().fold(0.0, |m, v| m.max(v.excess))
 }
 
 /// Projects a pose vector into the limits, component by component.
@@ -337,41 +337,41 @@ mod tests {
                 "tip {tip} toward the wrist"
             );
         }
-        // The thumb flexes toward the palm about THUMB_AXIS (left) and its mirror (right).
-        let a = crate::synth::pose::THUMB_AXIS;
-        let t = |s: f64| [a[0] * s, a[1] * s, a[2] * s];
-        let j = motion_for(&[
-            (35, t(0.85)),
-            (36, t(1.0)),
-            (50, mirror_axis_angle(t(0.85))),
-            (51, mirror_axis_angle(t(1.0))),
-        ]);
-        for tip in [63, 68] {
+        // A curled thumb (base opposition, outer joints flexed about THUMB_AXIS) moves its tip
+        // (63 left, 68 right) below the palm and across it toward the fingers, inside the limits.
+        let mut f = crate::synth::pose::Frame::rest();
+        let thumb = crate::synth::pose::HandShape {
+            curl: [0.0, 0.0, 0.0, 0.0, 1.0],
+            spread: 0.0,
+        };
+        for side in crate::synth::pose::Side::BOTH {
+            f.set_hand(side, &thumb);
+        }
+        assert_eq!(max_excess(&f.pose), 0.0);
+        let entries: Vec<_> = (34..37).chain(49..52).map(|j| (j, f.get(j))).collect();
+        let j = motion_for(&entries);
+        for (tip, wrist) in [(63, joint::LEFT_WRIST), (68, joint::RIGHT_WRIST)] {
             assert!(
                 j[[0, tip, 1]] < rest[[0, tip, 1]] - 0.02,
                 "thumb tip {tip} down"
             );
+            let across = |a: &ndarray::Array3<f64>| (a[[0, tip, 2]] - rest_j[wrist][2]).abs();
+            assert!(
+                across(&j) < across(&rest) - 0.04,
+                "thumb tip {tip} across the palm"
+            );
         }
-        for (j, w) in [(35, t(0.85)), (36, t(1.0))] {
-            assert!(max_excess(&pose_with(j, w)) == 0.0);
-        }
-    }
-
-    fn pose_with(j: usize, w: [f64; 3]) -> Vec<f64> {
-        let mut p = vec![0.0; POSE_LEN];
-        p[3 * (j - 1)..3 * j].copy_from_slice(&w);
-        p
     }
 
     #[test]
     fn hinge_residuals_and_clamp() {
         let mut p = vec![0.0; POSE_LEN];
-        assert!(violations(&p).is_empty());
+        assert!(hinge(&p).is_empty());
         let knee_x = 3 * (joint::LEFT_KNEE - 1);
         p[knee_x] = 2.6; // 0.2 past full flexion
         let elbow_y = 3 * (joint::RIGHT_ELBOW - 1) + 1;
         p[elbow_y] = -0.25; // right elbow hyperextended by 0.2
-        let v = violations(&p);
+        let v = hinge(&p);
         assert_eq!(v.len(), 2);
         assert_eq!(v[0].index, knee_x);
         assert!((v[0].excess - 0.2).abs() < 1e-12 && v[0].derivative == 1.0);
@@ -381,19 +381,19 @@ mod tests {
         for viol in &v {
             let mut q = p.clone();
             q[viol.index] += 1e-6;
-            let e = violations(&q)
+            let e = hinge(&q)
                 .into_iter()
                 .find(|w| w.index == viol.index)
                 .map_or(0.0, |w| w.excess);
             assert!(((e - viol.excess) / 1e-6 - viol.derivative).abs() < 1e-6);
         }
         // Body-only vectors work; longer ones are checked only up to 153.
-        assert_eq!(violations(&p[..63]).len(), 2);
+        assert_eq!(hinge(&p[..63]).len(), 2);
         let mut long = p.clone();
         long.push(100.0);
-        assert_eq!(violations(&long).len(), 2);
+        assert_eq!(hinge(&long).len(), 2);
         clamp(&mut p);
-        assert!(violations(&p).is_empty());
+        assert!(hinge(&p).is_empty());
         assert_eq!(max_excess(&p), 0.0);
     }
 }
