@@ -3,11 +3,13 @@
 
 pub mod backend;
 pub mod error;
+pub mod eval;
 pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod model;
 pub mod progress;
+pub mod quality;
 pub mod take;
 pub mod triangulate;
 
