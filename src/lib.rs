@@ -8,6 +8,7 @@ pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod model;
+pub mod pipeline;
 pub mod progress;
 pub mod quality;
 pub mod synth;

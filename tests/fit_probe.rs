@@ -176,3 +176,62 @@ fn phase_timing() {
         );
     }
 }
+
+#[test]
+#[ignore = "probe"]
+fn synth_take_probe() {
+    let frames: usize = std::env::var("PROBE_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
+    let model = ehm_gpu::model::synth::model(0);
+    let opts = ehm_gpu::synth::SynthOptions {
+        frames,
+        ..Default::default()
+    };
+    let st = ehm_gpu::synth::generate(&model, &opts).unwrap();
+    let (cams, kp, head) = common::synth_inputs(&st);
+    let b = CpuBackend::new();
+    let t0 = std::time::Instant::now();
+    let tri = triangulate::triangulate(
+        &b,
+        &TriInput {
+            cameras: &cams,
+            keypoints: kp.view(),
+        },
+        &TriOptions::default(),
+        &Progress::hidden(),
+    )
+    .unwrap();
+    println!("tri {:.2}s: {}", t0.elapsed().as_secs_f64(), tri.summary());
+    let rep = ehm_gpu::eval::evaluate_keypoints(
+        tri.points.mapv(|x| x as f64).view(),
+        st.keypoints3d.view(),
+    )
+    .unwrap();
+    println!("TRI {}", rep.text());
+    let mut fo = FitOptions::default();
+    if std::env::var_os("PROBE_NOHEAD").is_some() {
+        fo.w_head = 0.0;
+    }
+    let data = FitData {
+        cameras: &cams,
+        keypoints: kp.view(),
+        tri: Some(&tri),
+        head: Some(&head),
+        fps: 30.0,
+    };
+    let t0 = std::time::Instant::now();
+    let res = fit::fit(&b, &model, &data, &fo, None, &Progress::hidden()).unwrap();
+    println!("fit {:.2}s", t0.elapsed().as_secs_f64());
+    for s in &res.stages {
+        println!(
+            "  {} {} it {:.4e} -> {:.4e}",
+            s.scope, s.iterations, s.cost_start, s.cost_end
+        );
+    }
+    let out = ehm_gpu::model::lbs::skin(&model, &res.motion, false);
+    let fk = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
+    let rep = ehm_gpu::eval::evaluate_keypoints(fk.view(), st.keypoints3d.view()).unwrap();
+    println!("FIT {}", rep.text());
+}

@@ -1,8 +1,12 @@
 //! Command definitions (clap) and dispatch.
 
+mod args;
 mod bench;
+mod eval;
+mod fit;
 mod info;
 mod mesh;
+mod triangulate;
 
 use clap::{Parser, Subcommand};
 use ehm_gpu::backend::{self, BackendChoice};
@@ -53,6 +57,12 @@ enum Command {
     },
     /// Skins a motion: vertices, joints and keypoints to npz, or one frame's mesh to OBJ/PLY.
     Mesh(mesh::MeshArgs),
+    /// Stage 2: triangulates a take's keypoints (RANSAC over views) to tri.npz.
+    Triangulate(triangulate::TriangulateArgs),
+    /// Stage 3: fits SMPL-H to a whole take to fit.npz, with the quality filter.
+    Fit(fit::FitCmdArgs),
+    /// MPJPE and PA-MPJPE of a fit (or triangulation) against ground truth.
+    Eval(eval::EvalArgs),
     /// Measures CPU and GPU throughput side by side on the same work.
     Bench(bench::BenchArgs),
 }
@@ -71,6 +81,9 @@ pub fn run() -> Result<()> {
             Ok(())
         }
         Command::Mesh(a) => mesh::run(&a),
+        Command::Triangulate(a) => triangulate::run(&a),
+        Command::Fit(a) => fit::run(&a),
+        Command::Eval(a) => eval::run(&a),
         Command::Bench(a) => bench::run(&a),
     }
 }

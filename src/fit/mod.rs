@@ -44,10 +44,22 @@ pub fn fit(
     prior: Option<PosePrior>,
     progress: &Progress,
 ) -> Result<FitResult> {
+    let trace = std::env::var_os("EHM_FIT_TRACE").is_some();
+    let t0 = std::time::Instant::now();
     let problem = FitProblem::new(model, data, opts, prior)?;
+    let t1 = std::time::Instant::now();
     let start = init::initial_state(&problem)?;
+    let t2 = std::time::Instant::now();
     let mut engine = backend.fit_engine(&problem, start)?;
     let stages = solver::run(engine.as_mut(), opts, progress)?;
+    if trace {
+        eprintln!(
+            "fit: problem {:.3}s, init {:.3}s, solver {:.3}s",
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64(),
+            t2.elapsed().as_secs_f64()
+        );
+    }
     let motion = engine.state()?.to_motion();
     Ok(FitResult { motion, stages })
 }

@@ -91,6 +91,8 @@ pub struct Stage {
     pub max_iters: usize,
     /// Multiplier on every robust scale (large: nearly quadratic, for a far-off start).
     pub robust_mult: f64,
+    /// Stop when an accepted step lowers the cost by less than this fraction.
+    pub tol: f64,
 }
 
 impl Stage {
@@ -150,8 +152,6 @@ pub struct FitOptions {
     pub sigma_limits: f64,
     /// Sigma of the shape prior.
     pub sigma_betas: f64,
-    /// Stop a stage when an accepted step lowers the cost by less than this fraction.
-    pub tol: f64,
     /// The stages.
     pub stages: Vec<Stage>,
 }
@@ -180,31 +180,34 @@ impl Default for FitOptions {
             sigma_pose_hand: 1.0,
             sigma_limits: 0.02,
             sigma_betas: 1.0,
-            tol: 1e-5,
             stages: vec![
                 Stage {
                     scope: StageScope::Root,
                     points: PointSet::Torso,
                     max_iters: 10,
                     robust_mult: 10.0,
+                    tol: 1e-3,
                 },
                 Stage {
                     scope: StageScope::Body,
                     points: PointSet::Body,
                     max_iters: 20,
                     robust_mult: 3.0,
+                    tol: 1e-4,
                 },
                 Stage {
                     scope: StageScope::Pose,
                     points: PointSet::All,
                     max_iters: 20,
                     robust_mult: 1.5,
+                    tol: 1e-4,
                 },
                 Stage {
                     scope: StageScope::All,
                     points: PointSet::All,
                     max_iters: 30,
                     robust_mult: 1.0,
+                    tol: 1e-5,
                 },
             ],
         }
@@ -259,7 +262,12 @@ impl FitOptions {
                 )));
             }
         }
-        if self.stages.is_empty() || self.stages.iter().any(|s| !(s.robust_mult > 0.0)) {
+        if self.stages.is_empty()
+            || self
+                .stages
+                .iter()
+                .any(|s| !(s.robust_mult > 0.0) || !(s.tol >= 0.0))
+        {
             return Err(Error::usage(
                 "fit options need at least one stage, each with a positive robust_mult",
             ));

@@ -259,3 +259,35 @@ impl FitState {
             .expect("rows of a standard-layout array are contiguous")
     }
 }
+
+impl PosePrior {
+    /// Loads a prior npz: `mean` (n,) and `precision` (n, n), n = 63 (body) or 153 (body and
+    /// hands), the precision symmetric positive definite.
+    pub fn load(path: impl AsRef<std::path::Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let file = path.display().to_string();
+        let mut npz = crate::io::npz::NpzIn::open(path)?;
+        let mean = npz.float("mean", &[None])?;
+        let n = mean.len();
+        if n != 63 && n != 153 {
+            return Err(Error::invalid(
+                &file,
+                "mean",
+                format!("shape (63,) or (153,), found ({n},)"),
+            ));
+        }
+        let p = npz.float("precision", &[Some(n), Some(n)])?;
+        let pm = nalgebra::DMatrix::from_fn(n, n, |r, c| 0.5 * (p[[r, c]] + p[[c, r]]));
+        let chol = pm.cholesky().ok_or_else(|| {
+            Error::invalid(&file, "precision", "a symmetric positive definite matrix")
+        })?;
+        // P = L L^T, so the residual factor is L^T (upper triangular).
+        let lt = chol.l().transpose();
+        let factor = (0..n * n).map(|i| lt[(i / n, i % n)]).collect();
+        Ok(PosePrior {
+            mean: mean.iter().copied().collect(),
+            factor,
+            dim: n,
+        })
+    }
+}

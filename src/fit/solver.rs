@@ -49,8 +49,13 @@ pub fn run(
         let start = cost;
         let mut lambda = 1e-4;
         let mut accepted = 0;
+        let stage_t0 = std::time::Instant::now();
         for _ in 0..stage.max_iters {
+            let it0 = std::time::Instant::now();
             engine.linearize(&active, mult)?;
+            if std::env::var_os("EHM_FIT_TRACE").is_some() {
+                eprintln!("  linearize call {:.3}s", it0.elapsed().as_secs_f64());
+            }
             let mut improved = None;
             for _ in 0..8 {
                 let c = engine.propose(lambda, mult)?;
@@ -74,9 +79,16 @@ pub fn run(
             let rel = (cost - c) / cost.max(1e-300);
             cost = c;
             progress.message(format!("{:?} cost {cost:.6e}", stage.scope));
-            if rel < opts.tol {
+            if rel < stage.tol {
                 break;
             }
+        }
+        if std::env::var_os("EHM_FIT_TRACE").is_some() {
+            eprintln!(
+                "stage {:?} {:.3}s",
+                stage.scope,
+                stage_t0.elapsed().as_secs_f64()
+            );
         }
         logs.push(StageLog {
             scope: format!("{:?}", stage.scope).to_lowercase(),
@@ -119,15 +131,28 @@ impl FitEngine for CpuEngine<'_> {
     }
 
     fn linearize(&mut self, active: &Active, terms: Terms) -> Result<()> {
+        let t0 = std::time::Instant::now();
         self.system = Some(system::build(self.problem, &self.state, active, terms));
+        if std::env::var_os("EHM_FIT_TRACE").is_some() {
+            eprintln!("  build {:.3}s", t0.elapsed().as_secs_f64());
+        }
         Ok(())
     }
 
     fn propose(&mut self, lambda: f64, terms: Terms) -> Result<f64> {
         let sys = self.system.as_ref().expect("linearize before propose");
+        let t0 = std::time::Instant::now();
         let (step, _) = sys.solve(lambda)?;
+        let t1 = std::time::Instant::now();
         let cand = self.state.apply(&step);
         let c = system::cost(self.problem, &cand, terms);
+        if std::env::var_os("EHM_FIT_TRACE").is_some() {
+            eprintln!(
+                "  solve {:.3}s, apply+cost {:.3}s",
+                (t1 - t0).as_secs_f64(),
+                t1.elapsed().as_secs_f64()
+            );
+        }
         self.candidate = Some(cand);
         Ok(c)
     }

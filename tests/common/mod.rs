@@ -255,3 +255,31 @@ pub fn fit_scene(
     }
     (cams, kp, gt)
 }
+
+/// The wearer's detections, cameras and head track of an in-memory synthetic take.
+pub fn synth_inputs(
+    take: &ehm_gpu::synth::SynthTake,
+) -> (CameraTable, ndarray::Array4<f32>, Vec<Option<[f64; 3]>>) {
+    let v_n = take.cameras.len();
+    let t_n = take.motion.frames();
+    let cams = CameraTable::fixed(take.cameras.iter().map(|(_, c)| *c).collect(), t_n);
+    let mut kp = ndarray::Array4::<f32>::zeros((v_n, t_n, 67, 3));
+    for v in 0..v_n {
+        for t in 0..t_n {
+            if let Some(w) = take.detections.wearer[v][t] {
+                let p = &take.detections.people[v][t][w];
+                for k in 0..67 {
+                    for c in 0..3 {
+                        kp[[v, t, k, c]] = p[k][c] as f32;
+                    }
+                }
+            }
+        }
+    }
+    let head = take
+        .device_poses
+        .iter()
+        .map(|d| Some(d.t_world_device))
+        .collect();
+    (cams, kp, head)
+}

@@ -31,6 +31,15 @@ shader_files!(
     "tri/prepare.wgsl",
     "tri/hypotheses.wgsl",
     "tri/refine.wgsl",
+    "fit/params.wgsl",
+    "fit/layout.wgsl",
+    "fit/kinematics.wgsl",
+    "fit/terms.wgsl",
+    "fit/prior.wgsl",
+    "fit/linearize.wgsl",
+    "fit/cost.wgsl",
+    "fit/reduce.wgsl",
+    "fit/update.wgsl",
 );
 
 /// The kernels: the files with a compute entry point.

@@ -1,0 +1,179 @@
+//! Arguments shared by several commands: the take, the model, the stage options.
+
+use ehm_gpu::fit::FitOptions;
+use ehm_gpu::model::SmplhModel;
+use ehm_gpu::take::Take;
+use ehm_gpu::triangulate::{RansacScope, TriOptions};
+use ehm_gpu::{Error, Result};
+use std::path::PathBuf;
+
+/// Environment variable naming the SMPL-H model.npz when --model is not given.
+pub const ENV_MODEL: &str = "EHM_SMPLH_MODEL";
+
+/// Where the take comes from.
+#[derive(clap::Args, Clone, Debug)]
+pub struct TakeArgs {
+    /// A take folder, or with --egoexo the take's name or uid.
+    #[arg(long)]
+    pub take: String,
+    /// An Ego-Exo4D release root; --take then names the take and --keypoints gives its 2D keypoints.
+    #[arg(long)]
+    pub egoexo: Option<PathBuf>,
+    /// Folder of per-view OpenPose keypoints for --egoexo (keypoints2d/<cam>/%06d_keypoints.json).
+    #[arg(long)]
+    pub keypoints: Option<PathBuf>,
+}
+
+impl TakeArgs {
+    /// Opens the take and prints its warnings.
+    pub fn open(&self) -> Result<Take> {
+        let take = match &self.egoexo {
+            Some(root) => {
+                let kp = self.keypoints.as_ref().ok_or_else(|| {
+                    Error::usage("--egoexo needs --keypoints DIR with the take's 2D keypoints")
+                })?;
+                Take::open_egoexo(root, &self.take, kp)?
+            }
+            None => Take::open(&self.take)?,
+        };
+        for w in &take.warnings {
+            eprintln!("warning: {w}");
+        }
+        Ok(take)
+    }
+}
+
+/// The body model.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ModelArgs {
+    /// SMPL-H model.npz (AMASS layout); default $EHM_SMPLH_MODEL, else the synthetic model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Seed of the synthetic model used when no model file is given (synthetic takes use 0).
+    #[arg(long, default_value_t = 0)]
+    pub model_seed: u64,
+}
+
+impl ModelArgs {
+    /// Loads the model, or makes the synthetic one with a warning.
+    pub fn load(&self) -> Result<SmplhModel> {
+        let path = self
+            .model
+            .clone()
+            .or_else(|| std::env::var_os(ENV_MODEL).map(PathBuf::from));
+        match path {
+            Some(p) => SmplhModel::load(p),
+            None => {
+                eprintln!(
+                    "warning: no --model and no {ENV_MODEL}: using the synthetic SMPL-H model (seed {}), which only fits synthetic takes",
+                    self.model_seed
+                );
+                Ok(ehm_gpu::model::synth::model(self.model_seed))
+            }
+        }
+    }
+}
+
+/// Triangulation settings.
+#[derive(clap::Args, Clone, Debug)]
+pub struct TriArgs {
+    /// Observations need a confidence above this.
+    #[arg(long, default_value_t = 0.6)]
+    pub min_conf: f64,
+    /// RANSAC inlier threshold, pixels at 3840 px image width (scaled with each view's width).
+    #[arg(long, default_value_t = 35.0)]
+    pub threshold_px: f64,
+    /// Keypoints that get RANSAC over views.
+    #[arg(long, value_enum, default_value_t = RansacScope::All)]
+    pub ransac: RansacScope,
+    /// Huber scale of the refinement, pixels at 3840 px width (default: plain least squares).
+    #[arg(long)]
+    pub huber_px: Option<f64>,
+}
+
+impl TriArgs {
+    /// The options.
+    pub fn options(&self) -> TriOptions {
+        TriOptions {
+            min_conf: self.min_conf,
+            threshold_px: self.threshold_px,
+            ransac: self.ransac,
+            huber_px: self.huber_px,
+            ..TriOptions::default()
+        }
+    }
+}
+
+/// Fit settings: the main weights as flags, everything through a JSON file.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FitArgs {
+    /// A JSON file with all fit options (the defaults are printed by `ehm-gpu fit --print-options`).
+    #[arg(long)]
+    pub fit_options: Option<PathBuf>,
+    /// Weight of the 2D reprojection term.
+    #[arg(long)]
+    pub w_2d: Option<f64>,
+    /// Weight of the 3D term (distance to the triangulated points).
+    #[arg(long)]
+    pub w_3d: Option<f64>,
+    /// Weight of the head term (the model's head follows the Aria track).
+    #[arg(long)]
+    pub w_head: Option<f64>,
+    /// Weight of temporal smoothness.
+    #[arg(long)]
+    pub w_smooth: Option<f64>,
+    /// Sigma of the shape prior (smaller keeps the betas nearer zero).
+    #[arg(long)]
+    pub sigma_betas: Option<f64>,
+    /// SLAHMR's hip adjustment (for COCO / ViTPose-style hips).
+    #[arg(long)]
+    pub hip_adjust: bool,
+    /// A Gaussian pose prior npz: `mean` (63 or 153,) and `precision` (n, n).
+    #[arg(long)]
+    pub pose_prior: Option<PathBuf>,
+}
+
+impl FitArgs {
+    /// The options.
+    pub fn options(&self) -> Result<FitOptions> {
+        let mut o = match &self.fit_options {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+                serde_json::from_str(&text).map_err(|e| {
+                    Error::invalid(
+                        p.display(),
+                        format!("line {} column {}", e.line(), e.column()),
+                        format!("fit options JSON ({e})"),
+                    )
+                })?
+            }
+            None => FitOptions::default(),
+        };
+        if let Some(w) = self.w_2d {
+            o.w_2d = w;
+        }
+        if let Some(w) = self.w_3d {
+            o.w_3d = w;
+        }
+        if let Some(w) = self.w_head {
+            o.w_head = w;
+        }
+        if let Some(w) = self.w_smooth {
+            o.w_smooth = w;
+        }
+        if let Some(s) = self.sigma_betas {
+            o.sigma_betas = s;
+        }
+        o.hip_adjust |= self.hip_adjust;
+        o.validate()?;
+        Ok(o)
+    }
+
+    /// The pose prior, if one was given.
+    pub fn prior(&self) -> Result<Option<ehm_gpu::fit::PosePrior>> {
+        self.pose_prior
+            .as_ref()
+            .map(ehm_gpu::fit::PosePrior::load)
+            .transpose()
+    }
+}

@@ -1,0 +1,99 @@
+//! `ehm-gpu eval`: MPJPE and PA-MPJPE of a fit against ground truth.
+
+use super::args::TakeArgs;
+use ehm_gpu::eval::{self, EvalOptions};
+use ehm_gpu::io::ego_pose::{Annotation, GroundTruth, Part};
+use ehm_gpu::io::npz::NpzIn;
+use ehm_gpu::{Error, Result};
+use ndarray::{Axis, Ix3};
+use std::path::PathBuf;
+
+/// Arguments of `eval`.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A fit.npz (its `joints3d` are evaluated) or a tri.npz (its `points3d`).
+    #[arg(long)]
+    fit: PathBuf,
+    /// The take whose ground truth to use.
+    #[arg(long, conflicts_with_all = ["gt_body", "gt_hand"])]
+    take: Option<String>,
+    /// Ground-truth body annotation JSON (Ego-Exo4D ego_pose format).
+    #[arg(long)]
+    gt_body: Option<PathBuf>,
+    /// Ground-truth hand annotation JSON (Ego-Exo4D ego_pose format).
+    #[arg(long)]
+    gt_hand: Option<PathBuf>,
+    /// Ground-truth joints triangulated from fewer views are excluded.
+    #[arg(long, default_value_t = 3)]
+    min_views: u32,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Reads predicted keypoints (T, 67, 3) from a fit.npz or tri.npz.
+pub fn read_prediction(path: &PathBuf) -> Result<ndarray::Array3<f64>> {
+    let mut npz = NpzIn::open(path)?;
+    let (key, a) = if npz.has("joints3d") {
+        ("joints3d", npz.float_any("joints3d")?)
+    } else if npz.has("points3d") {
+        ("points3d", npz.float_any("points3d")?)
+    } else {
+        return Err(Error::invalid(
+            path.display(),
+            "joints3d",
+            "a fit.npz (joints3d) or tri.npz (points3d)",
+        ));
+    };
+    let a = if a.ndim() == 4 && a.shape()[0] == 1 {
+        a.index_axis_move(Axis(0), 0)
+    } else {
+        a
+    };
+    npz.check_shape(key, a.shape(), &[None, Some(67), Some(3)])?;
+    Ok(a.into_dimensionality::<Ix3>().expect("checked rank"))
+}
+
+pub fn run(a: &EvalArgs) -> Result<()> {
+    let pred = read_prediction(&a.fit)?;
+    let opts = EvalOptions {
+        min_views: a.min_views,
+    };
+    let report = match &a.take {
+        Some(t) => {
+            let take = TakeArgs {
+                take: t.clone(),
+                egoexo: None,
+                keypoints: None,
+            }
+            .open()?;
+            eval::evaluate_take(&take, pred.view(), &opts)?
+        }
+        None if a.gt_body.is_some() || a.gt_hand.is_some() => {
+            let gt = GroundTruth {
+                body: a
+                    .gt_body
+                    .as_ref()
+                    .map(|p| Annotation::read(p, Part::Body))
+                    .transpose()?,
+                hand: a
+                    .gt_hand
+                    .as_ref()
+                    .map(|p| Annotation::read(p, Part::Hand))
+                    .transpose()?,
+            };
+            eval::evaluate(pred.view(), &gt, &opts)?
+        }
+        None => {
+            return Err(Error::usage(
+                "eval needs --take DIR, or --gt-body / --gt-hand FILE.json",
+            ))
+        }
+    };
+    println!("{}", report.text());
+    if let Some(j) = &a.json {
+        report.write_json(j)?;
+        println!("wrote {}", j.display());
+    }
+    Ok(())
+}

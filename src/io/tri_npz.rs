@@ -1,0 +1,86 @@
+//! `tri.npz`, the triangulation output: `points3d` (T,67,3) f32 (NaN where missing), `valid`
+//! (T,67) u8, `status` (T,67) u8 (0 valid, 1 too few views, 2 degenerate, 3 refinement failed),
+//! `inliers` (T,67,V) u8, `num_views` (T,67) u8, `reproj_px` (T,67) f32, and the scalars
+//! `coverage`, `point_coverage` and `bad_observations`.
+
+use crate::error::{Error, Result};
+use crate::io::npz::{NpzIn, NpzOut};
+use crate::model::NUM_KEYPOINTS;
+use crate::triangulate::{TriCounts, TriOutput};
+use ndarray::{arr0, Ix2, Ix3};
+use std::path::Path;
+
+/// Writes `tri` to `path`.
+pub fn write(path: impl AsRef<Path>, tri: &TriOutput) -> Result<()> {
+    let mut out = NpzOut::create(path)?;
+    out.add("points3d", &tri.points)?;
+    out.add("valid", &tri.valid())?;
+    out.add("status", &tri.status)?;
+    out.add("inliers", &tri.inliers)?;
+    out.add("num_views", &tri.num_views)?;
+    out.add("reproj_px", &tri.reproj_px)?;
+    out.add("coverage", &arr0(tri.coverage()))?;
+    out.add("point_coverage", &arr0(tri.point_coverage()))?;
+    out.add(
+        "bad_observations",
+        &arr0(tri.counts.bad_observations as i64),
+    )?;
+    out.finish()
+}
+
+/// Reads a `tri.npz` for a take of `frames` frames and `views` views.
+pub fn read(path: impl AsRef<Path>, frames: usize, views: usize) -> Result<TriOutput> {
+    let path = path.as_ref();
+    let mut npz = NpzIn::open(path)?;
+    let file = path.display().to_string();
+    let k = Some(NUM_KEYPOINTS);
+    let points = npz.float_any("points3d")?;
+    npz.check_shape("points3d", points.shape(), &[Some(frames), k, Some(3)])?;
+    let status = npz.int("status", &[Some(frames), k])?;
+    let inliers = npz.int("inliers", &[Some(frames), k, Some(views)])?;
+    let num_views = npz.int("num_views", &[Some(frames), k])?;
+    let reproj = npz.float_any("reproj_px")?;
+    npz.check_shape("reproj_px", reproj.shape(), &[Some(frames), k])?;
+    if let Some(s) = status.iter().find(|&&s| !(0..=3).contains(&s)) {
+        return Err(Error::invalid(
+            &file,
+            "status",
+            format!("codes 0..=3, found {s}"),
+        ));
+    }
+    let mut tri = TriOutput::empty(frames, views);
+    let points = points.into_dimensionality::<Ix3>().expect("checked rank");
+    for ((t, kk), s) in status
+        .into_dimensionality::<Ix2>()
+        .expect("checked rank")
+        .indexed_iter()
+    {
+        tri.status[[t, kk]] = *s as u8;
+        let valid = *s == 0;
+        let p = points.slice(ndarray::s![t, kk, ..]);
+        if valid && !p.iter().all(|x| x.is_finite()) {
+            return Err(Error::invalid(
+                &file,
+                "points3d",
+                format!("finite points where status is valid, frame {t} keypoint {kk}"),
+            ));
+        }
+        for c in 0..3 {
+            tri.points[[t, kk, c]] = if valid { p[c] as f32 } else { f32::NAN };
+        }
+        tri.reproj_px[[t, kk]] = if valid {
+            reproj[[t, kk]] as f32
+        } else {
+            f32::NAN
+        };
+        tri.num_views[[t, kk]] = num_views[[t, kk]].clamp(0, 255) as u8;
+        for v in 0..views {
+            tri.inliers[[t, kk, v]] = (inliers[[t, kk, v]] != 0) as u8;
+        }
+    }
+    tri.counts = TriCounts::default();
+    for s in tri.status.iter() {
+        tri.counts.status[*s as usize] += 1;
+    }
+    Ok(tri)
+}

@@ -1,0 +1,142 @@
+//! The stages glued together for a take: cameras, triangulation, fit, quality filter, outputs.
+//! The CLI and the demo are thin layers over these functions.
+
+use crate::backend::{Backend, SkinOutput};
+use crate::error::Result;
+use crate::fit::{self, points, FitData, FitOptions, PosePrior, StageLog};
+use crate::geometry::camera::CameraTable;
+use crate::model::{Motion, SmplhModel, NUM_KEYPOINTS};
+use crate::progress::Progress;
+use crate::quality::{self, QualityOptions, QualityReport};
+use crate::take::Take;
+use crate::triangulate::{self, TriInput, TriOptions, TriOutput};
+use ndarray::Array3;
+
+/// The observation cameras of every view and frame of `take`.
+pub fn camera_table(take: &Take) -> CameraTable {
+    let per_frame = take.views.iter().any(|v| v.per_frame.is_some());
+    if per_frame {
+        let cams = (0..take.views.len())
+            .flat_map(|v| (0..take.frames).map(move |t| (v, t)))
+            .map(|(v, t)| take.camera(v, t))
+            .collect();
+        CameraTable {
+            views: take.views.len(),
+            frames: take.frames,
+            per_frame: true,
+            cams,
+        }
+    } else {
+        CameraTable::fixed(
+            (0..take.views.len()).map(|v| take.camera(v, 0)).collect(),
+            take.frames,
+        )
+    }
+}
+
+/// Triangulates `take`.
+pub fn triangulate_take(
+    backend: &dyn Backend,
+    take: &Take,
+    cams: &CameraTable,
+    opts: &TriOptions,
+    progress: &Progress,
+) -> Result<TriOutput> {
+    let input = TriInput {
+        cameras: cams,
+        keypoints: take.keypoints.view(),
+    };
+    triangulate::triangulate(backend, &input, opts, progress)
+}
+
+/// Fills the observation counts of a triangulation read from a file.
+pub fn recount(tri: &mut TriOutput, take: &Take, cams: &CameraTable, opts: &TriOptions) {
+    let input = TriInput {
+        cameras: cams,
+        keypoints: take.keypoints.view(),
+    };
+    tri.recount(&input, opts);
+}
+
+/// The model's 67 keypoints (T, 67, 3) for `motion`, as the fit sees them (hip adjustment
+/// included when `hip_adjust`).
+pub fn model_keypoints(
+    backend: &dyn Backend,
+    model: &SmplhModel,
+    motion: &Motion,
+    hip_adjust: bool,
+) -> Result<Array3<f64>> {
+    let joints = backend.skin(model, motion, SkinOutput::Joints)?.joints;
+    let combos = points::combinations(hip_adjust);
+    let t_n = motion.frames();
+    Ok(Array3::from_shape_fn(
+        (t_n, NUM_KEYPOINTS, 3),
+        |(t, k, c)| {
+            combos[k]
+                .iter()
+                .map(|&(m, w)| w * joints[[t, m, c]] as f64)
+                .sum()
+        },
+    ))
+}
+
+/// What a fit of a take produced.
+#[derive(Clone, Debug)]
+pub struct FitRun {
+    /// The fitted motion.
+    pub motion: Motion,
+    /// Per stage: iterations and costs.
+    pub stages: Vec<StageLog>,
+    /// The model's 67 keypoints (T, 67, 3).
+    pub keypoints: Array3<f64>,
+    /// The paper's quality filter.
+    pub quality: QualityReport,
+    /// Per frame: whether enough of it was triangulated (10 or more keypoints).
+    pub valid: Vec<bool>,
+}
+
+/// Fits `take` from its triangulation, then applies the quality filter.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_take(
+    backend: &dyn Backend,
+    model: &SmplhModel,
+    take: &Take,
+    cams: &CameraTable,
+    tri: &TriOutput,
+    opts: &FitOptions,
+    prior: Option<PosePrior>,
+    quality_opts: &QualityOptions,
+    progress: &Progress,
+) -> Result<FitRun> {
+    let data = FitData {
+        cameras: cams,
+        keypoints: take.keypoints.view(),
+        tri: Some(tri),
+        head: take.head.as_deref(),
+        fps: take.fps,
+    };
+    let res = fit::fit(backend, model, &data, opts, prior, progress)?;
+    let keypoints = model_keypoints(backend, model, &res.motion, opts.hip_adjust)?;
+    let quality = quality::check_quality(
+        keypoints.view(),
+        take.keypoints.view(),
+        cams,
+        tri.coverage(),
+        quality_opts,
+    )?;
+    let valid = (0..take.frames)
+        .map(|t| {
+            (0..NUM_KEYPOINTS)
+                .filter(|&k| tri.status[[t, k]] == 0)
+                .count()
+                >= 10
+        })
+        .collect();
+    Ok(FitRun {
+        motion: res.motion,
+        stages: res.stages,
+        keypoints,
+        quality,
+        valid,
+    })
+}
