@@ -12,12 +12,14 @@ pub mod init;
 pub mod kinematics;
 pub mod layout;
 pub mod options;
+pub mod pcg;
 pub mod points;
 pub mod problem;
 pub mod solver;
 pub mod system;
 
 pub use options::{FitOptions, PointSet, Stage, StageScope, Terms};
+pub use pcg::{PcgOptions, PcgStats};
 pub use problem::{FitData, FitProblem, FitState, PosePrior};
 pub use solver::{FitEngine, StageLog};
 

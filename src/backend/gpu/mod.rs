@@ -2,6 +2,7 @@
 
 pub mod camera;
 pub mod context;
+pub mod fit_solve;
 pub mod shaders;
 pub mod skin;
 pub mod triangulate;

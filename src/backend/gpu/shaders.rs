@@ -31,6 +31,14 @@ shader_files!(
     "tri/prepare.wgsl",
     "tri/hypotheses.wgsl",
     "tri/refine.wgsl",
+    "fit/system.wgsl",
+    "fit/pcg.wgsl",
+    "fit/pcg_setup.wgsl",
+    "fit/pcg_matvec.wgsl",
+    "fit/pcg_precond.wgsl",
+    "fit/pcg_reduce.wgsl",
+    "fit/pcg_scalars.wgsl",
+    "fit/pcg_update.wgsl",
 );
 
 /// The kernels: the files with a compute entry point.
