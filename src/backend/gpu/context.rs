@@ -115,8 +115,41 @@ pub struct Kernel {
     pub pipeline: wgpu::ComputePipeline,
     /// Its bind group 0 layout (derived from the shader).
     pub layout: wgpu::BindGroupLayout,
+    /// The group-0 bindings the entry point uses (the derived layout holds only these).
+    pub used: Vec<u32>,
     /// A label for errors.
     pub label: String,
+}
+
+/// The group-0 binding indices that entry point `entry` of `source` uses.
+fn used_bindings(source: &str, entry: &str) -> Result<Vec<u32>> {
+    let module =
+        naga::front::wgsl::parse_str(source).map_err(|e| Error::gpu(e.emit_to_string(source)))?;
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .map_err(|e| Error::gpu(format!("{e:?}")))?;
+    let idx = module
+        .entry_points
+        .iter()
+        .position(|e| e.name == entry)
+        .ok_or_else(|| Error::gpu(format!("no entry point {entry}")))?;
+    let fi = info.get_entry_point(idx);
+    let mut used: Vec<u32> = module
+        .global_variables
+        .iter()
+        .filter(|(h, _)| !fi[*h].is_empty())
+        .filter_map(|(_, g)| {
+            g.binding
+                .as_ref()
+                .filter(|b| b.group == 0)
+                .map(|b| b.binding)
+        })
+        .collect();
+    used.sort_unstable();
+    Ok(used)
 }
 
 /// An open GPU device with its queue.
@@ -245,7 +278,7 @@ impl GpuContext {
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
+                source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
             });
         let pipeline = self
             .device
@@ -260,9 +293,11 @@ impl GpuContext {
         self.check()
             .map_err(|e| Error::gpu(format!("compiling {key}: {e}")))?;
         let layout = pipeline.get_bind_group_layout(0);
+        let used = used_bindings(&source, entry)?;
         let k = Arc::new(Kernel {
             pipeline,
             layout,
+            used,
             label: key.clone(),
         });
         self.kernels
@@ -325,7 +360,8 @@ impl GpuContext {
         self.dispatch_xy(encoder, kernel, buffers, x, y);
     }
 
-    /// Records one dispatch of `kernel` over an explicit `x` by `y` grid.
+    /// Records one dispatch of `kernel` over an explicit `x` by `y` grid; `buffers[i]` is bound to
+    /// binding i when the kernel uses that binding.
     pub fn dispatch_xy(
         &self,
         encoder: &mut wgpu::CommandEncoder,
@@ -340,6 +376,7 @@ impl GpuContext {
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
+            .filter(|(i, _)| kernel.used.contains(&(*i as u32)))
             .map(|(i, b)| wgpu::BindGroupEntry {
                 binding: i as u32,
                 resource: b.as_entire_binding(),

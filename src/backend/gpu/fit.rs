@@ -169,7 +169,9 @@ fn pack_model(p: &FitProblem) -> Result<(Vec<f32>, Vec<u32>)> {
         // The precision P = L^T L from the residual factor L.
         for a in 0..n {
             for b in 0..n {
-                let s: f64 = (0..n).map(|r| pr.factor[r * n + a] * pr.factor[r * n + b]).sum();
+                let s: f64 = (0..n)
+                    .map(|r| pr.factor[r * n + a] * pr.factor[r * n + b])
+                    .sum();
                 f[MF_PRIOR_FACTOR + a * n + b] = s as f32;
             }
         }
@@ -219,9 +221,17 @@ impl<'a> GpuEngine<'a> {
         let sys = GpuSystem::new_empty(ctx, t_n)?;
         let (mf, mu) = pack_model(problem)?;
         let data = (0..sys.frames.len())
-            .map(|c| ctx.upload("fit data", &Self::pack_data(problem, sys.chunk_range(c), &origin)))
+            .map(|c| {
+                ctx.upload(
+                    "fit data",
+                    &Self::pack_data(problem, sys.chunk_range(c), &origin),
+                )
+            })
             .collect();
-        let cams = ctx.upload("fit cameras", &GpuCamera::table(&problem.cameras, 0..t_n, &origin));
+        let cams = ctx.upload(
+            "fit cameras",
+            &GpuCamera::table(&problem.cameras, 0..t_n, &origin),
+        );
         let half = t_n * FRAME_DIM + BETA_DIM;
         let engine = GpuEngine {
             ctx,
@@ -287,7 +297,10 @@ impl<'a> GpuEngine<'a> {
     pub fn set_state(&self, s: &FitState) -> Result<()> {
         let t_n = self.problem.frames;
         if s.frames.nrows() != t_n {
-            return Err(Error::usage(format!("fit state has {} frames, the problem {t_n}", s.frames.nrows())));
+            return Err(Error::usage(format!(
+                "fit state has {} frames, the problem {t_n}",
+                s.frames.nrows()
+            )));
         }
         let mut v = Vec::with_capacity(t_n * FRAME_DIM + BETA_DIM);
         for t in 0..t_n {
@@ -351,21 +364,63 @@ impl<'a> GpuEngine<'a> {
     }
 
     /// Records the cost kernel over every chunk and the reduction into `total`.
-    fn record_cost(&self, enc: &mut wgpu::CommandEncoder, terms: Terms, state: &wgpu::Buffer) -> Result<()> {
+    fn record_cost(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        terms: Terms,
+        state: &wgpu::Buffer,
+    ) -> Result<()> {
         let k = self.ctx.kernel("fit/cost.wgsl", "main")?;
         for c in 0..self.chunks() {
             let r = self.sys.chunk_range(c);
-            let u = self.ctx.uniform("fit params", &self.params(terms, r.clone(), false));
-            self.ctx.dispatch(enc, &k, &[&u, state, &self.model_f, &self.model_u, &self.data[c], &self.cams, &self.scratch, &self.partial], r.len() as u32);
+            let u = self
+                .ctx
+                .uniform("fit params", &self.params(terms, r.clone(), false));
+            self.ctx.dispatch(
+                enc,
+                &k,
+                &[
+                    &u,
+                    state,
+                    &self.model_f,
+                    &self.model_u,
+                    &self.data[c],
+                    &self.cams,
+                    &self.scratch,
+                    &self.partial,
+                ],
+                r.len() as u32,
+            );
         }
         self.record_reduce(enc, terms, state, true)
     }
 
-    fn record_reduce(&self, enc: &mut wgpu::CommandEncoder, terms: Terms, state: &wgpu::Buffer, cost_only: bool) -> Result<()> {
+    fn record_reduce(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        terms: Terms,
+        state: &wgpu::Buffer,
+        cost_only: bool,
+    ) -> Result<()> {
         let k = self.ctx.kernel("fit/reduce.wgsl", "main")?;
-        let u = self.ctx.uniform("fit params", &self.params(terms, 0..0, cost_only));
+        let u = self
+            .ctx
+            .uniform("fit params", &self.params(terms, 0..0, cost_only));
         let groups = if cost_only { 1 } else { 273 };
-        self.ctx.dispatch_xy(enc, &k, &[&u, state, &self.partial, &self.sys.hbb, &self.sys.grad, &self.total], groups, 1);
+        self.ctx.dispatch_xy(
+            enc,
+            &k,
+            &[
+                &u,
+                state,
+                &self.partial,
+                &self.sys.hbb,
+                &self.sys.grad,
+                &self.total,
+            ],
+            groups,
+            1,
+        );
         Ok(())
     }
 
@@ -381,7 +436,11 @@ impl<'a> GpuEngine<'a> {
         let mut frames = Vec::with_capacity(t_n);
         for c in 0..self.chunks() {
             let r = self.sys.chunk_range(c);
-            let all: Vec<f32> = self.ctx.read(&self.sys.frames[c], 0, (r.len() * fit_solve::FRAME_FLOATS) as u64)?;
+            let all: Vec<f32> = self.ctx.read(
+                &self.sys.frames[c],
+                0,
+                (r.len() * fit_solve::FRAME_FLOATS) as u64,
+            )?;
             for f in all.chunks_exact(fit_solve::FRAME_FLOATS) {
                 let (h, hb) = f.split_at(FRAME_DIM * FRAME_DIM);
                 frames.push(FrameBlocks {
@@ -394,13 +453,26 @@ impl<'a> GpuEngine<'a> {
                 });
             }
         }
-        let g: Vec<f32> = self.ctx.read(&self.sys.grad, 0, (t_n * FRAME_DIM + BETA_DIM) as u64)?;
+        let g: Vec<f32> = self
+            .ctx
+            .read(&self.sys.grad, 0, (t_n * FRAME_DIM + BETA_DIM) as u64)?;
         for (t, fb) in frames.iter_mut().enumerate() {
-            fb.g = g[t * FRAME_DIM..(t + 1) * FRAME_DIM].iter().map(|&x| x as f64).collect();
+            fb.g = g[t * FRAME_DIM..(t + 1) * FRAME_DIM]
+                .iter()
+                .map(|&x| x as f64)
+                .collect();
         }
-        let offs: Vec<f32> = self.ctx.read(&self.sys.off, 0, (t_n.saturating_sub(1).max(1) * BLOCKS * 9) as u64)?;
+        let offs: Vec<f32> = self.ctx.read(
+            &self.sys.off,
+            0,
+            (t_n.saturating_sub(1).max(1) * BLOCKS * 9) as u64,
+        )?;
         let off = (0..t_n.saturating_sub(1))
-            .map(|t| std::array::from_fn(|b| Matrix3::from_fn(|r, c| offs[(t * BLOCKS + b) * 9 + 3 * r + c] as f64)))
+            .map(|t| {
+                std::array::from_fn(|b| {
+                    Matrix3::from_fn(|r, c| offs[(t * BLOCKS + b) * 9 + 3 * r + c] as f64)
+                })
+            })
             .collect();
         let hbb: Vec<f32> = self.ctx.read(&self.sys.hbb, 0, 256)?;
         let cost = self.read_total()?;
@@ -425,14 +497,18 @@ impl FitEngine for GpuEngine<'_> {
 
     fn linearize(&mut self, active: &Active, terms: Terms) -> Result<()> {
         self.active = *active;
-        let mut flags: Vec<u32> = (0..FRAME_DIM).map(|i| active.blocks[i / 3] as u32).collect();
+        let mut flags: Vec<u32> = (0..FRAME_DIM)
+            .map(|i| active.blocks[i / 3] as u32)
+            .collect();
         flags.push(active.betas as u32);
         self.ctx.write(&self.sys.active, &flags);
         let k = self.ctx.kernel("fit/linearize.wgsl", "main")?;
         let mut enc = self.ctx.encoder();
         for c in 0..self.chunks() {
             let r = self.sys.chunk_range(c);
-            let u = self.ctx.uniform("fit params", &self.params(terms, r.clone(), false));
+            let u = self
+                .ctx
+                .uniform("fit params", &self.params(terms, r.clone(), false));
             self.ctx.dispatch(
                 &mut enc,
                 &k,
@@ -461,9 +537,16 @@ impl FitEngine for GpuEngine<'_> {
         self.last_pcg = Some(stats);
         let k = self.ctx.kernel("fit/update.wgsl", "main")?;
         let mut enc = self.ctx.encoder();
-        let u = self.ctx.uniform("fit params", &self.params(terms, 0..0, false));
+        let u = self
+            .ctx
+            .uniform("fit params", &self.params(terms, 0..0, false));
         let n = self.problem.frames * BLOCKS + 1;
-        self.ctx.dispatch(&mut enc, &k, &[&u, &self.state, &step, &self.candidate], n.div_ceil(64) as u32);
+        self.ctx.dispatch(
+            &mut enc,
+            &k,
+            &[&u, &self.state, &step, &self.candidate],
+            n.div_ceil(64) as u32,
+        );
         self.record_cost(&mut enc, terms, &self.candidate)?;
         self.ctx.submit_wait(enc)?;
         self.read_total()
@@ -478,11 +561,14 @@ impl FitEngine for GpuEngine<'_> {
 
     fn state(&mut self) -> Result<FitState> {
         let t_n = self.problem.frames;
-        let v: Vec<f32> = self.ctx.read(&self.state, 0, (t_n * FRAME_DIM + BETA_DIM) as u64)?;
+        let v: Vec<f32> = self
+            .ctx
+            .read(&self.state, 0, (t_n * FRAME_DIM + BETA_DIM) as u64)?;
         let mut frames = ndarray::Array2::zeros((t_n, FRAME_DIM));
         for t in 0..t_n {
             for i in 0..FRAME_DIM {
-                frames[[t, i]] = v[t * FRAME_DIM + i] as f64 + if i < 3 { self.origin[i] } else { 0.0 };
+                frames[[t, i]] =
+                    v[t * FRAME_DIM + i] as f64 + if i < 3 { self.origin[i] } else { 0.0 };
             }
         }
         let mut betas = [0.0; BETA_DIM];

@@ -2,6 +2,7 @@
 
 pub mod camera;
 pub mod context;
+pub mod fit;
 pub mod fit_solve;
 pub mod shaders;
 pub mod skin;
@@ -74,7 +75,6 @@ impl Backend for GpuBackend {
         problem: &'a FitProblem,
         start: FitState,
     ) -> Result<Box<dyn FitEngine + 'a>> {
-        // Placeholder until the GPU engine lands: the CPU engine.
-        Ok(Box::new(crate::fit::solver::CpuEngine::new(problem, start)))
+        Ok(Box::new(fit::GpuEngine::new(&self.ctx, problem, &start)?))
     }
 }
