@@ -140,3 +140,34 @@ pub fn fit_take(
         valid,
     })
 }
+
+/// Ground-truth keypoints (T, 67, 3) of `take` from its body and hand annotations (NaN where not
+/// annotated, or triangulated from fewer than `min_views` views).
+pub fn gt_keypoints(take: &Take, min_views: u32) -> Option<Array3<f64>> {
+    use crate::model::skeleton::{hand42, COCO17};
+    let gt = take.ground_truth.as_ref()?;
+    let mut out = Array3::from_elem((take.frames, NUM_KEYPOINTS, 3), f64::NAN);
+    let hands = hand42();
+    let mut any = false;
+    for t in 0..take.frames {
+        let parts: [(Option<&[Option<crate::io::ego_pose::Joint3d>]>, Vec<usize>); 2] = [
+            (gt.body_at(t), COCO17.iter().map(|(_, k)| *k).collect()),
+            (gt.hand_at(t), hands.iter().map(|(_, k)| *k).collect()),
+        ];
+        for (joints, map) in parts {
+            let Some(joints) = joints else { continue };
+            for (j, k) in joints.iter().zip(map) {
+                if let Some(j) = j
+                    .as_ref()
+                    .filter(|j| j.num_views.is_none_or(|n| n >= min_views))
+                {
+                    for c in 0..3 {
+                        out[[t, k, c]] = j.position[c];
+                    }
+                    any = true;
+                }
+            }
+        }
+    }
+    any.then_some(out)
+}

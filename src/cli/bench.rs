@@ -11,6 +11,10 @@ use std::time::Instant;
 pub enum What {
     /// Full-mesh linear blend skinning (pose and shape blend shapes, LBS) of every frame.
     Skin,
+    /// Triangulation with RANSAC and refinement of every keypoint of a synthetic take.
+    Triangulate,
+    /// The whole-take SMPL-H fit of a synthetic take (all stages).
+    Fit,
 }
 
 /// Arguments of `bench`.
@@ -19,10 +23,13 @@ pub struct BenchArgs {
     /// The work to measure.
     #[arg(long, value_enum, default_value_t = What::Skin)]
     what: What,
-    /// Frames of work.
-    #[arg(long, default_value_t = 2000)]
-    frames: usize,
-    /// Repetitions; the best is reported.
+    /// Frames of work (default: skin 2000, triangulate 10000, fit 1000).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Views of the synthetic take (triangulate, fit).
+    #[arg(long, default_value_t = 4)]
+    views: usize,
+    /// Repetitions; the best is reported (the fit runs once).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
     /// Measure only this backend (default: the CPU and, when an adapter opens, the GPU).
@@ -69,14 +76,19 @@ fn best_of(repeat: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
 pub fn run(a: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     let bs = backends(a.backend);
+    let frames = a.frames.unwrap_or(match a.what {
+        What::Skin => 2000,
+        What::Triangulate => 10000,
+        What::Fit => 1000,
+    });
     match a.what {
         What::Skin => {
             let model = synth::model(0);
-            let motion = Motion::random(a.frames, 7, 1.0);
-            let warm = motion.slice(0..a.frames.min(64));
+            let motion = Motion::random(frames, 7, 1.0);
+            let warm = motion.slice(0..frames.min(64));
             println!(
                 "skin: {} frames x {} vertices (pose blend shapes as a {} x {} matrix product per frame, then LBS)",
-                a.frames,
+                frames,
                 model.num_vertices(),
                 model.num_vertices() * 3,
                 ehm_gpu::model::NUM_POSE_DIRS + ehm_gpu::model::NUM_BETAS
@@ -92,7 +104,74 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                         backend: b.name(),
                         what: label.to_string(),
                         seconds: s,
-                        items: a.frames as f64,
+                        items: frames as f64,
+                        unit: "frames/s",
+                    });
+                }
+            }
+        }
+        What::Triangulate | What::Fit => {
+            let model = synth::model(0);
+            let opts = ehm_gpu::synth::SynthOptions {
+                frames,
+                views: a.views,
+                ..Default::default()
+            };
+            let take = ehm_gpu::synth::generate(&model, &opts)?;
+            let cams = take.camera_table();
+            let kp = take.wearer_keypoints();
+            let input = ehm_gpu::triangulate::TriInput {
+                cameras: &cams,
+                keypoints: kp.view(),
+            };
+            let tri_opts = ehm_gpu::triangulate::TriOptions::default();
+            let hidden = ehm_gpu::progress::Progress::hidden();
+            if a.what == What::Triangulate {
+                println!(
+                    "triangulate: synthetic take, {frames} frames x {} views x 67 keypoints = {} points (RANSAC over view pairs, Gauss-Newton refinement)",
+                    a.views,
+                    frames * 67
+                );
+                for b in &bs {
+                    let s = best_of(a.repeat, || {
+                        ehm_gpu::triangulate::triangulate(b.as_ref(), &input, &tri_opts, &hidden)
+                            .map(|_| ())
+                    })?;
+                    rows.push(Row {
+                        backend: b.name(),
+                        what: "ransac+refine".into(),
+                        seconds: s,
+                        items: (frames * 67) as f64,
+                        unit: "points/s",
+                    });
+                }
+            } else {
+                let cpu = ehm_gpu::backend::CpuBackend::new();
+                let tri = ehm_gpu::triangulate::triangulate(&cpu, &input, &tri_opts, &hidden)?;
+                let head = take.head_track();
+                let data = ehm_gpu::fit::FitData {
+                    cameras: &cams,
+                    keypoints: kp.view(),
+                    tri: Some(&tri),
+                    head: Some(&head),
+                    fps: take.fps,
+                };
+                let fit_opts = ehm_gpu::fit::FitOptions::default();
+                println!("fit: synthetic take, {frames} frames x {} views, all stages from the triangulated start", a.views);
+                for b in &bs {
+                    let run = || {
+                        ehm_gpu::fit::fit(b.as_ref(), &model, &data, &fit_opts, None, &hidden)
+                            .map(|_| ())
+                    };
+                    // One run: a fit is long enough to time on its own.
+                    let t0 = Instant::now();
+                    run()?;
+                    let s = t0.elapsed().as_secs_f64();
+                    rows.push(Row {
+                        backend: b.name(),
+                        what: "whole take".into(),
+                        seconds: s,
+                        items: frames as f64,
                         unit: "frames/s",
                     });
                 }

@@ -19,6 +19,10 @@ pub struct TriangulateArgs {
     out: PathBuf,
     #[command(flatten)]
     tri: TriArgs,
+    /// Also compare against plain DLT and the released code's method on the take's ground truth:
+    /// median and 95th-percentile 3D error.
+    #[arg(long)]
+    compare: bool,
     #[command(flatten)]
     backend: BackendArgs,
 }
@@ -47,6 +51,47 @@ pub fn run(a: &TriangulateArgs) -> Result<()> {
         tri.status.len() as f64 / secs.max(1e-9)
     );
     println!("{}", tri.summary());
+    if a.compare {
+        compare(&take, &cams, &tri, &a.tri.options())?;
+    }
     println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+/// Prints the 3D error of three triangulation methods against the ground truth.
+fn compare(
+    take: &ehm_gpu::take::Take,
+    cams: &ehm_gpu::geometry::camera::CameraTable,
+    tri: &ehm_gpu::triangulate::TriOutput,
+    opts: &ehm_gpu::triangulate::TriOptions,
+) -> Result<()> {
+    use ehm_gpu::triangulate::{baselines, TriInput};
+    let gt = pipeline::gt_keypoints(take, 3).ok_or_else(|| {
+        ehm_gpu::Error::usage(format!(
+            "--compare: take {} has no 3D ground truth",
+            take.name
+        ))
+    })?;
+    let input = TriInput {
+        cameras: cams,
+        keypoints: take.keypoints.view(),
+    };
+    let methods = [
+        ("plain DLT, all views", baselines::dlt_all(&input, opts)),
+        (
+            "released (lowest-cost subset)",
+            baselines::released(&input, opts),
+        ),
+        ("ehm-gpu (RANSAC + refine)", tri.points.clone()),
+    ];
+    println!("3D error against the ground truth (annotated joints; mm):");
+    println!(
+        "  {:<32} {:>8} {:>8} {:>8}",
+        "method", "median", "p95", "points"
+    );
+    for (name, pts) in &methods {
+        let (med, p95, n) = baselines::error_stats(&pts.view(), &gt.view());
+        println!("  {name:<32} {med:>8.1} {p95:>8.1} {n:>8}");
+    }
     Ok(())
 }

@@ -10,6 +10,7 @@ mod actions;
 mod activity;
 pub mod detect;
 pub mod head;
+pub mod inputs;
 mod locomotion;
 pub mod motion;
 pub(crate) mod pose;
