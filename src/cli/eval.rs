@@ -15,8 +15,12 @@ pub struct EvalArgs {
     #[arg(long)]
     fit: PathBuf,
     /// The take whose ground truth to use.
-    #[arg(long, conflicts_with_all = ["gt_body", "gt_hand"])]
+    #[arg(long, conflicts_with_all = ["gt", "gt_body", "gt_hand"])]
     take: Option<String>,
+    /// Ground-truth ego_pose annotation JSON, body or hand (told apart by their joint names);
+    /// give it twice for both.
+    #[arg(long)]
+    gt: Vec<PathBuf>,
     /// Ground-truth body annotation JSON (Ego-Exo4D ego_pose format).
     #[arg(long)]
     gt_body: Option<PathBuf>,

@@ -299,3 +299,57 @@ impl Motion {
         m
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array1, Array3};
+
+    #[test]
+    fn loads_amass_and_batched_layouts() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = Motion::random(4, 1, 1.0);
+        // AMASS: poses (T,156), trans, betas (16,), with the usual extra keys.
+        let amass = dir.path().join("amass.npz");
+        let mut out = NpzOut::create(&amass).unwrap();
+        let poses = Array2::from_shape_fn((4, 156), |(t, i)| m.full_pose(t)[i]);
+        out.add("poses", &poses).unwrap();
+        out.add("trans", &m.trans).unwrap();
+        out.add("betas", &m.betas.row(0).to_owned()).unwrap();
+        out.add("mocap_framerate", &ndarray::arr0(120.0)).unwrap();
+        out.add_str("gender", "neutral").unwrap();
+        out.finish().unwrap();
+        assert_eq!(Motion::load(&amass).unwrap(), m);
+        // ehm-gpu / Ego-Exo4D-HM with a leading batch axis and per-frame betas.
+        let hm = dir.path().join("hm.npz");
+        let mut out = NpzOut::create(&hm).unwrap();
+        let lead = |a: &Array2<f64>| a.clone().insert_axis(Axis(0)).mapv(|x| x as f32);
+        out.add("root_orient", &lead(&m.root_orient)).unwrap();
+        out.add("pose_body", &lead(&m.pose_body)).unwrap();
+        out.add("pose_hand", &lead(&m.pose_hand)).unwrap();
+        out.add("trans", &lead(&m.trans)).unwrap();
+        let bpf = Array3::from_shape_fn((1, 4, 16), |(_, _, l)| m.betas[[0, l]] as f32);
+        out.add("betas_per_frame", &bpf).unwrap();
+        out.finish().unwrap();
+        let back = Motion::load(&hm).unwrap();
+        assert_eq!(back.betas.nrows(), 1, "identical per-frame betas collapse to one row");
+        assert!((&back.pose_body - &m.pose_body).iter().all(|d| d.abs() < 1e-6));
+        // 10 betas pad to 16; 17 are an error naming the key.
+        let ten = dir.path().join("ten.npz");
+        let mut out = NpzOut::create(&ten).unwrap();
+        out.add("poses", &poses).unwrap();
+        out.add("trans", &m.trans).unwrap();
+        out.add("betas", &Array1::<f64>::ones(10)).unwrap();
+        out.finish().unwrap();
+        let b = Motion::load(&ten).unwrap().betas;
+        assert_eq!((b[[0, 9]], b[[0, 10]]), (1.0, 0.0));
+        let bad = dir.path().join("bad.npz");
+        let mut out = NpzOut::create(&bad).unwrap();
+        out.add("poses", &poses).unwrap();
+        out.add("trans", &Array2::<f64>::zeros((3, 3))).unwrap();
+        out.add("betas", &Array1::<f64>::ones(17)).unwrap();
+        out.finish().unwrap();
+        let e = Motion::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.npz") && e.contains("trans") && e.contains("(4, 3)"), "{e}");
+    }
+}

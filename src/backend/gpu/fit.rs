@@ -204,6 +204,17 @@ pub struct GpuEngine<'a> {
 impl<'a> GpuEngine<'a> {
     /// Uploads `problem` and the start state.
     pub fn new(ctx: &'a GpuContext, problem: &'a FitProblem, start: &FitState) -> Result<Self> {
+        Self::with_chunk_frames(ctx, problem, start, None)
+    }
+
+    /// Like [`GpuEngine::new`] with at most `chunk_frames` frames per buffer chunk (tests force
+    /// small chunks to check that a take split over buffers is still solved as a whole).
+    pub fn with_chunk_frames(
+        ctx: &'a GpuContext,
+        problem: &'a FitProblem,
+        start: &FitState,
+        chunk_frames: Option<usize>,
+    ) -> Result<Self> {
         if ctx.limits.max_compute_workgroup_storage_size < WORKGROUP_BYTES {
             return Err(Error::gpu(format!(
                 "the GPU fit needs {WORKGROUP_BYTES} bytes of workgroup memory; {} allows {}",
@@ -218,7 +229,10 @@ impl<'a> GpuEngine<'a> {
         }
         let t_n = problem.frames;
         let origin = problem.cameras.origin();
-        let sys = GpuSystem::new_empty(ctx, t_n)?;
+        let sys = match chunk_frames {
+            Some(n) => GpuSystem::with_chunk_frames(ctx, t_n, n)?,
+            None => GpuSystem::new_empty(ctx, t_n)?,
+        };
         let (mf, mu) = pack_model(problem)?;
         let data = (0..sys.frames.len())
             .map(|c| {
