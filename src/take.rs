@@ -21,6 +21,9 @@
 //! A keypoint folder with no calibrated camera but an entry in camera_pose.json becomes a view
 //! with that pinhole K (and distortion) and its extrinsics.
 //!
+//! Person selection (take.json `person`): highest mean confidence by default; `"head"` keeps per
+//! view and frame the person nearest the projected head track (the wearer test of the paper).
+//!
 //! Head track: per frame the Aria device translation at the frame's device time, from
 //! take.json `head_timestamps_ns`, or its `timesync` mapping, or else by fps from the first
 //! trajectory sample (frame k at first + k/fps). A frame whose nearest sample is more than
@@ -33,12 +36,14 @@ use crate::io::cameras_npz::{size_from_principal_point, CamerasNpz};
 use crate::io::ego_pose::{Annotation, GroundTruth, Part};
 use crate::io::gopro_calibs::read_gopro_calibs;
 use crate::io::manifest::{SpaceSpec, TakeManifest};
-use crate::io::openpose;
+use crate::io::openpose::{self, PersonSelect};
 use crate::io::takes_json::{find_take, read_takes};
 use crate::io::timesync::Timesync;
 use crate::io::trajectory::Trajectory;
+use crate::io::wearer::{self, HeadHint};
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use crate::model::Motion;
+use nalgebra::Vector2;
 use ndarray::Array4;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -437,7 +442,9 @@ fn ground_truth(body: Option<PathBuf>, hand: Option<PathBuf>) -> Result<Option<G
 }
 
 impl KeypointSpace {
-    fn from_spec(spec: &SpaceSpec, calib: &Camera, view: &str) -> Result<Self> {
+    /// The keypoint space `spec` (take.json) describes for a view calibrated as `calib`; `view`
+    /// names it in errors.
+    pub fn from_spec(spec: &SpaceSpec, calib: &Camera, view: &str) -> Result<Self> {
         let i = &calib.intrinsics;
         match spec {
             SpaceSpec::Raw => Ok(KeypointSpace::Raw),
@@ -469,6 +476,19 @@ impl KeypointSpace {
                 Ok(KeypointSpace::Undistorted {
                     intrinsics: Intrinsics::pinhole(&m, *width, *height),
                 })
+            }
+        }
+    }
+
+    /// A raw pixel of the calibration `calib` in this space: undistorted through `calib`, then
+    /// projected with the pinhole; `None` where the undistortion fails (at or past 90 degrees
+    /// off axis).
+    pub fn from_raw(&self, calib: &Intrinsics, uv: &Vector2<f64>) -> Option<Vector2<f64>> {
+        match self {
+            KeypointSpace::Raw => Some(*uv),
+            KeypointSpace::Undistorted { intrinsics: k } => {
+                let n = calib.undistort_point(uv)?;
+                Some(Vector2::new(k.fx * n.x + k.cx, k.fy * n.y + k.cy))
             }
         }
     }
@@ -677,11 +697,44 @@ impl Take {
         let names = p.select_views(&kp_names)?;
         let frames = p.frame_count(&names)?;
         let person = p.manifest.person.unwrap_or_default();
+        let fps = p.manifest.fps.unwrap_or(DEFAULT_FPS);
+        let head = match p.trajectory.take() {
+            Some(traj) => {
+                let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
+                Some(head_track(&traj, times, frames, fps, &mut p.warnings)?)
+            }
+            None => None,
+        };
+        if person == PersonSelect::Head && head.is_none() {
+            return Err(Error::invalid(
+                "take.json",
+                "person",
+                "a head track (trajectory/closed_loop_trajectory.csv) for the \"head\" selection",
+            ));
+        }
         let mut keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
         let mut views = Vec::with_capacity(names.len());
         for (vi, n) in names.iter().enumerate() {
-            views.push(p.view(n, frames, pose_only.contains(n))?);
-            let seq = openpose::read_dir(p.keypoints_dir.join(n), person, Some(frames))?;
+            let view = p.view(n, frames, pose_only.contains(n))?;
+            let hints = match person {
+                PersonSelect::Head => head_hints(&view, head.as_deref(), frames),
+                _ => vec![],
+            };
+            let seq =
+                openpose::read_dir_with(p.keypoints_dir.join(n), Some(frames), |t, people| {
+                    match person {
+                        PersonSelect::Head => wearer::select_hint(people, hints[t]),
+                        _ => openpose::select(people, person),
+                    }
+                    .copied()
+                })?;
+            views.push(view);
+            let unknown = hints.iter().filter(|h| **h == HeadHint::Unknown).count();
+            if unknown > 0 {
+                p.warnings.push(format!(
+                    "{n}: no head position in {unknown} frames; the person with the highest confidence was kept there"
+                ));
+            }
             if seq.sanitized > 0 {
                 p.warnings.push(format!(
                     "{n}: {} keypoint confidences were NaN or outside [0, 1]; set to 0 or clamped",
@@ -702,14 +755,6 @@ impl Take {
                 }
             }
         }
-        let fps = p.manifest.fps.unwrap_or(DEFAULT_FPS);
-        let head = match p.trajectory.take() {
-            Some(traj) => {
-                let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
-                Some(head_track(&traj, times, frames, fps, &mut p.warnings)?)
-            }
-            None => None,
-        };
         if let Some(gt) = &p.ground_truth {
             let past = gt.frames().iter().filter(|&&f| f >= frames).count();
             if past > 0 {
@@ -843,6 +888,18 @@ fn model_name(d: &Distortion) -> &'static str {
         Distortion::Fisheye(_) => "KB4",
         Distortion::RadTan(_) => "radtan",
     }
+}
+
+/// Per frame, where the head appears in `view`'s keypoint image (all unknown without a track).
+fn head_hints(view: &View, head: Option<&[Option<[f64; 3]>]>, frames: usize) -> Vec<HeadHint> {
+    (0..frames)
+        .map(|t| {
+            HeadHint::project(
+                &view.camera(t),
+                head.and_then(|h| h.get(t).copied().flatten()),
+            )
+        })
+        .collect()
 }
 
 /// The head position per frame from the trajectory and the frames' device times.

@@ -1,7 +1,8 @@
-//! `ehm-gpu info`: adapters, limits and features; or a model summary.
+//! `ehm-gpu info`: adapters, limits and features; or a model or take summary.
 
 use ehm_gpu::backend::gpu::{self, context, AdapterRequest, GpuContext};
 use ehm_gpu::model::SmplhModel;
+use ehm_gpu::take::Take;
 use ehm_gpu::Result;
 use std::path::PathBuf;
 
@@ -11,12 +12,20 @@ pub struct InfoArgs {
     /// Summarise this SMPL-H model.npz instead.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Summarise this take folder (views, frames, coverage, head track, ground truth, warnings)
+    /// instead.
+    #[arg(long, conflicts_with = "model")]
+    take: Option<PathBuf>,
 }
 
 pub fn run(a: &InfoArgs) -> Result<()> {
     if let Some(m) = &a.model {
         let model = SmplhModel::load(m)?;
         println!("{}", model_summary(&model));
+        return Ok(());
+    }
+    if let Some(t) = &a.take {
+        print!("{}", Take::open(t)?.summary());
         return Ok(());
     }
     adapters()

@@ -3,6 +3,7 @@
 mod bench;
 mod info;
 mod mesh;
+mod synth;
 
 use clap::{Parser, Subcommand};
 use ehm_gpu::backend::{self, BackendChoice};
@@ -51,6 +52,9 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Writes a synthetic take (motion, GoPro rig, 2D detections, Aria head track, ground truth)
+    /// as an Ego-Exo4D-style take folder.
+    Synth(synth::SynthArgs),
     /// Skins a motion: vertices, joints and keypoints to npz, or one frame's mesh to OBJ/PLY.
     Mesh(mesh::MeshArgs),
     /// Measures CPU and GPU throughput side by side on the same work.
@@ -70,6 +74,7 @@ pub fn run() -> Result<()> {
             );
             Ok(())
         }
+        Command::Synth(a) => synth::run(&a),
         Command::Mesh(a) => mesh::run(&a),
         Command::Bench(a) => bench::run(&a),
     }

@@ -18,7 +18,9 @@
 //!   camera matrix with balance b, scaled to w x h; a portrait camera swaps a landscape w x h; the
 //!   size defaults to the calibration's) or `{"pinhole": {"K": [[..],[..],[..]], "width": w,
 //!   "height": h}}` (pinhole pixels of the given K). `view_keypoint_space` overrides it per view.
-//! - `person`: `"highest_confidence"`, `{"index": n}` or `{"nearest": [x, y]}`.
+//! - `person`: `"highest_confidence"`, `{"index": n}`, `{"nearest": [x, y]}` or `"head"` (per
+//!   view and frame the person nearest the Aria head projected into the view; needs the
+//!   trajectory; see [`PersonSelect::Head`]).
 //! - `head_timestamps_ns`: per frame the Aria device time of the frame (null where unknown);
 //!   `timesync`: read them from `timesync.csv` instead (frame k = row `start_idx + 1 + k`,
 //!   column `<aria>_214-1_capture_timestamp_ns`; `aria` defaults to the file's only Aria camera).

@@ -19,3 +19,4 @@ pub mod table;
 pub mod takes_json;
 pub mod timesync;
 pub mod trajectory;
+pub mod wearer;

@@ -228,7 +228,9 @@ impl NpzOut {
         } else {
             zip::CompressionMethod::Stored
         };
+        // A fixed timestamp (1980-01-01), so that equal arrays give equal bytes.
         let opts = zip::write::SimpleFileOptions::default()
+            .last_modified_time(zip::DateTime::default())
             .compression_method(method)
             .large_file(nbytes as u64 >= u32::MAX as u64 / 2);
         self.zip

@@ -35,6 +35,10 @@ pub enum PersonSelect {
     /// The person whose confidence-weighted body centroid (BODY_25 keypoints with conf > 0) is
     /// nearest this pixel; people without confident body keypoints come last.
     Nearest([f64; 2]),
+    /// The camera wearer: per view and frame, the person whose head is nearest the Aria head
+    /// projected into the view (the paper's wearer test, made robust: [`crate::io::wearer`]).
+    /// Needs a head track; see [`crate::io::wearer::HeadHint`] for frames without one.
+    Head,
 }
 
 /// The layout to write.
@@ -149,10 +153,12 @@ fn body_centroid(k: &Keypoints67) -> Option<[f64; 2]> {
 }
 
 /// Picks one person; `None` if there is nobody (or no person at the index).
+/// [`PersonSelect::Head`] needs the head track ([`crate::io::wearer::select_hint`]); without it,
+/// here, it falls back to the highest confidence.
 pub fn select(people: &[Keypoints67], how: PersonSelect) -> Option<&Keypoints67> {
     match how {
         PersonSelect::Index(i) => people.get(i),
-        PersonSelect::HighestConfidence => people
+        PersonSelect::HighestConfidence | PersonSelect::Head => people
             .iter()
             .enumerate()
             .max_by(|a, b| {
@@ -189,11 +195,16 @@ pub fn parse_people(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)>
     Ok((people, sanitized))
 }
 
-/// Reads one frame file and selects a person.
-pub fn read_frame(path: impl AsRef<Path>, how: PersonSelect) -> Result<FrameKeypoints> {
+/// Reads every person of one frame file, and the number of confidences fixed.
+pub fn read_people(path: impl AsRef<Path>) -> Result<(Vec<Keypoints67>, usize)> {
     let path = path.as_ref();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let (people, sanitized) = parse_people(&text, &path.display().to_string())?;
+    parse_people(&text, &path.display().to_string())
+}
+
+/// Reads one frame file and selects a person.
+pub fn read_frame(path: impl AsRef<Path>, how: PersonSelect) -> Result<FrameKeypoints> {
+    let (people, sanitized) = read_people(path)?;
     Ok(FrameKeypoints {
         keypoints: select(&people, how).copied().unwrap_or(EMPTY),
         people: people.len(),
@@ -252,6 +263,15 @@ pub fn read_dir(
     how: PersonSelect,
     frames: Option<usize>,
 ) -> Result<KeypointSequence> {
+    read_dir_with(dir, frames, |_, people| select(people, how).copied())
+}
+
+/// [`read_dir`] with a per-frame choice: `pick(frame, people)` returns the person to keep.
+pub fn read_dir_with(
+    dir: impl AsRef<Path>,
+    frames: Option<usize>,
+    mut pick: impl FnMut(usize, &[Keypoints67]) -> Option<Keypoints67>,
+) -> Result<KeypointSequence> {
     let dir = dir.as_ref();
     let present = list_frames(dir)?;
     let n = frames.unwrap_or_else(|| present.last().map_or(0, |&i| i + 1));
@@ -267,11 +287,11 @@ pub fn read_dir(
             seq.beyond += 1;
             continue;
         }
-        let f = read_frame(dir.join(frame_file_name(i)), how)?;
-        seq.frames[i] = f.keypoints;
+        let (people, sanitized) = read_people(dir.join(frame_file_name(i)))?;
+        seq.frames[i] = pick(i, &people).unwrap_or(EMPTY);
         seq.missing -= 1;
-        seq.multi_person += usize::from(f.people > 1);
-        seq.sanitized += f.sanitized;
+        seq.multi_person += usize::from(people.len() > 1);
+        seq.sanitized += sanitized;
     }
     Ok(seq)
 }

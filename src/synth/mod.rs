@@ -1,6 +1,7 @@
 //! Realistic synthetic takes, in memory: seeded human motion of the camera wearer (and of a
 //! bystander), a GoPro-like exo rig, detector-like 2D keypoints, and the Aria head track, with the
-//! ground truth kept alongside for tests. Writing them as Ego-Exo4D files is the io module's job.
+//! ground truth kept alongside for tests; [`write_take`] writes one as a take folder in the
+//! Ego-Exo4D formats.
 //!
 //! Every component draws from its own ChaCha8 stream (the take seed mixed with a per-component
 //! tag), so the same seed gives bit-identical takes and changing one component's options leaves
@@ -14,11 +15,13 @@ mod locomotion;
 pub mod motion;
 pub(crate) mod pose;
 pub mod rig;
+pub mod write;
 
 pub use detect::{DetectOptions, Detections, Person};
 pub use head::{DevicePose, HeadOptions, HeadSample};
 pub use motion::{ActivityKind, ActivitySpan, ActivityWeights, MotionOptions};
 pub use rig::RigOptions;
+pub use write::{write_take, WriteOptions, WrittenTake};
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::Camera;

@@ -1,0 +1,148 @@
+//! `ehm-gpu synth`: a synthetic take written as a take folder.
+
+use clap::ValueEnum;
+use ehm_gpu::io::manifest::SpaceSpec;
+use ehm_gpu::io::openpose::Layout;
+use ehm_gpu::model::SmplhModel;
+use ehm_gpu::synth::{self, DetectOptions, SynthOptions, WriteOptions};
+use ehm_gpu::Result;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Keypoint pixel space of the written files.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum Space {
+    /// Distorted pixels of the KB4 calibration (3840x2160).
+    Raw,
+    /// The paper's: pinhole new_K with balance 0.8 at 1920x1080.
+    Undistorted,
+}
+
+/// OpenPose JSON layout.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum LayoutArg {
+    /// Ego-Exo4D-HM: all 67 points in pose_keypoints_2d.
+    Hm67,
+    /// Standard OpenPose: BODY_25 plus hand_left / hand_right arrays.
+    Standard,
+}
+
+/// Arguments of `synth`.
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// Output take folder (created; must be absent or empty).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of frames.
+    #[arg(long, default_value_t = SynthOptions::default().frames)]
+    frames: usize,
+    /// Number of exo cameras.
+    #[arg(long, default_value_t = SynthOptions::default().views)]
+    views: usize,
+    /// Seed of the take (motion, rig, detector noise).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Frame rate.
+    #[arg(long, default_value_t = SynthOptions::default().fps)]
+    fps: f64,
+    /// Body keypoint noise, std per coordinate in pixels at 3840 width.
+    #[arg(long, default_value_t = DetectOptions::default().body_noise_px)]
+    noise_body_px: f64,
+    /// Hand keypoint noise, std per coordinate in pixels at 3840 width.
+    #[arg(long, default_value_t = DetectOptions::default().hand_noise_px)]
+    noise_hand_px: f64,
+    /// Share of visible keypoints dropped by occlusion.
+    #[arg(long, default_value_t = DetectOptions::default().dropout)]
+    dropout: f64,
+    /// Share of kept keypoints made gross outliers.
+    #[arg(long, default_value_t = DetectOptions::default().outliers)]
+    outliers: f64,
+    /// No bystander.
+    #[arg(long)]
+    no_bystander: bool,
+    /// Keypoint pixel space.
+    #[arg(long, value_enum, default_value_t = Space::Raw)]
+    space: Space,
+    /// OpenPose layout.
+    #[arg(long, value_enum, default_value_t = LayoutArg::Hm67)]
+    layout: LayoutArg,
+    /// SMPL-H model.npz to animate. Default: the built-in synthetic model
+    /// `ehm_gpu::model::synth::model(0)` (`ehm-gpu synth-model --seed 0 --out M.npz` writes it);
+    /// fit the take with the same model.
+    #[arg(long)]
+    model: Option<PathBuf>,
+}
+
+pub fn run(a: &SynthArgs) -> Result<()> {
+    let start = Instant::now();
+    let model = match &a.model {
+        Some(p) => SmplhModel::load(p)?,
+        None => ehm_gpu::model::synth::model(0),
+    };
+    let opts = SynthOptions {
+        frames: a.frames,
+        views: a.views,
+        seed: a.seed,
+        fps: a.fps,
+        bystander: !a.no_bystander,
+        detect: DetectOptions {
+            body_noise_px: a.noise_body_px,
+            hand_noise_px: a.noise_hand_px,
+            dropout: a.dropout,
+            outliers: a.outliers,
+            ..DetectOptions::default()
+        },
+        ..SynthOptions::default()
+    };
+    let take = synth::generate(&model, &opts)?;
+    let generated = start.elapsed().as_secs_f64();
+    let w = synth::write_take(
+        &a.out,
+        &take,
+        &WriteOptions {
+            layout: match a.layout {
+                LayoutArg::Hm67 => Layout::Hm67,
+                LayoutArg::Standard => Layout::Standard,
+            },
+            space: match a.space {
+                Space::Raw => SpaceSpec::Raw,
+                Space::Undistorted => WriteOptions::paper_space(),
+            },
+            ..WriteOptions::default()
+        },
+    )?;
+    let name = |v: Option<clap::builder::PossibleValue>| v.map(|v| v.get_name().to_string());
+    println!(
+        "wrote synthetic take {} to {}: {} frames at {} fps, {} views (space {}, layout {})",
+        w.name,
+        w.dir.display(),
+        w.frames,
+        opts.fps,
+        w.views,
+        name(a.space.to_possible_value()).unwrap_or_default(),
+        name(a.layout.to_possible_value()).unwrap_or_default()
+    );
+    println!(
+        "  keypoint files {}: {} people ({} wearer, {} bystander), {} keypoints dropped by the space",
+        w.keypoint_files, w.people, w.wearer_entries, w.bystander_entries, w.dropped_keypoints
+    );
+    println!(
+        "  trajectory {} samples; ground truth {} frames (body 17, hands 42 joints, SMPL-H motion{})",
+        w.trajectory_samples,
+        w.frames,
+        if take.bystander.is_some() {
+            ", bystander motion"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "  {} files, {:.1} MB in {:.2} s ({:.2} s generating)",
+        w.files.len(),
+        w.bytes as f64 / 1e6,
+        start.elapsed().as_secs_f64(),
+        generated
+    );
+    println!("  model: {} (fit with the same model)", model.source);
+    Ok(())
+}
