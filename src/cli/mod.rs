@@ -6,6 +6,8 @@ mod eval;
 mod fit;
 mod info;
 mod mesh;
+mod demo;
+mod synth;
 mod triangulate;
 
 use clap::{Parser, Subcommand};
@@ -55,6 +57,12 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Writes a synthetic take (motion, GoPro rig, 2D detections, Aria head track, ground truth)
+    /// as an Ego-Exo4D-style take folder.
+    Synth(synth::SynthArgs),
+    /// The main job on built-in synthetic data: model, take, triangulation, fit, quality filter,
+    /// evaluation, outputs, and a summary table.
+    Demo(demo::DemoArgs),
     /// Skins a motion: vertices, joints and keypoints to npz, or one frame's mesh to OBJ/PLY.
     Mesh(mesh::MeshArgs),
     /// Stage 2: triangulates a take's keypoints (RANSAC over views) to tri.npz.
@@ -80,6 +88,8 @@ pub fn run() -> Result<()> {
             );
             Ok(())
         }
+        Command::Synth(a) => synth::run(&a),
+        Command::Demo(a) => demo::run(&a),
         Command::Mesh(a) => mesh::run(&a),
         Command::Triangulate(a) => triangulate::run(&a),
         Command::Fit(a) => fit::run(&a),

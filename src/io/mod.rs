@@ -21,3 +21,4 @@ pub mod takes_json;
 pub mod timesync;
 pub mod trajectory;
 pub mod tri_npz;
+pub mod wearer;
