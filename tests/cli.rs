@@ -157,3 +157,167 @@ fn info_lists_adapters() {
         assert!(text.contains("max_storage_buffer_binding_size"), "{text}");
     }
 }
+
+#[test]
+fn synth_triangulate_fit_eval_on_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("take");
+    ok(&[
+        "synth",
+        "--out",
+        s(&take),
+        "--frames",
+        "40",
+        "--views",
+        "3",
+        "--seed",
+        "5",
+    ]);
+    let tri = dir.path().join("tri.npz");
+    let text = ok(&[
+        "triangulate",
+        "--take",
+        s(&take),
+        "--out",
+        s(&tri),
+        "--backend",
+        "cpu",
+        "--compare",
+    ]);
+    assert!(
+        text.contains("plain DLT") && text.contains("released") && text.contains("ehm-gpu"),
+        "{text}"
+    );
+    let fit = dir.path().join("fit.npz");
+    let text = ok(&[
+        "fit",
+        "--take",
+        s(&take),
+        "--tri",
+        s(&tri),
+        "--out",
+        s(&fit),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        text.contains("synthetic SMPL-H model") && text.contains("quality"),
+        "{text}"
+    );
+    let mut npz = ehm_gpu::io::npz::NpzIn::open(&fit).unwrap();
+    for (k, shape) in [
+        ("trans", vec![Some(1), Some(40), Some(3)]),
+        ("pose_body", vec![Some(1), Some(40), Some(63)]),
+        ("pose_hand", vec![Some(1), Some(40), Some(90)]),
+        ("betas_per_frame", vec![Some(1), Some(40), Some(16)]),
+        ("cam_R", vec![Some(3), Some(40), Some(3), Some(3)]),
+        ("intrins", vec![Some(3), Some(40), Some(3), Some(3)]),
+        ("joints3d", vec![Some(1), Some(40), Some(67), Some(3)]),
+        ("joints2d", vec![Some(3), Some(40), Some(67), Some(2)]),
+    ] {
+        npz.float_any(k)
+            .and_then(|a| npz.check_shape(k, a.shape(), &shape))
+            .unwrap();
+    }
+    assert!(npz.has("valid") && npz.has("quality_passed") && npz.has("tri_points3d"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("fit.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["frames"], 40);
+    let ev = dir.path().join("eval.json");
+    let text = ok(&[
+        "eval",
+        "--fit",
+        s(&fit),
+        "--take",
+        s(&take),
+        "--json",
+        s(&ev),
+    ]);
+    assert!(text.contains("body") && text.contains("hands"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    let body = report["body"]["mpjpe"]["mean_mm"].as_f64().unwrap();
+    assert!(body < 25.0, "body MPJPE {body} mm");
+    // The fit also runs without --tri (it triangulates), and eval takes the annotation files.
+    ok(&[
+        "fit",
+        "--take",
+        s(&take),
+        "--out",
+        s(&dir.path().join("fit2.npz")),
+        "--backend",
+        "cpu",
+        "--w-smooth",
+        "2",
+    ]);
+    ok(&[
+        "eval",
+        "--fit",
+        s(&tri),
+        "--gt",
+        s(&take.join("annotations/body.json")),
+        "--gt",
+        s(&take.join("annotations/hand.json")),
+    ]);
+    // A broken keypoint file is an error naming the file.
+    let kp = take.join("keypoints2d/cam02/000007_keypoints.json");
+    std::fs::write(&kp, "{\"people\": [{\"pose_keypoints_2d\": [1, 2]}]}").unwrap();
+    let e = fails(&[
+        "triangulate",
+        "--take",
+        s(&take),
+        "--out",
+        s(&tri),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        e.contains("000007_keypoints.json") && e.contains("pose_keypoints_2d"),
+        "{e}"
+    );
+}
+
+#[test]
+fn demo_runs_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let text = ok(&[
+        "demo",
+        "--out",
+        s(&out),
+        "--frames",
+        "30",
+        "--views",
+        "3",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        text.contains("triangulation alone") && text.contains("SMPL-H fit"),
+        "{text}"
+    );
+    for f in [
+        "model.npz",
+        "take/take.json",
+        "tri.npz",
+        "fit.npz",
+        "fit_frame0000.obj",
+        "eval.json",
+        "summary.json",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let e = fails(&[
+        "demo",
+        "--out",
+        s(&out),
+        "--frames",
+        "30",
+        "--views",
+        "3",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(e.contains("exists"), "{e}");
+}

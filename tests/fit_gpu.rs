@@ -188,7 +188,9 @@ fn converged_fits_match_the_cpu() {
 
 #[test]
 fn a_take_split_over_buffer_chunks_is_solved_as_a_whole() {
-    let Some(gpu) = common::gpu_backend() else { return };
+    let Some(gpu) = common::gpu_backend() else {
+        return;
+    };
     let (p, state, _) = problem(5, 2);
     let terms = Terms::full();
     let active = Active::all(true);
@@ -198,8 +200,14 @@ fn a_take_split_over_buffer_chunks_is_solved_as_a_whole() {
         e.linearize(&active, terms).unwrap();
         e.pcg.tol = 1e-7;
     }
-    compare_systems(&whole.download_system().unwrap(), &split.download_system().unwrap());
-    let (a, b) = (whole.propose(1e-2, terms).unwrap(), split.propose(1e-2, terms).unwrap());
+    compare_systems(
+        &whole.download_system().unwrap(),
+        &split.download_system().unwrap(),
+    );
+    let (a, b) = (
+        whole.propose(1e-2, terms).unwrap(),
+        split.propose(1e-2, terms).unwrap(),
+    );
     assert!((a - b).abs() <= 1e-6 * a, "candidate costs {a} and {b}");
     // No seam: the smoothness coupling across the chunk border (frames 1-2, 3-4) is present.
     let sys = split.download_system().unwrap();

@@ -63,21 +63,45 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let model = ehm_gpu::model::synth::model(0);
     ehm_gpu::model::synth::generate(0).save(a.out.join("model.npz"))?;
     tick("model", &mut times);
-    let st = synth::generate(&model, &SynthOptions { frames: a.frames, views: a.views, seed: a.seed, ..Default::default() })?;
+    let st = synth::generate(
+        &model,
+        &SynthOptions {
+            frames: a.frames,
+            views: a.views,
+            seed: a.seed,
+            ..Default::default()
+        },
+    )?;
     synth::write::write_take(&take_dir, &st, &WriteOptions::default())?;
     tick("synthesise", &mut times);
 
     let take = Take::open(&take_dir)?;
     let cams = pipeline::camera_table(&take);
     tick("read take", &mut times);
-    let tri = pipeline::triangulate_take(backend.as_ref(), &take, &cams, &TriOptions::default(), &Progress::hidden())?;
+    let tri = pipeline::triangulate_take(
+        backend.as_ref(),
+        &take,
+        &cams,
+        &TriOptions::default(),
+        &Progress::hidden(),
+    )?;
     tri_npz::write(a.out.join("tri.npz"), &tri)?;
     tick("triangulate", &mut times);
 
     let opts = FitOptions::default();
     let iters: usize = opts.stages.iter().map(|s| s.max_iters).sum();
     let progress = Progress::bar(iters as u64, "fit");
-    let run = pipeline::fit_take(backend.as_ref(), &model, &take, &cams, &tri, &opts, None, &QualityOptions::default(), &progress)?;
+    let run = pipeline::fit_take(
+        backend.as_ref(),
+        &model,
+        &take,
+        &cams,
+        &tri,
+        &opts,
+        None,
+        &QualityOptions::default(),
+        &progress,
+    )?;
     progress.finish();
     fit_npz::write(a.out.join("fit.npz"), &run, &cams, &tri)?;
     tick("fit", &mut times);
@@ -90,7 +114,9 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let one = run.motion.slice(0..1);
     let skinned = backend.skin(&model, &one, SkinOutput::Vertices)?;
     let v = skinned.vertices.expect("asked for vertices");
-    let verts: Vec<[f32; 3]> = (0..v.shape()[1]).map(|i| [v[[0, i, 0]], v[[0, i, 1]], v[[0, i, 2]]]).collect();
+    let verts: Vec<[f32; 3]> = (0..v.shape()[1])
+        .map(|i| [v[[0, i, 0]], v[[0, i, 1]], v[[0, i, 2]]])
+        .collect();
     mesh::write_obj(a.out.join("fit_frame0000.obj"), &verts, &model.faces)?;
     tick("evaluate", &mut times);
 
@@ -101,24 +127,36 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         "stages": run.stages, "quality": run.quality,
         "mpjpe_mm": { "triangulation": tri_eval, "fit": fit_eval },
     });
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::usage(format!("summary JSON: {e}")))?;
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| Error::usage(format!("summary JSON: {e}")))?;
     atomic::write_string(a.out.join("summary.json"), &text)?;
 
     let (tb, th) = mm(&tri_eval);
     let (fb, fh) = mm(&fit_eval);
-    println!("ehm-gpu demo: synthetic take, {} frames x {} views, backend {}", take.frames, take.views.len(), backend.name());
+    println!(
+        "ehm-gpu demo: synthetic take, {} frames x {} views, backend {}",
+        take.frames,
+        take.views.len(),
+        backend.name()
+    );
     println!();
     println!("  {:<22} {:>10}", "stage", "seconds");
     for (n, s) in &times {
         println!("  {:<22} {:>10.2}", n, s);
     }
     println!();
-    println!("  {:<22} {:>12} {:>12}", "global MPJPE (mm)", "body (17)", "hands (42)");
+    println!(
+        "  {:<22} {:>12} {:>12}",
+        "global MPJPE (mm)", "body (17)", "hands (42)"
+    );
     println!("  {:<22} {:>12} {:>12}", "triangulation alone", tb, th);
     println!("  {:<22} {:>12} {:>12}", "SMPL-H fit", fb, fh);
     println!();
     println!("  {}", run.quality.text());
     println!();
-    println!("wrote {}: model.npz, take/, tri.npz, fit.npz, fit_frame0000.obj, eval*.json, summary.json", a.out.display());
+    println!(
+        "wrote {}: model.npz, take/, tri.npz, fit.npz, fit_frame0000.obj, eval*.json, summary.json",
+        a.out.display()
+    );
     Ok(())
 }

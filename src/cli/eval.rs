@@ -73,24 +73,38 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             .open()?;
             eval::evaluate_take(&take, pred.view(), &opts)?
         }
-        None if a.gt_body.is_some() || a.gt_hand.is_some() => {
-            let gt = GroundTruth {
-                body: a
-                    .gt_body
-                    .as_ref()
-                    .map(|p| Annotation::read(p, Part::Body))
-                    .transpose()?,
-                hand: a
-                    .gt_hand
-                    .as_ref()
-                    .map(|p| Annotation::read(p, Part::Hand))
-                    .transpose()?,
+        None if a.gt_body.is_some() || a.gt_hand.is_some() || !a.gt.is_empty() => {
+            let read = |p: &Option<PathBuf>, part| {
+                p.as_ref().map(|p| Annotation::read(p, part)).transpose()
             };
+            let mut gt = GroundTruth {
+                body: read(&a.gt_body, Part::Body)?,
+                hand: read(&a.gt_hand, Part::Hand)?,
+            };
+            for p in &a.gt {
+                // Body files name COCO joints, hand files the 42 hand joints: keep the reading
+                // that matched more joints.
+                let known = |x: &Annotation| -> usize {
+                    x.frames
+                        .values()
+                        .map(|f| f.joints3d.iter().flatten().count())
+                        .sum()
+                };
+                let (body, hand) = (
+                    Annotation::read(p, Part::Body)?,
+                    Annotation::read(p, Part::Hand)?,
+                );
+                if known(&body) >= known(&hand) {
+                    gt.body = Some(body);
+                } else {
+                    gt.hand = Some(hand);
+                }
+            }
             eval::evaluate(pred.view(), &gt, &opts)?
         }
         None => {
             return Err(Error::usage(
-                "eval needs --take DIR, or --gt-body / --gt-hand FILE.json",
+                "eval needs --take DIR, or --gt FILE.json (body and/or hand)",
             ))
         }
     };

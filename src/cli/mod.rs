@@ -2,11 +2,11 @@
 
 mod args;
 mod bench;
+mod demo;
 mod eval;
 mod fit;
 mod info;
 mod mesh;
-mod demo;
 mod synth;
 mod triangulate;
 

@@ -332,8 +332,14 @@ mod tests {
         out.add("betas_per_frame", &bpf).unwrap();
         out.finish().unwrap();
         let back = Motion::load(&hm).unwrap();
-        assert_eq!(back.betas.nrows(), 1, "identical per-frame betas collapse to one row");
-        assert!((&back.pose_body - &m.pose_body).iter().all(|d| d.abs() < 1e-6));
+        assert_eq!(
+            back.betas.nrows(),
+            1,
+            "identical per-frame betas collapse to one row"
+        );
+        assert!((&back.pose_body - &m.pose_body)
+            .iter()
+            .all(|d| d.abs() < 1e-6));
         // 10 betas pad to 16; 17 are an error naming the key.
         let ten = dir.path().join("ten.npz");
         let mut out = NpzOut::create(&ten).unwrap();
@@ -350,6 +356,9 @@ mod tests {
         out.add("betas", &Array1::<f64>::ones(17)).unwrap();
         out.finish().unwrap();
         let e = Motion::load(&bad).unwrap_err().to_string();
-        assert!(e.contains("bad.npz") && e.contains("trans") && e.contains("(4, 3)"), "{e}");
+        assert!(
+            e.contains("bad.npz") && e.contains("trans") && e.contains("(4, 3)"),
+            "{e}"
+        );
     }
 }
