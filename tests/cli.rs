@@ -282,7 +282,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
 fn demo_runs_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let text = ok(&[
+    let args = [
         "demo",
         "--out",
         s(&out),
@@ -292,7 +292,8 @@ fn demo_runs_end_to_end() {
         "3",
         "--backend",
         "cpu",
-    ]);
+    ];
+    let text = ok(&args);
     assert!(
         text.contains("triangulation alone") && text.contains("SMPL-H fit"),
         "{text}"
@@ -308,16 +309,6 @@ fn demo_runs_end_to_end() {
     ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
-    let e = fails(&[
-        "demo",
-        "--out",
-        s(&out),
-        "--frames",
-        "30",
-        "--views",
-        "3",
-        "--backend",
-        "cpu",
-    ]);
+    let e = fails(&args);
     assert!(e.contains("exists"), "{e}");
 }

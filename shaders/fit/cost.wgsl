@@ -20,7 +20,6 @@
 @group(0) @binding(6) var<storage, read_write> scratch: array<f32>;
 @group(0) @binding(7) var<storage, read_write> partial: array<f32>;
 
-var<workgroup> wg_cost: array<f32, 128>;
 
 @compute @workgroup_size(128)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -28,16 +27,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let lt = group_index(wg, nwg);
     let live = lt < params.chunk_frames;
     let t = params.chunk_start + min(lt, max(params.chunk_frames, 1u) - 1u);
-    kin_load(t, lid);
-    workgroupBarrier();
-    kin_local(lid);
-    workgroupBarrier();
-    kin_chain(lid);
-    workgroupBarrier();
-    kin_vertex_points(lid);
-    workgroupBarrier();
-    kin_positions(lid);
-    workgroupBarrier();
+    kinematics(t, lt, lid, false);
     var cost = 0.0;
     for (var k = lid; k < NUM_POINTS; k += WG) {
         cost += point_info(t, lt, k, point_pos(k)).cost;
@@ -49,15 +39,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             cost += dot(s.r, s.r);
         }
     }
-    wg_cost[lid] = cost;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            wg_cost[lid] += wg_cost[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let total = workgroup_sum(lid, cost);
     if (live && lid == 0u) {
-        partial[t * PARTIAL_STRIDE + 272u] = wg_cost[0];
+        partial[t * PARTIAL_STRIDE + 272u] = total;
     }
 }

@@ -187,3 +187,36 @@ fn kin_positions(lid: u32) {
         wg_x[NUM_JOINTS + v] = x + tr;
     }
 }
+
+// All phases for frame t (lt: its index in the chunk), with the barriers between them; call from
+// uniform control flow. d o / d betas goes to the scratch only when `with_betas`.
+fn kinematics(t: u32, lt: u32, lid: u32, with_betas: bool) {
+    kin_load(t, lid);
+    workgroupBarrier();
+    kin_local(lid);
+    workgroupBarrier();
+    kin_chain(lid);
+    workgroupBarrier();
+    if (with_betas) {
+        kin_dodb(lt, lid);
+    }
+    kin_vertex_points(lid);
+    workgroupBarrier();
+    kin_positions(lid);
+    workgroupBarrier();
+}
+
+var<workgroup> wg_sum: array<f32, 128>;
+
+// The sum of every thread's `x` (the same result in every thread); call from uniform control flow.
+fn workgroup_sum(lid: u32, x: f32) -> f32 {
+    wg_sum[lid] = x;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            wg_sum[lid] += wg_sum[lid + s];
+        }
+        workgroupBarrier();
+    }
+    return wg_sum[0];
+}

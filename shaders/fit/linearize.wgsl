@@ -29,7 +29,6 @@
 var<workgroup> wg_px: array<vec3<f32>, 68>;
 var<workgroup> wg_m: array<mat3x3<f32>, 68>;
 var<workgroup> wg_b: array<vec3<f32>, 68>;
-var<workgroup> wg_cost: array<f32, 128>;
 
 const PAIRS: u32 = 1431u;      // 53 * 54 / 2
 const BORDER_TASKS: u32 = 212u; // 53 blocks x 4 groups of 4 betas
@@ -221,19 +220,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     // Uniform control flow: every thread of a workgroup sees the same lt.
     let live = lt < params.chunk_frames;
     let t = params.chunk_start + min(lt, max(params.chunk_frames, 1u) - 1u);
-    kin_load(t, lid);
-    workgroupBarrier();
-    kin_local(lid);
-    workgroupBarrier();
-    kin_chain(lid);
-    workgroupBarrier();
-    if (live) {
-        kin_dodb(lt, lid);
-    }
-    kin_vertex_points(lid);
-    workgroupBarrier();
-    kin_positions(lid);
-    workgroupBarrier();
+    kinematics(t, lt, lid, live);
     var cost = 0.0;
     for (var k = lid; k < NUM_POINTS; k += WG) {
         let x = point_pos(k);
@@ -260,15 +247,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             }
         }
     }
-    wg_cost[lid] = cost;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            wg_cost[lid] += wg_cost[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let total = workgroup_sum(lid, cost);
     if (live && lid == 0u) {
-        partial[t * PARTIAL_STRIDE + 272u] = wg_cost[0];
+        partial[t * PARTIAL_STRIDE + 272u] = total;
     }
 }

@@ -47,19 +47,7 @@ impl Distortion {
     pub fn distort_point(&self, n: Vector2<f64>) -> Vector2<f64> {
         match *self {
             Distortion::None => n,
-            Distortion::Fisheye(k) => {
-                let r2 = n.norm_squared();
-                let r = r2.sqrt();
-                let th = r.atan();
-                let t2 = th * th;
-                let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
-                let scale = if r < 1e-6 {
-                    1.0 + r2 * (k[0] - 1.0 / 3.0)
-                } else {
-                    th * poly / r
-                };
-                n * scale
-            }
+            Distortion::Fisheye(k) => n * fisheye_scale(&k, n.norm_squared()).0,
             Distortion::RadTan(_) => self.distort(n).0,
         }
     }
@@ -70,21 +58,7 @@ impl Distortion {
         match *self {
             Distortion::None => (n, Matrix2::identity()),
             Distortion::Fisheye(k) => {
-                let r2 = n.norm_squared();
-                let r = r2.sqrt();
-                let th = r.atan();
-                let t2 = th * th;
-                let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
-                let dpoly = 1.0
-                    + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
-                // scale = theta_d / r, and g = (d scale / d r) / r, both smooth at r = 0.
-                let (scale, g) = if r < 1e-6 {
-                    (1.0 + r2 * (k[0] - 1.0 / 3.0), 2.0 * (k[0] - 1.0 / 3.0))
-                } else {
-                    let thd = th * poly;
-                    let dthd_dr = dpoly / (1.0 + r2);
-                    (thd / r, (dthd_dr * r - thd) / (r2 * r))
-                };
+                let (scale, g) = fisheye_scale(&k, n.norm_squared());
                 let j = Matrix2::identity() * scale + n * n.transpose() * g;
                 (n * scale, j)
             }
@@ -140,13 +114,33 @@ impl Distortion {
     }
 }
 
+/// The KB4 polynomial at theta^2 = t2: poly = theta_d / theta, and d theta_d / d theta.
+fn kb_poly(k: &[f64; 4], t2: f64) -> (f64, f64) {
+    let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
+    let dpoly = 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
+    (poly, dpoly)
+}
+
+/// For a normalised point at squared radius r2: scale = theta_d / r and g = (d scale / d r) / r,
+/// both smooth at r = 0.
+fn fisheye_scale(k: &[f64; 4], r2: f64) -> (f64, f64) {
+    let r = r2.sqrt();
+    if r < 1e-6 {
+        return (1.0 + r2 * (k[0] - 1.0 / 3.0), 2.0 * (k[0] - 1.0 / 3.0));
+    }
+    let th = r.atan();
+    let (poly, dpoly) = kb_poly(k, th * th);
+    let thd = th * poly;
+    let dthd_dr = dpoly / (1.0 + r2);
+    (thd / r, (dthd_dr * r - thd) / (r2 * r))
+}
+
 /// Solves theta_d = theta (1 + k1 theta^2 + ...) for theta in [0, pi), by Newton's method.
 fn fisheye_theta(k: &[f64; 4], thd: f64) -> Option<f64> {
     let mut th = thd.min(3.0);
     for _ in 0..50 {
-        let t2 = th * th;
-        let f = th * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))) - thd;
-        let df = 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
+        let (poly, df) = kb_poly(k, th * th);
+        let f = th * poly - thd;
         if df <= 1e-12 {
             return None;
         }
@@ -156,8 +150,7 @@ fn fisheye_theta(k: &[f64; 4], thd: f64) -> Option<f64> {
             break;
         }
     }
-    let t2 = th * th;
-    let f = th * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))) - thd;
+    let f = th * kb_poly(k, th * th).0 - thd;
     (f.abs() < 1e-10 && th.is_finite() && th < std::f64::consts::PI).then_some(th)
 }
 
