@@ -166,25 +166,3 @@ fn cameras_at_one_place_are_degenerate() {
         assert!(out.points.iter().all(|x| x.is_nan()));
     }
 }
-
-#[test]
-#[ignore = "timing probe, run by hand"]
-fn speed_probe() {
-    let n: usize = std::env::var("PROBE_FRAMES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(10000);
-    let (cams, kp, _) = common::tri_scene(n, 4, 4.0, 0.05, 1);
-    let input = TriInput {
-        cameras: &cams,
-        keypoints: kp.view(),
-    };
-    let t0 = std::time::Instant::now();
-    let out = triangulate::cpu::run(&input, &TriOptions::default(), &Progress::hidden());
-    let s = t0.elapsed().as_secs_f64();
-    println!(
-        "{} points in {s:.3} s: {:.0} points/s",
-        out.status.len(),
-        out.status.len() as f64 / s
-    );
-}
