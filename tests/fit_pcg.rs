@@ -6,7 +6,7 @@ mod common;
 use ehm_gpu::backend::gpu::fit_solve::{self, GpuSystem};
 use ehm_gpu::backend::gpu::GpuContext;
 use ehm_gpu::fit::layout::{Active, FRAME_DIM};
-use ehm_gpu::fit::pcg::{self, PcgOptions, PcgStats};
+use ehm_gpu::fit::pcg::{self, PcgOptions, PcgStats, Preconditioner};
 use ehm_gpu::fit::system::{self, System};
 use ehm_gpu::fit::{FitData, FitOptions, FitProblem, FitState, Terms};
 use ehm_gpu::model::synth;
@@ -47,6 +47,10 @@ fn scene_system(frames: usize, active: &Active) -> System {
     }
     system::build(&problem, &state, active, Terms::full())
 }
+
+/// Every preconditioner, the default last.
+const PRECONDITIONERS: [Preconditioner; 2] =
+    [Preconditioner::BlockJacobi, Preconditioner::Arrowhead];
 
 fn norm(a: &[f64]) -> f64 {
     a.iter().map(|x| x * x).sum::<f64>().sqrt()
@@ -132,9 +136,10 @@ fn check_solver(
             let e = rel(&step, &exact);
             let ep = (pred - exact_pred).abs() / exact_pred.abs();
             println!(
-                "{}: {t_n} frames, betas {}, {} active blocks, tol {:.0e}: {} iterations, \
+                "{}, {:?}: {t_n} frames, betas {}, {} active blocks, tol {:.0e}: {} iterations, \
                  residual {:.1e}, step error {e:.1e}, predicted decrease error {ep:.1e}",
                 solver.name(),
+                opts.precond,
                 active.betas,
                 active.blocks.iter().filter(|&&b| b).count(),
                 opts.tol,
@@ -164,46 +169,51 @@ fn check_solver(
     }
 }
 
-/// Both solvers, one body: the f32 GPU step within 1e-3 of the exact f64 solve (tolerance 1e-7
-/// for margin: at the default 1e-6 both solvers' steps are within about 5e-4).
+/// Both solvers, one body, every preconditioner: the f32 GPU step within 1e-3 of the exact f64
+/// solve (tolerance 1e-7 for margin: at the default 1e-6 the steps are within about 1e-3).
 #[test]
 fn pcg_matches_the_exact_solve_on_every_backend() {
     let mut solvers: Vec<Box<dyn StepSolver>> = vec![Box::new(CpuPcg)];
     if let Some(gpu) = common::gpu_backend() {
         solvers.push(Box::new(GpuPcg(gpu)));
     }
-    let opts = PcgOptions {
-        tol: 1e-7,
-        ..Default::default()
-    };
     for s in &solvers {
-        check_solver(
-            s.as_ref(),
-            &[1, 2, 6],
-            &[Active::all(true), Active::body()],
-            &opts,
-            (1e-3, 1e-5),
-        );
+        for precond in PRECONDITIONERS {
+            let opts = PcgOptions {
+                tol: 1e-7,
+                precond,
+                ..Default::default()
+            };
+            check_solver(
+                s.as_ref(),
+                &[1, 2, 6],
+                &[Active::all(true), Active::body()],
+                &opts,
+                (1e-3, 1e-5),
+            );
+        }
     }
 }
 
-/// The CPU twin converges to the exact solve: 1e-6 with a tight tolerance, and the predicted
-/// decrease to 1e-6 already at the default one.
+/// The CPU twin converges to the exact solve with every preconditioner: 1e-6 with a tight
+/// tolerance, and the predicted decrease to 1e-6 already at the default one (where the step is
+/// within the residual times the conditioning, a few 1e-3).
 #[test]
 fn cpu_pcg_converges_to_the_exact_solve() {
     let actives = [Active::all(true), Active::body(), Active::root()];
-    let tight = PcgOptions {
-        tol: 1e-10,
-        ..Default::default()
-    };
-    check_solver(&CpuPcg, &[1, 2, 8], &actives, &tight, (1e-6, 1e-6));
-    check_solver(
-        &CpuPcg,
-        &[1, 2, 8],
-        &actives,
-        &PcgOptions::default(),
-        (1e-3, 1e-6),
-    );
+    for precond in PRECONDITIONERS {
+        let tight = PcgOptions {
+            tol: 1e-10,
+            precond,
+            ..Default::default()
+        };
+        check_solver(&CpuPcg, &[1, 2, 8], &actives, &tight, (1e-6, 1e-6));
+        let default_tol = PcgOptions {
+            precond,
+            ..Default::default()
+        };
+        check_solver(&CpuPcg, &[1, 2, 8], &actives, &default_tol, (5e-3, 1e-6));
+    }
 }
 
 #[test]
@@ -277,40 +287,57 @@ fn realistic_systems(frames: usize) -> Vec<(&'static str, System)> {
     .collect()
 }
 
-/// PCG iterations to 1e-6 on a realistic 100-frame take, per stage and damping (CPU twin).
+/// PCG iterations to 1e-6 on a realistic 100-frame take, per stage, damping and preconditioner
+/// (CPU twin); with the betas active every newer preconditioner needs fewer iterations than the
+/// one before it in [`PRECONDITIONERS`].
 #[test]
 fn pcg_iterations_on_a_realistic_take() {
     let frames = 100;
-    let opts = PcgOptions {
-        max_iters: 5000,
-        ..Default::default()
-    };
     for (name, sys) in realistic_systems(frames) {
         for lambda in [1e-4, 1e-2, 1.0] {
             let t0 = Instant::now();
             let (exact, pred) = sys.solve(lambda).unwrap();
             let t_exact = t0.elapsed().as_secs_f64();
-            let t0 = Instant::now();
-            let (step, stats) = pcg::solve(&sys, lambda, &opts).unwrap();
-            let t_pcg = t0.elapsed().as_secs_f64();
-            let p = sys.predicted_decrease(&step);
-            println!(
-                "{frames} frames, {name}, lambda {lambda:.0e}: {} iterations to {:.1e} \
-                 (step error {:.1e}, predicted decrease error {:.1e}); exact {:.0} ms, pcg {:.0} ms",
-                stats.iterations,
-                stats.residual,
-                rel(&step, &exact),
-                (p - pred).abs() / pred.abs(),
-                1e3 * t_exact,
-                1e3 * t_pcg
-            );
-            assert!(stats.converged);
+            let mut iterations = Vec::new();
+            for precond in PRECONDITIONERS {
+                let opts = PcgOptions {
+                    max_iters: 5000,
+                    precond,
+                    ..Default::default()
+                };
+                let t0 = Instant::now();
+                let (step, stats) = pcg::solve(&sys, lambda, &opts).unwrap();
+                let t_pcg = t0.elapsed().as_secs_f64();
+                let p = sys.predicted_decrease(&step);
+                println!(
+                    "{frames} frames, {name}, lambda {lambda:.0e}, {precond:?}: {} iterations to \
+                     {:.1e} (step error {:.1e}, predicted decrease error {:.1e}); exact {:.0} ms, \
+                     pcg {:.0} ms",
+                    stats.iterations,
+                    stats.residual,
+                    rel(&step, &exact),
+                    (p - pred).abs() / pred.abs(),
+                    1e3 * t_exact,
+                    1e3 * t_pcg
+                );
+                assert!(stats.converged);
+                iterations.push(stats.iterations);
+            }
+            if sys.active.betas {
+                assert!(
+                    iterations.windows(2).all(|w| w[1] < w[0]),
+                    "{name}, lambda {lambda:e}: iterations {iterations:?} do not decrease"
+                );
+            }
         }
     }
 }
 
-/// GPU timing on the realistic take: setup alone (max_iters 0), then the full solve.
-/// `PCG_FRAMES` frames (default 20: lavapipe is slow).
+/// GPU timing on the realistic take (`PCG_FRAMES` frames, default 20: lavapipe is slow; the
+/// default preconditioner or `PCG_PRECOND`, its Debug name): per stage, setup alone (max_iters 0),
+/// and on the all+betas system the time per iteration from a fixed number of iterations in one
+/// submission (tol 0, lambda 1e-4 where none converges that soon; best of 3 each); then the full
+/// solve to 1e-6 at lambda 1e-4 and 1e-2.
 #[test]
 #[ignore = "timing"]
 fn gpu_pcg_timing() {
@@ -322,36 +349,62 @@ fn gpu_pcg_timing() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
-    let lambda = 1e-2;
+    let base = PcgOptions::default();
+    let precond = std::env::var("PCG_PRECOND").map_or(format!("{:?}", base.precond), |s| s);
+    let precond = PRECONDITIONERS
+        .into_iter()
+        .find(|p| format!("{p:?}") == precond)
+        .unwrap_or_else(|| panic!("PCG_PRECOND {precond}: not a preconditioner"));
+    let base = PcgOptions { precond, ..base };
+    let fixed = 40;
     for (name, sys) in realistic_systems(frames) {
         let gs = GpuSystem::upload(ctx, &sys).unwrap();
+        let timed = |lambda: f64, opts: &PcgOptions| {
+            let t0 = Instant::now();
+            let (buf, stats) = fit_solve::solve(ctx, &gs, lambda, opts).unwrap();
+            (t0.elapsed().as_secs_f64(), buf, stats)
+        };
+        let best = |lambda: f64, opts: &PcgOptions| {
+            (0..3)
+                .map(|_| timed(lambda, opts).0)
+                .fold(f64::INFINITY, f64::min)
+        };
         let setup_only = PcgOptions {
             max_iters: 0,
-            ..Default::default()
+            ..base
         };
-        fit_solve::solve(ctx, &gs, lambda, &setup_only).unwrap();
-        let t0 = Instant::now();
-        fit_solve::solve(ctx, &gs, lambda, &setup_only).unwrap();
-        let t_setup = t0.elapsed().as_secs_f64();
+        let t_setup = best(1e-4, &setup_only);
+        if name == "all+betas" {
+            let opts = PcgOptions {
+                tol: 0.0,
+                max_iters: fixed,
+                check_every: fixed,
+                ..base
+            };
+            let t_fixed = best(1e-4, &opts);
+            println!(
+                "{}, {precond:?}: {frames} frames: {:.2} ms per iteration ({fixed} timed)",
+                ctx.describe(),
+                1e3 * (t_fixed - t_setup) / fixed as f64,
+            );
+        }
         let opts = PcgOptions {
             max_iters: 2000,
-            ..Default::default()
+            ..base
         };
-        let t0 = Instant::now();
-        let (buf, stats) = fit_solve::solve(ctx, &gs, lambda, &opts).unwrap();
-        let t_all = t0.elapsed().as_secs_f64();
-        let (exact, _) = sys.solve(lambda).unwrap();
-        let (_, cpu_stats) = pcg::solve(&sys, lambda, &opts).unwrap();
-        println!(
-            "{}: {frames} frames, {name}: {} iterations (cpu twin {}), step error {:.1e}; \
-             setup {:.1} ms, solve {:.1} ms, {:.2} ms per iteration",
-            ctx.describe(),
-            stats.iterations,
-            cpu_stats.iterations,
-            rel(&gpu_step(ctx, &gs, &buf), &exact),
-            1e3 * t_setup,
-            1e3 * t_all,
-            1e3 * (t_all - t_setup) / stats.iterations.max(1) as f64
-        );
+        for lambda in [1e-4, 1e-2] {
+            let (t_all, buf, stats) = timed(lambda, &opts);
+            let (exact, _) = sys.solve(lambda).unwrap();
+            let (_, cpu_stats) = pcg::solve(&sys, lambda, &opts).unwrap();
+            println!(
+                "{frames} frames, {name}, lambda {lambda:.0e}: {} iterations (cpu twin {}), \
+                 step error {:.1e}; solve {:.1} ms (setup {:.1} ms)",
+                stats.iterations,
+                cpu_stats.iterations,
+                rel(&gpu_step(ctx, &gs, &buf), &exact),
+                1e3 * t_all,
+                1e3 * t_setup,
+            );
+        }
     }
 }

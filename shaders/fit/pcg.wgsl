@@ -18,7 +18,8 @@ struct PcgParams {
     groups: u32,
     // Relative residual at which the iteration stops.
     tol: f32,
-    _pad0: u32,
+    // 1: the preconditioner keeps the betas border (block arrowhead); 0: block Jacobi.
+    border: u32,
     _pad1: u32,
     _pad2: u32,
 }

@@ -19,7 +19,7 @@ pub mod solver;
 pub mod system;
 
 pub use options::{FitOptions, PointSet, Stage, StageScope, Terms};
-pub use pcg::{PcgOptions, PcgStats};
+pub use pcg::{PcgOptions, PcgStats, Preconditioner};
 pub use problem::{FitData, FitProblem, FitState, PosePrior};
 pub use solver::{FitEngine, StageLog};
 

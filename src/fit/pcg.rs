@@ -1,12 +1,18 @@
-//! Block-Jacobi preconditioned conjugate gradients on the normal equations (CPU reference, f64):
-//! the twin of the GPU solver in `backend/gpu/fit_solve.rs`, step for step.
+//! Preconditioned conjugate gradients on the normal equations (CPU reference, f64): the twin of
+//! the GPU solver in `backend/gpu/fit_solve.rs`, step for step.
 //!
 //! The system is the one [`System::solve`] solves exactly: (H + lambda diag(H) + 1e-9 I) x = -g
 //! over the active unknowns, every diagonal entry d damped to d (1 + lambda) + 1e-9; inactive
-//! unknowns stay 0. The preconditioner is the Cholesky factor of each damped frame block H_tt
-//! (inactive rows and columns replaced by the identity) and of the damped H_bb; it ignores the
-//! neighbour coupling and the border. Vectors are full-length (per frame 159, then 16 betas) with
-//! zeros at inactive unknowns, which every operator below preserves.
+//! unknowns stay 0. Vectors are full-length (per frame 159, then 16 betas) with zeros at inactive
+//! unknowns, which every operator below preserves.
+//!
+//! The preconditioner ([`Preconditioner`]) is held as explicit inverses, as on the GPU: per frame
+//! D_t^-1, the inverse of the damped frame block H_tt (inactive rows and columns the identity),
+//! and W_t = D_t^-1 B_t, B_t the active border H_tb; and S^-1, S = H_bb + damping -
+//! sum_t B_t^T W_t the betas' Schur complement. M^-1 r is then z_b = S^-1 (r_b - sum_t W_t^T r_t),
+//! z_t = D_t^-1 r_t - W_t z_b: the exact inverse of the system without the smoothness coupling
+//! between frames ([`Preconditioner::Arrowhead`]). [`Preconditioner::BlockJacobi`] drops the border
+//! too (W = 0, S = damped H_bb).
 //!
 //! Iteration k: q = A p, alpha = (r.z) / (p.q), x += alpha p, r -= alpha q; stop when
 //! |r| / |b| < tol; else z = M^-1 r, beta = (r.z)_new / (r.z), p = z + beta p.
@@ -26,6 +32,19 @@ pub struct PcgOptions {
     pub max_iters: usize,
     /// GPU only: iterations recorded between two convergence checks (one small readback each).
     pub check_every: usize,
+    /// The preconditioner.
+    pub precond: Preconditioner,
+}
+
+/// The PCG preconditioner M (both backends).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Preconditioner {
+    /// Block Jacobi: M holds the damped frame blocks D_t and H_bb (borders and coupling dropped).
+    BlockJacobi,
+    /// Block arrowhead: M holds the frame blocks, their borders B_t and H_bb (only the
+    /// smoothness coupling between frames is dropped); M^-1 through the betas' Schur complement.
+    #[default]
+    Arrowhead,
 }
 
 impl Default for PcgOptions {
@@ -34,6 +53,7 @@ impl Default for PcgOptions {
             tol: 1e-6,
             max_iters: 200,
             check_every: 10,
+            precond: Preconditioner::default(),
         }
     }
 }
@@ -137,52 +157,80 @@ impl Damped<'_> {
     }
 }
 
-/// Block-Jacobi preconditioner: Cholesky factors of the damped frame blocks and of H_bb.
-struct BlockJacobi {
-    frames: Vec<nalgebra::Cholesky<f64, nalgebra::Dyn>>,
-    betas: nalgebra::Cholesky<f64, nalgebra::Dyn>,
+/// The preconditioner as explicit inverses: per frame D_t^-1 (the damped frame block, inactive
+/// rows and columns the identity) and W_t = D_t^-1 B_t (B_t the active border, zero where the
+/// border is dropped), and S^-1, S = H_bb + damping - sum_t B_t^T W_t (the identity when the betas
+/// are inactive).
+struct Arrowhead {
+    dinv: Vec<DMatrix<f64>>,
+    w: Vec<DMatrix<f64>>,
+    sinv: DMatrix<f64>,
 }
 
-impl BlockJacobi {
-    fn new(op: &Damped) -> Result<Self> {
-        let frames = op
-            .sys
+impl Arrowhead {
+    fn new(op: &Damped, kind: Preconditioner) -> Result<Self> {
+        let sys = op.sys;
+        let border = kind == Preconditioner::Arrowhead && sys.active.betas;
+        let (dinv, w): (Vec<_>, Vec<_>) = sys
             .frames
             .par_iter()
             .enumerate()
             .map(|(t, fb)| {
                 let m = op.damped_block(FRAME_DIM, |i| op.mask[i], |i, j| fb.h[i * FRAME_DIM + j]);
-                m.cholesky().ok_or_else(|| {
+                let dinv = m.cholesky().map(|c| c.inverse()).ok_or_else(|| {
                     Error::Numerical(format!(
                         "fit: the damped block of frame {t} is not positive definite"
                     ))
-                })
+                })?;
+                let b = DMatrix::from_fn(FRAME_DIM, BETA_DIM, |i, a| {
+                    if border && op.mask[i] {
+                        fb.hb[i * BETA_DIM + a]
+                    } else {
+                        0.0
+                    }
+                });
+                let w = &dinv * b;
+                Ok((dinv, w))
             })
-            .collect::<Result<Vec<_>>>()?;
-        let betas = op
-            .damped_block(BETA_DIM, |_| op.sys.active.betas, |i, j| op.sys.hbb[(i, j)])
-            .cholesky()
-            .ok_or_else(|| {
-                Error::Numerical("fit: the damped shape block is not positive definite".into())
-            })?;
-        Ok(BlockJacobi { frames, betas })
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .unzip();
+        let mut s = op.damped_block(BETA_DIM, |_| sys.active.betas, |i, j| sys.hbb[(i, j)]);
+        if border {
+            for (fb, w) in sys.frames.iter().zip(&w) {
+                for a in 0..BETA_DIM {
+                    for c in 0..BETA_DIM {
+                        s[(a, c)] -= (0..FRAME_DIM)
+                            .filter(|&i| op.mask[i])
+                            .map(|i| fb.hb[i * BETA_DIM + a] * w[(i, c)])
+                            .sum::<f64>();
+                    }
+                }
+            }
+        }
+        let sinv = s.cholesky().map(|c| c.inverse()).ok_or_else(|| {
+            Error::Numerical("fit: the damped shape block is not positive definite".into())
+        })?;
+        Ok(Arrowhead { dinv, w, sinv })
     }
 
-    /// z = M^-1 r.
+    /// z = M^-1 r: z_b = S^-1 (r_b - sum_t W_t^T r_t), then z_t = D_t^-1 r_t - W_t z_b.
     fn apply(&self, r: &[f64], z: &mut [f64]) {
-        let nf = self.frames.len() * FRAME_DIM;
-        let (zf, zb) = z.split_at_mut(nf);
-        zf.par_chunks_mut(FRAME_DIM)
-            .zip(r[..nf].par_chunks(FRAME_DIM))
-            .zip(&self.frames)
-            .for_each(|((zt, rt), c)| {
-                zt.copy_from_slice(c.solve(&DVector::from_column_slice(rt)).as_slice())
+        let nf = self.dinv.len() * FRAME_DIM;
+        let frame = |t: usize| DVector::from_column_slice(&r[t * FRAME_DIM..(t + 1) * FRAME_DIM]);
+        let mut rb = DVector::from_column_slice(&r[nf..]);
+        for (t, w) in self.w.iter().enumerate() {
+            rb -= w.tr_mul(&frame(t));
+        }
+        let zb = &self.sinv * rb;
+        z[nf..].copy_from_slice(zb.as_slice());
+        z[..nf]
+            .par_chunks_mut(FRAME_DIM)
+            .enumerate()
+            .for_each(|(t, zt)| {
+                let v = &self.dinv[t] * frame(t) - &self.w[t] * &zb;
+                zt.copy_from_slice(v.as_slice());
             });
-        zb.copy_from_slice(
-            self.betas
-                .solve(&DVector::from_column_slice(&r[nf..]))
-                .as_slice(),
-        );
     }
 }
 
@@ -190,9 +238,9 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.par_iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Solves the damped system of `sys` by block-Jacobi PCG; returns the full step (per frame 159,
-/// then 16 betas; inactive entries 0) and how the iteration ended. A step that did not converge
-/// within `opts.max_iters` is returned all the same (`converged` false).
+/// Solves the damped system of `sys` by PCG with `opts.precond`; returns the full step (per frame
+/// 159, then 16 betas; inactive entries 0) and how the iteration ended. A step that did not
+/// converge within `opts.max_iters` is returned all the same (`converged` false).
 pub fn solve(sys: &System, lambda: f64, opts: &PcgOptions) -> Result<(Vec<f64>, PcgStats)> {
     let t_n = sys.frames.len();
     let mut mask = [false; FRAME_DIM];
@@ -225,7 +273,7 @@ pub fn solve(sys: &System, lambda: f64, opts: &PcgOptions) -> Result<(Vec<f64>, 
     }
     stats.residual = 1.0;
     stats.converged = false;
-    let pre = BlockJacobi::new(&op)?;
+    let pre = Arrowhead::new(&op, opts.precond)?;
     let mut z = vec![0.0; n];
     pre.apply(&r, &mut z);
     let mut p = z.clone();

@@ -1,6 +1,6 @@
 //! The GPU fitting engine: the problem uploaded once, then per Levenberg-Marquardt iteration the
 //! normal equations built by `fit/linearize.wgsl` (one workgroup per frame, per buffer chunk), the
-//! per-take sums by `fit/reduce.wgsl`, the damped system solved by block-Jacobi PCG
+//! per-take sums by `fit/reduce.wgsl`, the damped system solved by PCG
 //! ([`super::fit_solve`]), the candidate formed by `fit/update.wgsl` and its cost by
 //! `fit/cost.wgsl`. Only the costs come back to the host. Everything is f32 in a take-local frame
 //! (world minus the mean camera centre).
@@ -497,11 +497,7 @@ impl FitEngine for GpuEngine<'_> {
 
     fn linearize(&mut self, active: &Active, terms: Terms) -> Result<()> {
         self.active = *active;
-        let mut flags: Vec<u32> = (0..FRAME_DIM)
-            .map(|i| active.blocks[i / 3] as u32)
-            .collect();
-        flags.push(active.betas as u32);
-        self.ctx.write(&self.sys.active, &flags);
+        self.sys.set_active(self.ctx, active);
         let k = self.ctx.kernel("fit/linearize.wgsl", "main")?;
         let mut enc = self.ctx.encoder();
         for c in 0..self.chunks() {

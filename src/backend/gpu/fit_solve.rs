@@ -1,6 +1,6 @@
-//! The fit's linear solve on the GPU (f32): block-Jacobi preconditioned conjugate gradients over
-//! the whole take, the twin of [`crate::fit::pcg`] (same damping, preconditioner, recurrences and
-//! stopping rule).
+//! The fit's linear solve on the GPU (f32): preconditioned conjugate gradients over the whole
+//! take, the twin of [`crate::fit::pcg`] (same damping, preconditioner, recurrences and stopping
+//! rule).
 //!
 //! # Layout of [`GpuSystem`] (also in `shaders/fit/system.wgsl`)
 //! All floats are f32. Per frame 159 unknowns (53 blocks of 3: translation, then the 52 joint
@@ -15,21 +15,35 @@
 //!   and of frame t + 1 (columns);
 //! - `hbb`: 16 * 16 floats, H_bb row-major;
 //! - `active`: 160 u32: per frame unknown i (0..159) 1 if it is optimised, 0 if held at 0; then the
-//!   betas' flag. Inactive rows and columns are ignored but must be finite.
+//!   betas' flag. Inactive rows and columns are ignored but must be finite. Written through
+//!   [`GpuSystem::set_active`], which also tells the solver whether the betas take part.
 //!
 //! The matrices are undamped; [`solve`] damps every active diagonal entry d to
 //! d (1 + lambda) + 1e-9.
 //!
+//! # Preconditioner
+//! [`Preconditioner::Arrowhead`] (the default): M is the damped system without the smoothness
+//! coupling between frames, the frame blocks D_t, their borders B_t and H_bb, inverted exactly
+//! through the betas' Schur complement S = H_bb + damping - sum_t B_t^T D_t^-1 B_t. Setup stores
+//! explicit inverses (`shaders/fit/pcg_inverse.wgsl`): per frame D_t^-1 and W_t = D_t^-1 B_t, in
+//! chunks laid out like the frame blocks, and S^-1; applying M^-1 is then matrix-vector products
+//! with no dependency chain: z_b = S^-1 (r_b - sum_t W_t^T r_t), z_t = D_t^-1 r_t - W_t z_b.
+//! [`Preconditioner::BlockJacobi`] (and any solve with the betas inactive) keeps W = 0 and
+//! S = damped H_bb, and skips the border pass.
+//!
 //! # Kernels and dispatches (per solve)
-//! Frame-block kernels (`fit/pcg_setup`, `fit/pcg_matvec`, `fit/pcg_precond`, entry `frames`) run
-//! one dispatch per chunk, one workgroup of 192 threads per frame (a 2-D grid past the device's
-//! per-dimension limit), binding that chunk's buffer with its first frame in the uniform; their
-//! `betas` entries run one workgroup after the chunks. Setup factors every damped block (Cholesky,
-//! in place, one thread per row) and sets r = -g. Dot products are a grid-stride pass of up to 256
-//! workgroups (`fit/pcg_reduce`) and one workgroup (`fit/pcg_scalars`) that finishes the sums and
-//! updates alpha, beta and the residual on the device; `fit/pcg_update` does the vector updates
-//! (one thread per entry). An iteration is: matvec, reduce, alpha, x and r updates, preconditioner,
-//! reduce, beta, p update; 9 + 2 * chunks dispatches and no readback.
+//! Frame-block kernels run one dispatch per chunk, one workgroup per frame (a 2-D grid past the
+//! device's per-dimension limit), binding that chunk's buffers with its first frame in the
+//! uniform; their `betas` entries run one workgroup after the chunks.
+//! - Setup (`fit/pcg_setup`, once): per frame the damped block's Cholesky factor, its inverse in
+//!   place, W_t and the frame's share of S (one thread per row); then S and S^-1 in one workgroup;
+//!   r = -g.
+//! - Iteration: matvec (`fit/pcg_matvec`, chunks + 1), dot products and scalars (a grid-stride
+//!   pass of up to 256 workgroups, `fit/pcg_reduce`, and one workgroup, `fit/pcg_scalars`, that
+//!   finishes the sums and updates alpha, beta and the residual on the device), x and r updates
+//!   (`fit/pcg_update`, one thread per entry), preconditioner (`fit/pcg_precond`: `border` per
+//!   chunk, `betas`, `frames` per chunk), dots and scalars, p update: 9 + 3 * chunks dispatches
+//!   (9 + 2 * chunks without the border pass) and no readback.
 //!
 //! # Convergence checks
 //! [`PcgOptions::check_every`] iterations are recorded per submission; then one 16-byte readback
@@ -39,10 +53,11 @@
 
 use super::context::{grid, GpuContext, Kernel};
 use crate::error::{Error, Result};
-use crate::fit::layout::{BETA_DIM, BLOCKS, FRAME_DIM};
-use crate::fit::pcg::{PcgOptions, PcgStats};
+use crate::fit::layout::{Active, BETA_DIM, BLOCKS, FRAME_DIM};
+use crate::fit::pcg::{PcgOptions, PcgStats, Preconditioner};
 use crate::fit::system::System;
 use bytemuck::{Pod, Zeroable};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// Floats per frame in a frame-block chunk: H_tt, then H_tb.
@@ -54,7 +69,8 @@ pub const ACTIVE_LEN: usize = FRAME_DIM + 1;
 /// Largest default chunk (frames), whatever the binding limit allows.
 pub const MAX_CHUNK_FRAMES: usize = 1024;
 
-const FACTOR_FLOATS: usize = FRAME_DIM * FRAME_DIM;
+/// Floats of a frame's share of the Schur complement (upper triangle of 16 x 16; pcg_setup.wgsl).
+const SHARE_FLOATS: usize = BETA_DIM * (BETA_DIM + 1) / 2;
 const REDUCE: usize = 256;
 // Scalar slots (fit/pcg.wgsl).
 const SCALARS: usize = 16;
@@ -83,7 +99,8 @@ struct PcgParams {
     mode: u32,
     groups: u32,
     tol: f32,
-    _pad: [u32; 3],
+    border: u32,
+    _pad: [u32; 2],
 }
 
 /// The normal equations of a take on the device, in the layout of the module docs.
@@ -100,15 +117,20 @@ pub struct GpuSystem {
     pub off: wgpu::Buffer,
     /// H_bb: 16 * 16.
     pub hbb: wgpu::Buffer,
-    /// 160 flags (u32).
+    /// 160 flags (u32), written by [`GpuSystem::set_active`].
     pub active: wgpu::Buffer,
+    betas: AtomicBool,
     work: Mutex<Option<Workspace>>,
 }
 
 /// The solver's device buffers, allocated on the first solve.
 struct Workspace {
-    factors: Vec<wgpu::Buffer>,
-    factor_b: wgpu::Buffer,
+    /// Per chunk D_t^-1 and W_t (layout of the frame blocks).
+    inverses: Vec<wgpu::Buffer>,
+    /// S^-1, 16 x 16.
+    schur: wgpu::Buffer,
+    /// Per frame its share of S (SHARE_FLOATS).
+    shares: wgpu::Buffer,
     r: wgpu::Buffer,
     z: wgpu::Buffer,
     p: wgpu::Buffer,
@@ -162,6 +184,7 @@ impl GpuSystem {
             off: ctx.storage("fit coupling", bytes(off_floats)),
             hbb: ctx.storage("fit H_bb", bytes(BETA_DIM * BETA_DIM)),
             active: ctx.storage("fit active", bytes(ACTIVE_LEN)),
+            betas: AtomicBool::new(false),
             work: Mutex::new(None),
         })
     }
@@ -241,12 +264,18 @@ impl GpuSystem {
             .map(|k| sys.hbb[(k / BETA_DIM, k % BETA_DIM)] as f32)
             .collect();
         ctx.write(&self.hbb, &hbb);
-        let mut active: Vec<u32> = (0..FRAME_DIM)
-            .map(|i| sys.active.blocks[i / 3] as u32)
-            .collect();
-        active.push(sys.active.betas as u32);
-        ctx.write(&self.active, &active);
+        self.set_active(ctx, &sys.active);
         ctx.check()
+    }
+
+    /// Writes the `active` flags of `active`.
+    pub fn set_active(&self, ctx: &GpuContext, active: &Active) {
+        let mut flags: Vec<u32> = (0..FRAME_DIM)
+            .map(|i| active.blocks[i / 3] as u32)
+            .collect();
+        flags.push(active.betas as u32);
+        ctx.write(&self.active, &flags);
+        self.betas.store(active.betas, Ordering::Relaxed);
     }
 
     fn vector_len(&self) -> usize {
@@ -257,15 +286,16 @@ impl GpuSystem {
         let n = self.vector_len();
         let vector = |label| ctx.storage(label, bytes(n));
         Workspace {
-            factors: (0..self.frames.len())
+            inverses: (0..self.frames.len())
                 .map(|c| {
                     ctx.storage(
-                        "pcg factors",
-                        bytes(self.chunk_range(c).len() * FACTOR_FLOATS),
+                        "pcg inverses",
+                        bytes(self.chunk_range(c).len() * FRAME_FLOATS),
                     )
                 })
                 .collect(),
-            factor_b: ctx.storage("pcg betas factor", bytes(BETA_DIM * BETA_DIM)),
+            schur: ctx.storage("pcg Schur inverse", bytes(BETA_DIM * BETA_DIM)),
+            shares: ctx.storage("pcg Schur shares", bytes(self.num_frames * SHARE_FLOATS)),
             r: vector("pcg r"),
             z: vector("pcg z"),
             p: vector("pcg p"),
@@ -292,7 +322,14 @@ struct Recorder<'a> {
 }
 
 impl<'a> Recorder<'a> {
-    fn new(ctx: &'a GpuContext, sys: &'a GpuSystem, lambda: f32, eps: f32, tol: f32) -> Self {
+    /// Damping d (1 + lambda) + eps, stopping tolerance `tol`, `border` kept in the
+    /// preconditioner.
+    fn new(
+        ctx: &'a GpuContext,
+        sys: &'a GpuSystem,
+        [lambda, eps, tol]: [f32; 3],
+        border: bool,
+    ) -> Self {
         let n = sys.vector_len();
         Recorder {
             ctx,
@@ -304,6 +341,7 @@ impl<'a> Recorder<'a> {
                 eps,
                 groups: n.div_ceil(REDUCE * 4).clamp(1, REDUCE) as u32,
                 tol,
+                border: border as u32,
                 ..Default::default()
             },
         }
@@ -315,6 +353,7 @@ impl<'a> Recorder<'a> {
         self.ctx.uniform("pcg params", &p)
     }
 
+    /// A dispatch of `groups` workgroups; `buffers[i]` is bound to binding i when the entry uses it.
     fn pass(
         &self,
         shader: &str,
@@ -326,6 +365,7 @@ impl<'a> Recorder<'a> {
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
+            .filter(|(i, _)| kernel.used.contains(&(*i as u32)))
             .map(|(i, b)| wgpu::BindGroupEntry {
                 binding: i as u32,
                 resource: b.as_entire_binding(),
@@ -346,40 +386,88 @@ impl<'a> Recorder<'a> {
         Ok(Pass { kernel, bind, grid })
     }
 
-    /// A frame-block kernel over every chunk, then its betas entry. `per_chunk(c)` gives the
-    /// chunk's buffers after the uniform; `betas` those of the betas entry.
-    fn blocks<'b>(
+    /// Frame-block entry `entry` over every chunk, one workgroup per frame; `per_chunk(c)` gives
+    /// chunk c's buffers after the uniform.
+    fn chunks<'b>(
         &self,
         shader: &str,
+        entry: &str,
         per_chunk: impl Fn(usize) -> Vec<&'b wgpu::Buffer>,
-        betas: &[&wgpu::Buffer],
     ) -> Result<Vec<Pass>> {
-        let mut out = Vec::with_capacity(self.sys.frames.len() + 1);
-        for c in 0..self.sys.frames.len() {
-            let range = self.sys.chunk_range(c);
-            let u = self.uniform(|p| {
-                p.frame0 = range.start as u32;
-                p.count = range.len() as u32;
-            });
-            let mut bufs = vec![&u];
-            bufs.extend(per_chunk(c));
-            out.push(self.pass(shader, "frames", &bufs, range.len())?);
-        }
+        (0..self.sys.frames.len())
+            .map(|c| {
+                let range = self.sys.chunk_range(c);
+                let u = self.uniform(|p| {
+                    p.frame0 = range.start as u32;
+                    p.count = range.len() as u32;
+                });
+                let mut bufs = vec![&u];
+                bufs.extend(per_chunk(c));
+                self.pass(shader, entry, &bufs, range.len())
+            })
+            .collect()
+    }
+
+    /// Entry `entry` as one workgroup with `buffers` after the uniform.
+    fn once(&self, shader: &str, entry: &str, buffers: &[&wgpu::Buffer]) -> Result<Pass> {
         let u = self.uniform(|_| ());
         let mut bufs = vec![&u];
-        bufs.extend_from_slice(betas);
-        out.push(self.pass(shader, "betas", &bufs, 1)?);
+        bufs.extend_from_slice(buffers);
+        self.pass(shader, entry, &bufs, 1)
+    }
+
+    /// Setup: the preconditioner's inverses and r = -g.
+    fn setup(&self, w: &Workspace) -> Result<Vec<Pass>> {
+        let s = self.sys;
+        let shader = "fit/pcg_setup.wgsl";
+        let mut out = self.chunks(shader, "frames", |c| {
+            vec![
+                &s.frames[c],
+                &s.active,
+                &s.grad,
+                &w.inverses[c],
+                &w.r,
+                &w.scalars,
+                &w.shares,
+            ]
+        })?;
+        out.push(self.once(
+            shader,
+            "betas",
+            &[
+                &s.hbb, &s.active, &s.grad, &w.schur, &w.r, &w.scalars, &w.shares,
+            ],
+        )?);
+        Ok(out)
+    }
+
+    /// z = M^-1 r.
+    fn precond(&self, w: &Workspace) -> Result<Vec<Pass>> {
+        let s = self.sys;
+        let shader = "fit/pcg_precond.wgsl";
+        let chunk = |c: usize| vec![&w.inverses[c], &s.active, &w.r, &w.z, &w.partial];
+        let mut out = Vec::new();
+        if self.base.border != 0 {
+            out.extend(self.chunks(shader, "border", chunk)?);
+        }
+        out.push(self.once(
+            shader,
+            "betas",
+            &[&w.schur, &s.active, &w.r, &w.z, &w.partial],
+        )?);
+        out.extend(self.chunks(shader, "frames", chunk)?);
         Ok(out)
     }
 
     /// q = A x.
     fn matvec(&self, w: &Workspace, x: &wgpu::Buffer) -> Result<Vec<Pass>> {
         let s = self.sys;
-        self.blocks(
-            "fit/pcg_matvec.wgsl",
-            |c| vec![&s.frames[c], &s.active, x, &w.q, &w.partial, &s.off],
-            &[&s.hbb, &s.active, x, &w.q, &w.partial],
-        )
+        let shader = "fit/pcg_matvec.wgsl";
+        let mut out = self.chunks(shader, "frames", |c| {
+            vec![&s.frames[c], &s.active, x, &w.q, &w.partial, &s.off]
+        })?;
+        out.push(self.once(shader, "betas", &[&s.hbb, &s.active, x, &w.q, &w.partial])?);
+        Ok(out)
     }
 
     /// The two dot products (u.v, u.w) into `dots`, then the scalar recurrence `mode`.
@@ -434,8 +522,8 @@ fn record<'p>(enc: &mut wgpu::CommandEncoder, passes: impl IntoIterator<Item = &
     }
 }
 
-/// Solves the damped system of `sys` by block-Jacobi PCG on the device; returns the step (a new
-/// buffer of T * 159 + 16 f32, inactive entries 0) and how the iteration ended. One solve per
+/// Solves the damped system of `sys` by PCG with `opts.precond` on the device; returns the step (a
+/// new buffer of T * 159 + 16 f32, inactive entries 0) and how the iteration ended. One solve per
 /// system runs at a time (the solver's buffers live with the system).
 pub fn solve(
     ctx: &GpuContext,
@@ -446,33 +534,10 @@ pub fn solve(
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
     let x = ctx.storage("pcg step", bytes(sys.vector_len()));
-    let rec = Recorder::new(ctx, sys, lambda as f32, 1e-9, opts.tol as f32);
-    let setup = rec.blocks(
-        "fit/pcg_setup.wgsl",
-        |c| {
-            vec![
-                &sys.frames[c],
-                &sys.active,
-                &sys.grad,
-                &ws.factors[c],
-                &ws.r,
-                &ws.scalars,
-            ]
-        },
-        &[
-            &sys.hbb,
-            &sys.active,
-            &sys.grad,
-            &ws.factor_b,
-            &ws.r,
-            &ws.scalars,
-        ],
-    )?;
-    let precond = rec.blocks(
-        "fit/pcg_precond.wgsl",
-        |c| vec![&ws.factors[c], &sys.active, &ws.r, &ws.z],
-        &[&ws.factor_b, &sys.active, &ws.r, &ws.z],
-    )?;
+    let border = opts.precond == Preconditioner::Arrowhead && sys.betas.load(Ordering::Relaxed);
+    let rec = Recorder::new(ctx, sys, [lambda as f32, 1e-9, opts.tol as f32], border);
+    let setup = rec.setup(ws)?;
+    let precond = rec.precond(ws)?;
     let new_p = [rec.update(ws, UPDATE_XPBY, &ws.z, &ws.p)?];
     let init = rec.dots(ws, MODE_INIT, [&ws.r, &ws.z, &ws.r])?;
     let matvec = rec.matvec(ws, &ws.p)?;
@@ -519,7 +584,8 @@ pub fn solve(
     }
     if state.status != 0.0 {
         return Err(Error::Numerical(if state.status == STATUS_NOT_PD {
-            "fit (GPU): a damped block of the normal equations is not positive definite in f32"
+            "fit (GPU): a damped block of the normal equations (or the betas' Schur complement) \
+             is not positive definite in f32"
                 .into()
         } else {
             format!(
@@ -564,7 +630,7 @@ fn read_state(ctx: &GpuContext, ws: &Workspace) -> Result<State> {
 pub fn predicted_decrease(ctx: &GpuContext, sys: &GpuSystem, step: &wgpu::Buffer) -> Result<f64> {
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
-    let rec = Recorder::new(ctx, sys, 0.0, 0.0, 0.0);
+    let rec = Recorder::new(ctx, sys, [0.0; 3], false);
     let mut passes = rec.matvec(ws, step)?;
     passes.extend(rec.dots(ws, MODE_PRED, [step, &sys.grad, &ws.q])?);
     let mut enc = ctx.encoder();
