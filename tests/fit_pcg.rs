@@ -49,8 +49,11 @@ fn scene_system(frames: usize, active: &Active) -> System {
 }
 
 /// Every preconditioner, the default last.
-const PRECONDITIONERS: [Preconditioner; 2] =
-    [Preconditioner::BlockJacobi, Preconditioner::Arrowhead];
+const PRECONDITIONERS: [Preconditioner; 3] = [
+    Preconditioner::BlockJacobi,
+    Preconditioner::Arrowhead,
+    Preconditioner::RedBlack,
+];
 
 fn norm(a: &[f64]) -> f64 {
     a.iter().map(|x| x * x).sum::<f64>().sqrt()
@@ -216,6 +219,9 @@ fn cpu_pcg_converges_to_the_exact_solve() {
     }
 }
 
+/// A take split over buffer chunks is solved exactly as a whole: chunks of 2 (every chunk starts
+/// on an even frame) and of 3 (the second starts on an odd one), with the red-black sweep reading
+/// across chunk edges.
 #[test]
 fn gpu_chunked_solve_equals_unchunked() {
     let Some(gpu) = common::gpu_backend() else {
@@ -225,16 +231,18 @@ fn gpu_chunked_solve_equals_unchunked() {
     let sys = scene_system(5, &Active::all(true));
     let opts = PcgOptions::default();
     let whole = GpuSystem::upload(ctx, &sys).unwrap();
-    let chunked = GpuSystem::upload_chunked(ctx, &sys, 2).unwrap();
     assert_eq!(whole.frames.len(), 1);
-    assert_eq!(chunked.frames.len(), 3);
     let (a, sa) = fit_solve::solve(ctx, &whole, 0.01, &opts).unwrap();
-    let (b, sb) = fit_solve::solve(ctx, &chunked, 0.01, &opts).unwrap();
-    let (a, b) = (gpu_step(ctx, &whole, &a), gpu_step(ctx, &chunked, &b));
-    let d = rel(&b, &a);
-    println!("chunked (3 chunks) vs whole: {sa:?} / {sb:?}, step difference {d:e}");
-    assert_eq!(sa.iterations, sb.iterations);
-    assert!(d < 1e-6, "chunked step differs by {d:e}");
+    let a = gpu_step(ctx, &whole, &a);
+    for (chunk, chunks) in [(2, 3), (3, 2)] {
+        let chunked = GpuSystem::upload_chunked(ctx, &sys, chunk).unwrap();
+        assert_eq!(chunked.frames.len(), chunks);
+        let (b, sb) = fit_solve::solve(ctx, &chunked, 0.01, &opts).unwrap();
+        let d = rel(&gpu_step(ctx, &chunked, &b), &a);
+        println!("chunks of {chunk} vs whole: {sa:?} / {sb:?}, step difference {d:e}");
+        assert_eq!(sa.iterations, sb.iterations);
+        assert!(d < 1e-6, "chunks of {chunk}: the step differs by {d:e}");
+    }
 }
 
 #[test]

@@ -1,9 +1,10 @@
 // Shared definitions of the PCG kernels (pcg_*.wgsl): uniform parameters, the scalar slots and
 // a workgroup tree sum.
 
-// Uniform parameters (48 bytes; mirrors PcgParams in backend/gpu/fit_solve.rs).
+// Uniform parameters (64 bytes; mirrors PcgParams in backend/gpu/fit_solve.rs).
 struct PcgParams {
-    // First frame of this chunk and frames in it (frame-block kernels).
+    // Frame-block kernels: the chunk's first frame, and how many of its frames this dispatch
+    // takes (local frames first, first + step, ...; see chunk_frame in pcg_blocks.wgsl).
     frame0: u32,
     count: u32,
     // Frames of the take, and the full vector length T * 159 + 16.
@@ -12,14 +13,20 @@ struct PcgParams {
     // Damping: diagonal d -> d (1 + lambda) + eps over the active unknowns.
     lambda: f32,
     eps: f32,
-    // MODE_* of pcg_scalars.wgsl or UPDATE_* of pcg_update.wgsl.
+    // MODE_* of pcg_scalars.wgsl, UPDATE_* of pcg_update.wgsl or SWEEP_* of pcg_blocks.wgsl.
     mode: u32,
     // Workgroups of the dot-product pass (pairs of partial sums in `dots`).
     groups: u32,
     // Relative residual at which the iteration stops.
     tol: f32,
-    // 1: the preconditioner keeps the betas border (block arrowhead); 0: block Jacobi.
+    // 1: the preconditioner keeps the betas border; 0: it drops it (W = 0, S = damped H_bb).
     border: u32,
+    // The frames a frame-block dispatch takes (with count): all (0, 1) or one parity (_, 2).
+    first: u32,
+    step: u32,
+    // Frames per chunk (all chunks but the last are full).
+    chunk: u32,
+    _pad0: u32,
     _pad1: u32,
     _pad2: u32,
 }

@@ -6,6 +6,7 @@
 // #include common.wgsl
 // #include fit/system.wgsl
 // #include fit/pcg.wgsl
+// #include fit/pcg_blocks.wgsl
 
 @group(0) @binding(0) var<uniform> params: PcgParams;
 // The chunk's frame blocks (`frames`) or H_bb (`betas`).
@@ -25,11 +26,23 @@ fn masked(k: u32, unknown: u32) -> f32 {
     return select(0.0, p[k], act[unknown] != 0u);
 }
 
+// The unknowns of row i's block in frame u (masked; zero outside the take).
+fn neighbour(u: u32, i: u32) -> vec3<f32> {
+    var v = vec3<f32>(0.0);
+    if (u < params.frames) {
+        let b = i - i % 3u;
+        for (var c = 0u; c < 3u; c++) {
+            v[c] = masked(u * FRAME_DIM + b + c, b + c);
+        }
+    }
+    return v;
+}
+
 @compute @workgroup_size(ROWS)
 fn frames(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) li: u32) {
-    let f = group_index(wg, nwg);
-    if (f >= params.count) {
+    let f = chunk_frame(wg, nwg);
+    if (f >= params.chunk) {
         return;
     }
     let t = params.frame0 + f;
@@ -49,20 +62,7 @@ fn frames(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
                 s += src[row + j] * xs[j];
             }
             s += (params.lambda * src[row + i] + params.eps) * xs[i];
-            let b = i / 3u;
-            let e = i % 3u;
-            if (t + 1u < params.frames) {
-                for (var c = 0u; c < 3u; c++) {
-                    let k = (t + 1u) * FRAME_DIM + 3u * b + c;
-                    s += off[off_index(t, b, e, c)] * masked(k, 3u * b + c);
-                }
-            }
-            if (t > 0u) {
-                for (var c = 0u; c < 3u; c++) {
-                    let k = (t - 1u) * FRAME_DIM + 3u * b + c;
-                    s += off[off_index(t - 1u, b, c, e)] * masked(k, 3u * b + c);
-                }
-            }
+            s += coupling(t, i / 3u, i % 3u, neighbour(t - 1u, i), neighbour(t + 1u, i));
             let hb = hb_index(f, i, 0u);
             for (var a = 0u; a < BETA_DIM; a++) {
                 s += src[hb + a] * xs[FRAME_DIM + a];

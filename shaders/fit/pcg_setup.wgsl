@@ -1,27 +1,34 @@
-// PCG setup: the explicit inverse of the block-arrowhead preconditioner (fit/pcg_inverse.wgsl
-// for the layout) and the initial residual r = -g over the active unknowns.
+// PCG setup: the explicit inverses of the preconditioner (layout in pcg_blocks.wgsl) and the
+// initial residual r = -g over the active unknowns.
 // - Entry `frames` (one workgroup per frame of the chunk, one thread per row): D_t^-1 of the damped
-//   active frame block (Cholesky factor, then its inverse, in place), W_t = D_t^-1 B_t (B_t the
-//   active border; zero unless params.border) and the frame's share B_t^T W_t of the Schur
-//   complement (upper triangle, SHARE_FLOATS per frame, into `shares`).
+//   active frame block (Cholesky factor, then its inverse, in place) and r_t.
+// - Entry `border` (one workgroup per frame it takes, one thread per row; only when the border is
+//   kept): one pass of the frames' sweep on the 16 columns of B, W_t = D_t^-1 (B_t - coupling to
+//   the neighbours' W), and the frame's share B_t^T W_t of the Schur complement (upper triangle,
+//   SHARE_FLOATS per frame, into `shares`; the frame's last pass leaves the final share).
 // - Entry `betas` (one workgroup, after every chunk): S = H_bb + damping - sum_t B_t^T W_t (the
-//   identity when the betas are inactive, no shares unless params.border), then S^-1 in place.
+//   identity when the betas are inactive, no shares unless params.border), then S^-1 in place;
+//   r_b.
 // A pivot that is not positive sets STATUS_NOT_PD (the factor continues with pivot 1).
 // #include common.wgsl
 // #include fit/system.wgsl
 // #include fit/pcg.wgsl
-// #include fit/pcg_inverse.wgsl
+// #include fit/pcg_blocks.wgsl
 
 @group(0) @binding(0) var<uniform> params: PcgParams;
-// The chunk's frame blocks (`frames`) or H_bb (`betas`).
+// The chunk's frame blocks (`frames`, `border`) or H_bb (`betas`).
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read> act: array<u32>;
 @group(0) @binding(3) var<storage, read> grad: array<f32>;
-// The chunk's inverses (`frames`) or S^-1 (`betas`).
+// The chunk's inverses (`frames`, `border`) or S^-1 (`betas`).
 @group(0) @binding(4) var<storage, read_write> inv: array<f32>;
 @group(0) @binding(5) var<storage, read_write> r: array<f32>;
 @group(0) @binding(6) var<storage, read_write> scalars: array<f32>;
 @group(0) @binding(7) var<storage, read_write> shares: array<f32>;
+@group(0) @binding(8) var<storage, read> off: array<f32>;
+// The inverses of the chunks before and after this one (`border`; a stand-in where none).
+@group(0) @binding(9) var<storage, read> inv_prev: array<f32>;
+@group(0) @binding(10) var<storage, read> inv_next: array<f32>;
 
 // A frame's share of the Schur complement: the upper triangle of B_t^T W_t, row by row.
 const SHARE_FLOATS: u32 = 136u;
@@ -44,6 +51,8 @@ fn share_entry(k: u32) -> vec2<u32> {
 
 var<workgroup> pivot: f32;
 var<workgroup> column: array<f32, ROWS>;
+// The right-hand sides of a border pass, 159 x 16 row-major.
+var<workgroup> rhs: array<f32, 2544>;
 
 // In place on the n x n row-major block inv[base..]: thread i owns row i (all threads of the
 // workgroup call it). Right-looking Cholesky: at step k thread k takes the pivot, rows below scale
@@ -142,17 +151,17 @@ fn load_frame(i: u32, f: u32, t: u32) {
     r[t * FRAME_DIM + i] = select(0.0, -grad[t * FRAME_DIM + i], ai);
 }
 
-// Entry (i, a) of the active border B_t, zero unless it is kept.
-fn border(f: u32, i: u32, a: u32) -> f32 {
-    let keep = params.border != 0u && act[ACTIVE_BETAS] != 0u && act[i] != 0u;
+// Entry (i, a) of the active border B_t of local frame f (zero where inactive).
+fn border_entry(f: u32, i: u32, a: u32) -> f32 {
+    let keep = act[ACTIVE_BETAS] != 0u && act[i] != 0u;
     return select(0.0, src[hb_index(f, i, a)], keep);
 }
 
 @compute @workgroup_size(ROWS)
 fn frames(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) li: u32) {
-    let f = group_index(wg, nwg);
-    if (f >= params.count) {
+    let f = chunk_frame(wg, nwg);
+    if (f >= params.chunk) {
         return;
     }
     let t = params.frame0 + f;
@@ -162,13 +171,58 @@ fn frames(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
     let base = inv_index(f, 0u, 0u);
     cholesky(li, FRAME_DIM, base);
     invert_factor(li, FRAME_DIM, base);
-    // W_t[i][a] = sum_j D^-1[j][i] B_t[j][a] (D^-1 symmetric: threads read along rows).
+}
+
+// W_u[i][a] of frame u of the take, a neighbour of this chunk's frames.
+fn neighbour_w(u: u32, i: u32, a: u32) -> f32 {
+    if (u < params.frame0) {
+        return inv_prev[w_index(params.chunk - 1u, i, a)];
+    }
+    let f = u - params.frame0;
+    if (f >= params.chunk) {
+        return inv_next[w_index(0u, i, a)];
+    }
+    return inv[w_index(f, i, a)];
+}
+
+@compute @workgroup_size(ROWS)
+fn border(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) li: u32) {
+    let f = chunk_frame(wg, nwg);
+    if (f >= params.chunk) {
+        return;
+    }
+    let t = params.frame0 + f;
+    // Row i of B_t - coupling(W of the neighbours).
+    if (li < FRAME_DIM) {
+        let i = li;
+        let b = i - i % 3u;
+        for (var a = 0u; a < BETA_DIM; a++) {
+            var y = border_entry(f, i, a);
+            if (params.mode == SWEEP_COUPLED) {
+                var prev = vec3<f32>(0.0);
+                var next = vec3<f32>(0.0);
+                for (var c = 0u; c < 3u; c++) {
+                    if (t > 0u) {
+                        prev[c] = neighbour_w(t - 1u, b + c, a);
+                    }
+                    if (t + 1u < params.frames) {
+                        next[c] = neighbour_w(t + 1u, b + c, a);
+                    }
+                }
+                y -= coupling(t, i / 3u, i % 3u, prev, next);
+            }
+            rhs[i * BETA_DIM + a] = select(0.0, y, act[i] != 0u);
+        }
+    }
+    workgroupBarrier();
+    // W_t[i][a] = sum_j D^-1[j][i] rhs[j][a] (D^-1 symmetric: threads read along rows).
     if (li < FRAME_DIM) {
         var w: array<f32, BETA_DIM>;
         for (var j = 0u; j < FRAME_DIM; j++) {
             let d = inv[inv_index(f, j, li)];
             for (var a = 0u; a < BETA_DIM; a++) {
-                w[a] += d * border(f, j, a);
+                w[a] += d * rhs[j * BETA_DIM + a];
             }
         }
         for (var a = 0u; a < BETA_DIM; a++) {
@@ -181,7 +235,7 @@ fn frames(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
         let ac = share_entry(li);
         var s = 0.0;
         for (var i = 0u; i < FRAME_DIM; i++) {
-            s += border(f, i, ac.x) * inv[w_index(f, i, ac.y)];
+            s += border_entry(f, i, ac.x) * inv[w_index(f, i, ac.y)];
         }
         shares[t * SHARE_FLOATS + li] = s;
     }

@@ -6,21 +6,30 @@
 //! unknowns stay 0. Vectors are full-length (per frame 159, then 16 betas) with zeros at inactive
 //! unknowns, which every operator below preserves.
 //!
-//! The preconditioner ([`Preconditioner`]) is held as explicit inverses, as on the GPU: per frame
-//! D_t^-1, the inverse of the damped frame block H_tt (inactive rows and columns the identity),
-//! and W_t = D_t^-1 B_t, B_t the active border H_tb; and S^-1, S = H_bb + damping -
-//! sum_t B_t^T W_t the betas' Schur complement. M^-1 r is then z_b = S^-1 (r_b - sum_t W_t^T r_t),
-//! z_t = D_t^-1 r_t - W_t z_b: the exact inverse of the system without the smoothness coupling
-//! between frames ([`Preconditioner::Arrowhead`]). [`Preconditioner::BlockJacobi`] drops the border
-//! too (W = 0, S = damped H_bb).
+//! The preconditioner M ([`Preconditioner`]) is the system with the smoothness coupling between
+//! frames dropped or approximated, the betas border kept: M = [M_F B; B^T H_bb + damping], B the
+//! active border (the H_tb). It is held as explicit inverses, as on the GPU: per frame D_t^-1, the
+//! inverse of the damped frame block (inactive rows and columns the identity), and
+//! W_t = (M_F^-1 B)_t; and S^-1, S = H_bb + damping - B^T W the betas' Schur complement. Then
+//! M^-1 r is z_b = S^-1 (r_b - sum_t W_t^T r_t) and z_F = M_F^-1 (r_F - B z_b), where
+//! M_F^-1 x is
+//! - [`Preconditioner::Arrowhead`]: D_t^-1 x_t per frame (M_F the frame blocks alone; M is then
+//!   the block arrowhead matrix, inverted exactly);
+//! - [`Preconditioner::RedBlack`] (the default): red-black symmetric block Gauss-Seidel over the
+//!   frames, y_t = D_t^-1 x_t for even t, z_t = D_t^-1 (x_t - sum_u H_tu y_u) for odd t
+//!   (u = t +- 1), then z_t = D_t^-1 (x_t - sum_u H_tu z_u) for even t. M_F = (D + L) D^-1
+//!   (D + L)^T >= A_F (the frames' part of A), so S is at least the true Schur complement of the
+//!   betas, positive definite.
+//!
+//! [`Preconditioner::BlockJacobi`] drops the border too (B = W = 0, S = damped H_bb).
 //!
 //! Iteration k: q = A p, alpha = (r.z) / (p.q), x += alpha p, r -= alpha q; stop when
 //! |r| / |b| < tol; else z = M^-1 r, beta = (r.z)_new / (r.z), p = z + beta p.
 
-use super::layout::{BETA_DIM, FRAME_DIM};
+use super::layout::{BETA_DIM, BLOCKS, FRAME_DIM};
 use super::system::System;
 use crate::error::{Error, Result};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 /// Stopping rule of the PCG solve.
@@ -43,8 +52,12 @@ pub enum Preconditioner {
     BlockJacobi,
     /// Block arrowhead: M holds the frame blocks, their borders B_t and H_bb (only the
     /// smoothness coupling between frames is dropped); M^-1 through the betas' Schur complement.
-    #[default]
     Arrowhead,
+    /// The arrowhead with the frames' part replaced by red-black symmetric block Gauss-Seidel
+    /// over the frames, which takes in the smoothness coupling (one forward and one backward
+    /// sweep).
+    #[default]
+    RedBlack,
 }
 
 impl Default for PcgOptions {
@@ -157,80 +170,138 @@ impl Damped<'_> {
     }
 }
 
-/// The preconditioner as explicit inverses: per frame D_t^-1 (the damped frame block, inactive
-/// rows and columns the identity) and W_t = D_t^-1 B_t (B_t the active border, zero where the
-/// border is dropped), and S^-1, S = H_bb + damping - sum_t B_t^T W_t (the identity when the betas
-/// are inactive).
-struct Arrowhead {
+/// The preconditioner as explicit inverses (module docs): per frame D_t^-1, B_t (zero where the
+/// border is dropped) and W_t = (M_F^-1 B)_t, and S^-1.
+struct Inverses<'a> {
+    sys: &'a System,
+    red_black: bool,
     dinv: Vec<DMatrix<f64>>,
+    b: Vec<DMatrix<f64>>,
     w: Vec<DMatrix<f64>>,
     sinv: DMatrix<f64>,
 }
 
-impl Arrowhead {
-    fn new(op: &Damped, kind: Preconditioner) -> Result<Self> {
+impl<'a> Inverses<'a> {
+    fn new(op: &Damped<'a>, kind: Preconditioner) -> Result<Self> {
         let sys = op.sys;
-        let border = kind == Preconditioner::Arrowhead && sys.active.betas;
-        let (dinv, w): (Vec<_>, Vec<_>) = sys
+        let border = kind != Preconditioner::BlockJacobi && sys.active.betas;
+        let dinv = sys
             .frames
             .par_iter()
             .enumerate()
             .map(|(t, fb)| {
                 let m = op.damped_block(FRAME_DIM, |i| op.mask[i], |i, j| fb.h[i * FRAME_DIM + j]);
-                let dinv = m.cholesky().map(|c| c.inverse()).ok_or_else(|| {
+                m.cholesky().map(|c| c.inverse()).ok_or_else(|| {
                     Error::Numerical(format!(
                         "fit: the damped block of frame {t} is not positive definite"
                     ))
-                })?;
-                let b = DMatrix::from_fn(FRAME_DIM, BETA_DIM, |i, a| {
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let b: Vec<DMatrix<f64>> = sys
+            .frames
+            .iter()
+            .map(|fb| {
+                DMatrix::from_fn(FRAME_DIM, BETA_DIM, |i, a| {
                     if border && op.mask[i] {
                         fb.hb[i * BETA_DIM + a]
                     } else {
                         0.0
                     }
-                });
-                let w = &dinv * b;
-                Ok((dinv, w))
+                })
             })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .unzip();
+            .collect();
+        let mut pre = Inverses {
+            sys,
+            red_black: kind == Preconditioner::RedBlack,
+            dinv,
+            w: Vec::new(),
+            b,
+            sinv: DMatrix::zeros(0, 0),
+        };
         let mut s = op.damped_block(BETA_DIM, |_| sys.active.betas, |i, j| sys.hbb[(i, j)]);
         if border {
-            for (fb, w) in sys.frames.iter().zip(&w) {
-                for a in 0..BETA_DIM {
-                    for c in 0..BETA_DIM {
-                        s[(a, c)] -= (0..FRAME_DIM)
-                            .filter(|&i| op.mask[i])
-                            .map(|i| fb.hb[i * BETA_DIM + a] * w[(i, c)])
+            pre.w = pre.sweep(&pre.b);
+            for (b, w) in pre.b.iter().zip(&pre.w) {
+                s -= b.tr_mul(w);
+            }
+        } else {
+            pre.w = vec![DMatrix::zeros(FRAME_DIM, BETA_DIM); pre.dinv.len()];
+        }
+        pre.sinv = s.cholesky().map(|c| c.inverse()).ok_or_else(|| {
+            Error::Numerical("fit: the betas' Schur complement is not positive definite".into())
+        })?;
+        Ok(pre)
+    }
+
+    /// Frame t's smoothness coupling to its neighbours' `z`: sum_{u = t +- 1} H_{t,u} z_u.
+    fn couple(&self, t: usize, z: &[DMatrix<f64>]) -> DMatrix<f64> {
+        let off = &self.sys.off;
+        let mut out = DMatrix::zeros(FRAME_DIM, z[t].ncols());
+        for (u, h) in [(t.wrapping_sub(1), false), (t + 1, true)] {
+            let Some(zu) = z.get(u) else { continue };
+            for b in 0..BLOCKS {
+                let m = if h { off[t][b] } else { off[u][b].transpose() };
+                for col in 0..zu.ncols() {
+                    for r in 0..3 {
+                        out[(3 * b + r, col)] += (0..3)
+                            .map(|c| m[(r, c)] * zu[(3 * b + c, col)])
                             .sum::<f64>();
                     }
                 }
             }
         }
-        let sinv = s.cholesky().map(|c| c.inverse()).ok_or_else(|| {
-            Error::Numerical("fit: the damped shape block is not positive definite".into())
-        })?;
-        Ok(Arrowhead { dinv, w, sinv })
+        out
     }
 
-    /// z = M^-1 r: z_b = S^-1 (r_b - sum_t W_t^T r_t), then z_t = D_t^-1 r_t - W_t z_b.
+    /// M_F^-1 x per frame (columns of x_t): D_t^-1 x_t, or red-black symmetric Gauss-Seidel
+    /// (even frames alone, odd frames, even frames again, each D_t^-1 (x_t - coupling)).
+    fn sweep(&self, x: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+        let mut z: Vec<DMatrix<f64>> = x
+            .par_iter()
+            .enumerate()
+            .map(|(t, xt)| {
+                if self.red_black && t % 2 == 1 {
+                    DMatrix::zeros(xt.nrows(), xt.ncols())
+                } else {
+                    &self.dinv[t] * xt
+                }
+            })
+            .collect();
+        if self.red_black {
+            for parity in [1, 0] {
+                let pass: Vec<DMatrix<f64>> = (parity..x.len())
+                    .into_par_iter()
+                    .step_by(2)
+                    .map(|t| &self.dinv[t] * (&x[t] - self.couple(t, &z)))
+                    .collect();
+                for (k, zt) in pass.into_iter().enumerate() {
+                    z[parity + 2 * k] = zt;
+                }
+            }
+        }
+        z
+    }
+
+    /// z = M^-1 r: z_b = S^-1 (r_b - sum_t W_t^T r_t), then z_F = M_F^-1 (r_F - B z_b).
     fn apply(&self, r: &[f64], z: &mut [f64]) {
         let nf = self.dinv.len() * FRAME_DIM;
-        let frame = |t: usize| DVector::from_column_slice(&r[t * FRAME_DIM..(t + 1) * FRAME_DIM]);
-        let mut rb = DVector::from_column_slice(&r[nf..]);
+        let frame = |t: usize| {
+            DMatrix::from_column_slice(FRAME_DIM, 1, &r[t * FRAME_DIM..(t + 1) * FRAME_DIM])
+        };
+        let mut u = DMatrix::from_column_slice(BETA_DIM, 1, &r[nf..]);
         for (t, w) in self.w.iter().enumerate() {
-            rb -= w.tr_mul(&frame(t));
+            u -= w.tr_mul(&frame(t));
         }
-        let zb = &self.sinv * rb;
+        let zb = &self.sinv * u;
         z[nf..].copy_from_slice(zb.as_slice());
-        z[..nf]
-            .par_chunks_mut(FRAME_DIM)
-            .enumerate()
-            .for_each(|(t, zt)| {
-                let v = &self.dinv[t] * frame(t) - &self.w[t] * &zb;
-                zt.copy_from_slice(v.as_slice());
-            });
+        let x: Vec<DMatrix<f64>> = (0..self.dinv.len())
+            .into_par_iter()
+            .map(|t| frame(t) - &self.b[t] * &zb)
+            .collect();
+        for (zt, v) in z[..nf].chunks_mut(FRAME_DIM).zip(self.sweep(&x)) {
+            zt.copy_from_slice(v.as_slice());
+        }
     }
 }
 
@@ -273,7 +344,7 @@ pub fn solve(sys: &System, lambda: f64, opts: &PcgOptions) -> Result<(Vec<f64>, 
     }
     stats.residual = 1.0;
     stats.converged = false;
-    let pre = Arrowhead::new(&op, opts.precond)?;
+    let pre = Inverses::new(&op, opts.precond)?;
     let mut z = vec![0.0; n];
     pre.apply(&r, &mut z);
     let mut p = z.clone();

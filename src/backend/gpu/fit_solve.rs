@@ -22,28 +22,32 @@
 //! d (1 + lambda) + 1e-9.
 //!
 //! # Preconditioner
-//! [`Preconditioner::Arrowhead`] (the default): M is the damped system without the smoothness
-//! coupling between frames, the frame blocks D_t, their borders B_t and H_bb, inverted exactly
-//! through the betas' Schur complement S = H_bb + damping - sum_t B_t^T D_t^-1 B_t. Setup stores
-//! explicit inverses (`shaders/fit/pcg_inverse.wgsl`): per frame D_t^-1 and W_t = D_t^-1 B_t, in
-//! chunks laid out like the frame blocks, and S^-1; applying M^-1 is then matrix-vector products
-//! with no dependency chain: z_b = S^-1 (r_b - sum_t W_t^T r_t), z_t = D_t^-1 r_t - W_t z_b.
-//! [`Preconditioner::BlockJacobi`] (and any solve with the betas inactive) keeps W = 0 and
-//! S = damped H_bb, and skips the border pass.
+//! As in [`crate::fit::pcg`] (the mathematics are there): setup stores explicit inverses
+//! (`shaders/fit/pcg_blocks.wgsl`), per frame D_t^-1 and W_t = (M_F^-1 B)_t in chunks laid out
+//! like the frame blocks, and S^-1 of the betas' Schur complement, so that applying M^-1 is
+//! matrix-vector products, one thread per row and no dependency chain:
+//! z_b = S^-1 (r_b - sum_t W_t^T r_t), then z_F = M_F^-1 (r_F - B z_b) by the frames' sweep, one
+//! pass of D_t^-1 over every frame ([`Preconditioner::Arrowhead`]) or three over alternate frames
+//! ([`Preconditioner::RedBlack`]: even frames alone, odd frames coupled to them, even frames
+//! coupled to the odd ones). The border (W, the shares of S, the `border` pass) is left out for
+//! [`Preconditioner::BlockJacobi`] and whenever the betas are inactive (W = 0, S = damped H_bb).
 //!
 //! # Kernels and dispatches (per solve)
-//! Frame-block kernels run one dispatch per chunk, one workgroup per frame (a 2-D grid past the
-//! device's per-dimension limit), binding that chunk's buffers with its first frame in the
-//! uniform; their `betas` entries run one workgroup after the chunks.
-//! - Setup (`fit/pcg_setup`, once): per frame the damped block's Cholesky factor, its inverse in
-//!   place, W_t and the frame's share of S (one thread per row); then S and S^-1 in one workgroup;
-//!   r = -g.
-//! - Iteration: matvec (`fit/pcg_matvec`, chunks + 1), dot products and scalars (a grid-stride
-//!   pass of up to 256 workgroups, `fit/pcg_reduce`, and one workgroup, `fit/pcg_scalars`, that
-//!   finishes the sums and updates alpha, beta and the residual on the device), x and r updates
-//!   (`fit/pcg_update`, one thread per entry), preconditioner (`fit/pcg_precond`: `border` per
-//!   chunk, `betas`, `frames` per chunk), dots and scalars, p update: 9 + 3 * chunks dispatches
-//!   (9 + 2 * chunks without the border pass) and no readback.
+//! Frame-block kernels run one dispatch per chunk, one workgroup per frame they take (all, or one
+//! parity for a red-black pass; a 2-D grid past the device's per-dimension limit), binding that
+//! chunk's buffers with its first frame in the uniform; `betas` entries run one workgroup after
+//! the chunks. With c chunks and s sweep passes (1, or 3 for red-black):
+//! - Setup (`fit/pcg_setup`, once): `frames`, per frame the damped block's Cholesky factor and its
+//!   inverse in place (one thread per row); with the border, s `border` passes forming W by the
+//!   sweep on B's 16 columns (reading the neighbouring chunks' W across a chunk edge) and each
+//!   frame's share of S; `betas`, S and S^-1 in one workgroup; r = -g. (1 + s) c + 1 dispatches
+//!   with the border, c + 1 without.
+//! - Iteration: matvec (`fit/pcg_matvec`, c + 1), dot products and scalars (a grid-stride pass of
+//!   up to 256 workgroups, `fit/pcg_reduce`, and one workgroup, `fit/pcg_scalars`, that finishes
+//!   the sums and updates alpha, beta and the residual on the device), x and r updates
+//!   (`fit/pcg_update`, one thread per entry), preconditioner (`fit/pcg_precond`: with the border
+//!   `border` per chunk; `betas`; s `frames` passes per chunk), dots and scalars, p update:
+//!   9 + (2 + s) c dispatches with the border, 9 + (1 + s) c without, and no readback.
 //!
 //! # Convergence checks
 //! [`PcgOptions::check_every`] iterations are recorded per submission; then one 16-byte readback
@@ -85,6 +89,29 @@ const MODE_PRED: u32 = 3;
 const UPDATE_ADD: u32 = 0;
 const UPDATE_SUB: u32 = 1;
 const UPDATE_XPBY: u32 = 2;
+// Sweep passes (fit/pcg_blocks.wgsl).
+const SWEEP_ALONE: u32 = 0;
+const SWEEP_COUPLED: u32 = 1;
+
+/// Which frames of each chunk a frame-block dispatch takes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Frames {
+    All,
+    /// The frames t with t % 2 == parity.
+    Parity(usize),
+}
+
+/// The passes of the frames' sweep M_F^-1: the frames each takes and its SWEEP_* mode.
+fn sweep(precond: Preconditioner) -> &'static [(Frames, u32)] {
+    match precond {
+        Preconditioner::BlockJacobi | Preconditioner::Arrowhead => &[(Frames::All, SWEEP_ALONE)],
+        Preconditioner::RedBlack => &[
+            (Frames::Parity(0), SWEEP_ALONE),
+            (Frames::Parity(1), SWEEP_COUPLED),
+            (Frames::Parity(0), SWEEP_COUPLED),
+        ],
+    }
+}
 
 /// Uniform parameters of the PCG kernels (mirrors `PcgParams` in fit/pcg.wgsl).
 #[repr(C)]
@@ -100,7 +127,10 @@ struct PcgParams {
     groups: u32,
     tol: f32,
     border: u32,
-    _pad: [u32; 2],
+    first: u32,
+    step: u32,
+    chunk: u32,
+    _pad: [u32; 3],
 }
 
 /// The normal equations of a take on the device, in the layout of the module docs.
@@ -131,6 +161,8 @@ struct Workspace {
     schur: wgpu::Buffer,
     /// Per frame its share of S (SHARE_FLOATS).
     shares: wgpu::Buffer,
+    /// Binds where a chunk has no neighbouring chunk.
+    none: wgpu::Buffer,
     r: wgpu::Buffer,
     z: wgpu::Buffer,
     p: wgpu::Buffer,
@@ -268,7 +300,8 @@ impl GpuSystem {
         ctx.check()
     }
 
-    /// Writes the `active` flags of `active`.
+    /// Writes the `active` flags of `active`, and notes for the solver whether the betas take
+    /// part (the preconditioner keeps their border only then).
     pub fn set_active(&self, ctx: &GpuContext, active: &Active) {
         let mut flags: Vec<u32> = (0..FRAME_DIM)
             .map(|i| active.blocks[i / 3] as u32)
@@ -296,6 +329,7 @@ impl GpuSystem {
                 .collect(),
             schur: ctx.storage("pcg Schur inverse", bytes(BETA_DIM * BETA_DIM)),
             shares: ctx.storage("pcg Schur shares", bytes(self.num_frames * SHARE_FLOATS)),
+            none: ctx.storage("pcg no chunk", 4),
             r: vector("pcg r"),
             z: vector("pcg z"),
             p: vector("pcg p"),
@@ -319,21 +353,24 @@ struct Recorder<'a> {
     ctx: &'a GpuContext,
     sys: &'a GpuSystem,
     base: PcgParams,
+    sweep: &'static [(Frames, u32)],
 }
 
 impl<'a> Recorder<'a> {
-    /// Damping d (1 + lambda) + eps, stopping tolerance `tol`, `border` kept in the
-    /// preconditioner.
+    /// Damping d (1 + lambda) + eps, stopping tolerance `tol`, preconditioner `precond` (its
+    /// border kept when the betas are active).
     fn new(
         ctx: &'a GpuContext,
         sys: &'a GpuSystem,
         [lambda, eps, tol]: [f32; 3],
-        border: bool,
+        precond: Preconditioner,
     ) -> Self {
         let n = sys.vector_len();
+        let border = precond != Preconditioner::BlockJacobi && sys.betas.load(Ordering::Relaxed);
         Recorder {
             ctx,
             sys,
+            sweep: sweep(precond),
             base: PcgParams {
                 frames: sys.num_frames as u32,
                 n: n as u32,
@@ -342,6 +379,8 @@ impl<'a> Recorder<'a> {
                 groups: n.div_ceil(REDUCE * 4).clamp(1, REDUCE) as u32,
                 tol,
                 border: border as u32,
+                step: 1,
+                chunk: sys.chunk_frames as u32,
                 ..Default::default()
             },
         }
@@ -353,7 +392,8 @@ impl<'a> Recorder<'a> {
         self.ctx.uniform("pcg params", &p)
     }
 
-    /// A dispatch of `groups` workgroups; `buffers[i]` is bound to binding i when the entry uses it.
+    /// A dispatch of `groups` workgroups; `buffers[i]` is bound to binding i where the entry uses
+    /// it.
     fn pass(
         &self,
         shader: &str,
@@ -386,26 +426,38 @@ impl<'a> Recorder<'a> {
         Ok(Pass { kernel, bind, grid })
     }
 
-    /// Frame-block entry `entry` over every chunk, one workgroup per frame; `per_chunk(c)` gives
-    /// chunk c's buffers after the uniform.
+    /// Frame-block entry `entry` over `frames` of every chunk in mode `mode`, one workgroup per
+    /// frame; `per_chunk(c)` gives chunk c's buffers after the uniform.
     fn chunks<'b>(
         &self,
         shader: &str,
         entry: &str,
+        (frames, mode): (Frames, u32),
         per_chunk: impl Fn(usize) -> Vec<&'b wgpu::Buffer>,
     ) -> Result<Vec<Pass>> {
-        (0..self.sys.frames.len())
-            .map(|c| {
-                let range = self.sys.chunk_range(c);
-                let u = self.uniform(|p| {
-                    p.frame0 = range.start as u32;
-                    p.count = range.len() as u32;
-                });
-                let mut bufs = vec![&u];
-                bufs.extend(per_chunk(c));
-                self.pass(shader, entry, &bufs, range.len())
-            })
-            .collect()
+        let mut out = Vec::new();
+        for c in 0..self.sys.frames.len() {
+            let range = self.sys.chunk_range(c);
+            let (first, step) = match frames {
+                Frames::All => (0, 1),
+                Frames::Parity(parity) => ((range.start + parity) % 2, 2),
+            };
+            let count = range.len().saturating_sub(first).div_ceil(step);
+            if count == 0 {
+                continue;
+            }
+            let u = self.uniform(|p| {
+                p.frame0 = range.start as u32;
+                p.count = count as u32;
+                p.first = first as u32;
+                p.step = step as u32;
+                p.mode = mode;
+            });
+            let mut bufs = vec![&u];
+            bufs.extend(per_chunk(c));
+            out.push(self.pass(shader, entry, &bufs, count)?);
+        }
+        Ok(out)
     }
 
     /// Entry `entry` as one workgroup with `buffers` after the uniform.
@@ -420,7 +472,9 @@ impl<'a> Recorder<'a> {
     fn setup(&self, w: &Workspace) -> Result<Vec<Pass>> {
         let s = self.sys;
         let shader = "fit/pcg_setup.wgsl";
-        let mut out = self.chunks(shader, "frames", |c| {
+        let chunk = |c: usize| {
+            let prev = c.checked_sub(1).map_or(&w.none, |p| &w.inverses[p]);
+            let next = w.inverses.get(c + 1).unwrap_or(&w.none);
             vec![
                 &s.frames[c],
                 &s.active,
@@ -429,8 +483,17 @@ impl<'a> Recorder<'a> {
                 &w.r,
                 &w.scalars,
                 &w.shares,
+                &s.off,
+                prev,
+                next,
             ]
-        })?;
+        };
+        let mut out = self.chunks(shader, "frames", (Frames::All, SWEEP_ALONE), chunk)?;
+        if self.base.border != 0 {
+            for &pass in self.sweep {
+                out.extend(self.chunks(shader, "border", pass, chunk)?);
+            }
+        }
         out.push(self.once(
             shader,
             "betas",
@@ -445,17 +508,29 @@ impl<'a> Recorder<'a> {
     fn precond(&self, w: &Workspace) -> Result<Vec<Pass>> {
         let s = self.sys;
         let shader = "fit/pcg_precond.wgsl";
-        let chunk = |c: usize| vec![&w.inverses[c], &s.active, &w.r, &w.z, &w.partial];
+        let chunk = |c: usize| {
+            vec![
+                &w.inverses[c],
+                &s.active,
+                &w.r,
+                &w.z,
+                &w.partial,
+                &s.frames[c],
+                &s.off,
+            ]
+        };
         let mut out = Vec::new();
         if self.base.border != 0 {
-            out.extend(self.chunks(shader, "border", chunk)?);
+            out.extend(self.chunks(shader, "border", (Frames::All, SWEEP_ALONE), chunk)?);
         }
         out.push(self.once(
             shader,
             "betas",
             &[&w.schur, &s.active, &w.r, &w.z, &w.partial],
         )?);
-        out.extend(self.chunks(shader, "frames", chunk)?);
+        for &pass in self.sweep {
+            out.extend(self.chunks(shader, "frames", pass, chunk)?);
+        }
         Ok(out)
     }
 
@@ -463,7 +538,7 @@ impl<'a> Recorder<'a> {
     fn matvec(&self, w: &Workspace, x: &wgpu::Buffer) -> Result<Vec<Pass>> {
         let s = self.sys;
         let shader = "fit/pcg_matvec.wgsl";
-        let mut out = self.chunks(shader, "frames", |c| {
+        let mut out = self.chunks(shader, "frames", (Frames::All, SWEEP_ALONE), |c| {
             vec![&s.frames[c], &s.active, x, &w.q, &w.partial, &s.off]
         })?;
         out.push(self.once(shader, "betas", &[&s.hbb, &s.active, x, &w.q, &w.partial])?);
@@ -534,8 +609,12 @@ pub fn solve(
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
     let x = ctx.storage("pcg step", bytes(sys.vector_len()));
-    let border = opts.precond == Preconditioner::Arrowhead && sys.betas.load(Ordering::Relaxed);
-    let rec = Recorder::new(ctx, sys, [lambda as f32, 1e-9, opts.tol as f32], border);
+    let rec = Recorder::new(
+        ctx,
+        sys,
+        [lambda as f32, 1e-9, opts.tol as f32],
+        opts.precond,
+    );
     let setup = rec.setup(ws)?;
     let precond = rec.precond(ws)?;
     let new_p = [rec.update(ws, UPDATE_XPBY, &ws.z, &ws.p)?];
@@ -630,7 +709,7 @@ fn read_state(ctx: &GpuContext, ws: &Workspace) -> Result<State> {
 pub fn predicted_decrease(ctx: &GpuContext, sys: &GpuSystem, step: &wgpu::Buffer) -> Result<f64> {
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
-    let rec = Recorder::new(ctx, sys, [0.0; 3], false);
+    let rec = Recorder::new(ctx, sys, [0.0; 3], Preconditioner::BlockJacobi);
     let mut passes = rec.matvec(ws, step)?;
     passes.extend(rec.dots(ws, MODE_PRED, [step, &sys.grad, &ws.q])?);
     let mut enc = ctx.encoder();

@@ -42,7 +42,7 @@ shader_files!(
     "fit/update.wgsl",
     "fit/system.wgsl",
     "fit/pcg.wgsl",
-    "fit/pcg_inverse.wgsl",
+    "fit/pcg_blocks.wgsl",
     "fit/pcg_setup.wgsl",
     "fit/pcg_matvec.wgsl",
     "fit/pcg_precond.wgsl",
