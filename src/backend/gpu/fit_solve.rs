@@ -1,6 +1,6 @@
-//! The fit's linear solve on the GPU (f32): block-Jacobi preconditioned conjugate gradients over
-//! the whole take, the twin of [`crate::fit::pcg`] (same damping, preconditioner, recurrences and
-//! stopping rule).
+//! The fit's linear solve on the GPU (f32): preconditioned conjugate gradients over the whole
+//! take, the twin of [`crate::fit::pcg`] (same damping, preconditioner, recurrences and stopping
+//! rule).
 //!
 //! # Layout of [`GpuSystem`] (also in `shaders/fit/system.wgsl`)
 //! All floats are f32. Per frame 159 unknowns (53 blocks of 3: translation, then the 52 joint
@@ -15,21 +15,39 @@
 //!   and of frame t + 1 (columns);
 //! - `hbb`: 16 * 16 floats, H_bb row-major;
 //! - `active`: 160 u32: per frame unknown i (0..159) 1 if it is optimised, 0 if held at 0; then the
-//!   betas' flag. Inactive rows and columns are ignored but must be finite.
+//!   betas' flag. Inactive rows and columns are ignored but must be finite. Written through
+//!   [`GpuSystem::set_active`], which also tells the solver whether the betas take part.
 //!
 //! The matrices are undamped; [`solve`] damps every active diagonal entry d to
 //! d (1 + lambda) + 1e-9.
 //!
+//! # Preconditioner
+//! As in [`crate::fit::pcg`] (the mathematics are there): setup stores explicit inverses
+//! (`shaders/fit/pcg_blocks.wgsl`), per frame D_t^-1 and W_t = (M_F^-1 B)_t in chunks laid out
+//! like the frame blocks, and S^-1 of the betas' Schur complement, so that applying M^-1 is
+//! matrix-vector products, one thread per row and no dependency chain:
+//! z_b = S^-1 (r_b - sum_t W_t^T r_t), then z_F = M_F^-1 (r_F - B z_b) by the frames' sweep, one
+//! pass of D_t^-1 over every frame ([`Preconditioner::Arrowhead`]) or three over alternate frames
+//! ([`Preconditioner::RedBlack`]: even frames alone, odd frames coupled to them, even frames
+//! coupled to the odd ones). The border (W, the shares of S, the `border` pass) is left out for
+//! [`Preconditioner::BlockJacobi`] and whenever the betas are inactive (W = 0, S = damped H_bb).
+//!
 //! # Kernels and dispatches (per solve)
-//! Frame-block kernels (`fit/pcg_setup`, `fit/pcg_matvec`, `fit/pcg_precond`, entry `frames`) run
-//! one dispatch per chunk, one workgroup of 192 threads per frame (a 2-D grid past the device's
-//! per-dimension limit), binding that chunk's buffer with its first frame in the uniform; their
-//! `betas` entries run one workgroup after the chunks. Setup factors every damped block (Cholesky,
-//! in place, one thread per row) and sets r = -g. Dot products are a grid-stride pass of up to 256
-//! workgroups (`fit/pcg_reduce`) and one workgroup (`fit/pcg_scalars`) that finishes the sums and
-//! updates alpha, beta and the residual on the device; `fit/pcg_update` does the vector updates
-//! (one thread per entry). An iteration is: matvec, reduce, alpha, x and r updates, preconditioner,
-//! reduce, beta, p update; 9 + 2 * chunks dispatches and no readback.
+//! Frame-block kernels run one dispatch per chunk, one workgroup per frame they take (all, or one
+//! parity for a red-black pass; a 2-D grid past the device's per-dimension limit), binding that
+//! chunk's buffers with its first frame in the uniform; `betas` entries run one workgroup after
+//! the chunks. With c chunks and s sweep passes (1, or 3 for red-black):
+//! - Setup (`fit/pcg_setup`, once): `frames`, per frame the damped block's Cholesky factor and its
+//!   inverse in place (one thread per row); with the border, s `border` passes forming W by the
+//!   sweep on B's 16 columns (reading the neighbouring chunks' W across a chunk edge) and each
+//!   frame's share of S; `betas`, S and S^-1 in one workgroup; r = -g. (1 + s) c + 1 dispatches
+//!   with the border, c + 1 without.
+//! - Iteration: matvec (`fit/pcg_matvec`, c + 1), dot products and scalars (a grid-stride pass of
+//!   up to 256 workgroups, `fit/pcg_reduce`, and one workgroup, `fit/pcg_scalars`, that finishes
+//!   the sums and updates alpha, beta and the residual on the device), x and r updates
+//!   (`fit/pcg_update`, one thread per entry), preconditioner (`fit/pcg_precond`: with the border
+//!   `border` per chunk; `betas`; s `frames` passes per chunk), dots and scalars, p update:
+//!   9 + (2 + s) c dispatches with the border, 9 + (1 + s) c without, and no readback.
 //!
 //! # Convergence checks
 //! [`PcgOptions::check_every`] iterations are recorded per submission; then one 16-byte readback
@@ -39,10 +57,11 @@
 
 use super::context::{grid, GpuContext, Kernel};
 use crate::error::{Error, Result};
-use crate::fit::layout::{BETA_DIM, BLOCKS, FRAME_DIM};
-use crate::fit::pcg::{PcgOptions, PcgStats};
+use crate::fit::layout::{Active, BETA_DIM, BLOCKS, FRAME_DIM};
+use crate::fit::pcg::{PcgOptions, PcgStats, Preconditioner};
 use crate::fit::system::System;
 use bytemuck::{Pod, Zeroable};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// Floats per frame in a frame-block chunk: H_tt, then H_tb.
@@ -54,7 +73,8 @@ pub const ACTIVE_LEN: usize = FRAME_DIM + 1;
 /// Largest default chunk (frames), whatever the binding limit allows.
 pub const MAX_CHUNK_FRAMES: usize = 1024;
 
-const FACTOR_FLOATS: usize = FRAME_DIM * FRAME_DIM;
+/// Floats of a frame's share of the Schur complement (upper triangle of 16 x 16; pcg_setup.wgsl).
+const SHARE_FLOATS: usize = BETA_DIM * (BETA_DIM + 1) / 2;
 const REDUCE: usize = 256;
 // Scalar slots (fit/pcg.wgsl).
 const SCALARS: usize = 16;
@@ -69,6 +89,29 @@ const MODE_PRED: u32 = 3;
 const UPDATE_ADD: u32 = 0;
 const UPDATE_SUB: u32 = 1;
 const UPDATE_XPBY: u32 = 2;
+// Sweep passes (fit/pcg_blocks.wgsl).
+const SWEEP_ALONE: u32 = 0;
+const SWEEP_COUPLED: u32 = 1;
+
+/// Which frames of each chunk a frame-block dispatch takes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Frames {
+    All,
+    /// The frames t with t % 2 == parity.
+    Parity(usize),
+}
+
+/// The passes of the frames' sweep M_F^-1: the frames each takes and its SWEEP_* mode.
+fn sweep(precond: Preconditioner) -> &'static [(Frames, u32)] {
+    match precond {
+        Preconditioner::BlockJacobi | Preconditioner::Arrowhead => &[(Frames::All, SWEEP_ALONE)],
+        Preconditioner::RedBlack => &[
+            (Frames::Parity(0), SWEEP_ALONE),
+            (Frames::Parity(1), SWEEP_COUPLED),
+            (Frames::Parity(0), SWEEP_COUPLED),
+        ],
+    }
+}
 
 /// Uniform parameters of the PCG kernels (mirrors `PcgParams` in fit/pcg.wgsl).
 #[repr(C)]
@@ -83,6 +126,10 @@ struct PcgParams {
     mode: u32,
     groups: u32,
     tol: f32,
+    border: u32,
+    first: u32,
+    step: u32,
+    chunk: u32,
     _pad: [u32; 3],
 }
 
@@ -100,15 +147,22 @@ pub struct GpuSystem {
     pub off: wgpu::Buffer,
     /// H_bb: 16 * 16.
     pub hbb: wgpu::Buffer,
-    /// 160 flags (u32).
+    /// 160 flags (u32), written by [`GpuSystem::set_active`].
     pub active: wgpu::Buffer,
+    betas: AtomicBool,
     work: Mutex<Option<Workspace>>,
 }
 
 /// The solver's device buffers, allocated on the first solve.
 struct Workspace {
-    factors: Vec<wgpu::Buffer>,
-    factor_b: wgpu::Buffer,
+    /// Per chunk D_t^-1 and W_t (layout of the frame blocks).
+    inverses: Vec<wgpu::Buffer>,
+    /// S^-1, 16 x 16.
+    schur: wgpu::Buffer,
+    /// Per frame its share of S (SHARE_FLOATS).
+    shares: wgpu::Buffer,
+    /// Binds where a chunk has no neighbouring chunk.
+    none: wgpu::Buffer,
     r: wgpu::Buffer,
     z: wgpu::Buffer,
     p: wgpu::Buffer,
@@ -162,6 +216,7 @@ impl GpuSystem {
             off: ctx.storage("fit coupling", bytes(off_floats)),
             hbb: ctx.storage("fit H_bb", bytes(BETA_DIM * BETA_DIM)),
             active: ctx.storage("fit active", bytes(ACTIVE_LEN)),
+            betas: AtomicBool::new(false),
             work: Mutex::new(None),
         })
     }
@@ -241,12 +296,19 @@ impl GpuSystem {
             .map(|k| sys.hbb[(k / BETA_DIM, k % BETA_DIM)] as f32)
             .collect();
         ctx.write(&self.hbb, &hbb);
-        let mut active: Vec<u32> = (0..FRAME_DIM)
-            .map(|i| sys.active.blocks[i / 3] as u32)
-            .collect();
-        active.push(sys.active.betas as u32);
-        ctx.write(&self.active, &active);
+        self.set_active(ctx, &sys.active);
         ctx.check()
+    }
+
+    /// Writes the `active` flags of `active`, and notes for the solver whether the betas take
+    /// part (the preconditioner keeps their border only then).
+    pub fn set_active(&self, ctx: &GpuContext, active: &Active) {
+        let mut flags: Vec<u32> = (0..FRAME_DIM)
+            .map(|i| active.blocks[i / 3] as u32)
+            .collect();
+        flags.push(active.betas as u32);
+        ctx.write(&self.active, &flags);
+        self.betas.store(active.betas, Ordering::Relaxed);
     }
 
     fn vector_len(&self) -> usize {
@@ -257,15 +319,17 @@ impl GpuSystem {
         let n = self.vector_len();
         let vector = |label| ctx.storage(label, bytes(n));
         Workspace {
-            factors: (0..self.frames.len())
+            inverses: (0..self.frames.len())
                 .map(|c| {
                     ctx.storage(
-                        "pcg factors",
-                        bytes(self.chunk_range(c).len() * FACTOR_FLOATS),
+                        "pcg inverses",
+                        bytes(self.chunk_range(c).len() * FRAME_FLOATS),
                     )
                 })
                 .collect(),
-            factor_b: ctx.storage("pcg betas factor", bytes(BETA_DIM * BETA_DIM)),
+            schur: ctx.storage("pcg Schur inverse", bytes(BETA_DIM * BETA_DIM)),
+            shares: ctx.storage("pcg Schur shares", bytes(self.num_frames * SHARE_FLOATS)),
+            none: ctx.storage("pcg no chunk", 4),
             r: vector("pcg r"),
             z: vector("pcg z"),
             p: vector("pcg p"),
@@ -289,14 +353,24 @@ struct Recorder<'a> {
     ctx: &'a GpuContext,
     sys: &'a GpuSystem,
     base: PcgParams,
+    sweep: &'static [(Frames, u32)],
 }
 
 impl<'a> Recorder<'a> {
-    fn new(ctx: &'a GpuContext, sys: &'a GpuSystem, lambda: f32, eps: f32, tol: f32) -> Self {
+    /// Damping d (1 + lambda) + eps, stopping tolerance `tol`, preconditioner `precond` (its
+    /// border kept when the betas are active).
+    fn new(
+        ctx: &'a GpuContext,
+        sys: &'a GpuSystem,
+        [lambda, eps, tol]: [f32; 3],
+        precond: Preconditioner,
+    ) -> Self {
         let n = sys.vector_len();
+        let border = precond != Preconditioner::BlockJacobi && sys.betas.load(Ordering::Relaxed);
         Recorder {
             ctx,
             sys,
+            sweep: sweep(precond),
             base: PcgParams {
                 frames: sys.num_frames as u32,
                 n: n as u32,
@@ -304,6 +378,9 @@ impl<'a> Recorder<'a> {
                 eps,
                 groups: n.div_ceil(REDUCE * 4).clamp(1, REDUCE) as u32,
                 tol,
+                border: border as u32,
+                step: 1,
+                chunk: sys.chunk_frames as u32,
                 ..Default::default()
             },
         }
@@ -315,6 +392,8 @@ impl<'a> Recorder<'a> {
         self.ctx.uniform("pcg params", &p)
     }
 
+    /// A dispatch of `groups` workgroups; `buffers[i]` is bound to binding i where the entry uses
+    /// it.
     fn pass(
         &self,
         shader: &str,
@@ -326,6 +405,7 @@ impl<'a> Recorder<'a> {
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
+            .filter(|(i, _)| kernel.used.contains(&(*i as u32)))
             .map(|(i, b)| wgpu::BindGroupEntry {
                 binding: i as u32,
                 resource: b.as_entire_binding(),
@@ -346,40 +426,123 @@ impl<'a> Recorder<'a> {
         Ok(Pass { kernel, bind, grid })
     }
 
-    /// A frame-block kernel over every chunk, then its betas entry. `per_chunk(c)` gives the
-    /// chunk's buffers after the uniform; `betas` those of the betas entry.
-    fn blocks<'b>(
+    /// Frame-block entry `entry` over `frames` of every chunk in mode `mode`, one workgroup per
+    /// frame; `per_chunk(c)` gives chunk c's buffers after the uniform.
+    fn chunks<'b>(
         &self,
         shader: &str,
+        entry: &str,
+        (frames, mode): (Frames, u32),
         per_chunk: impl Fn(usize) -> Vec<&'b wgpu::Buffer>,
-        betas: &[&wgpu::Buffer],
     ) -> Result<Vec<Pass>> {
-        let mut out = Vec::with_capacity(self.sys.frames.len() + 1);
+        let mut out = Vec::new();
         for c in 0..self.sys.frames.len() {
             let range = self.sys.chunk_range(c);
+            let (first, step) = match frames {
+                Frames::All => (0, 1),
+                Frames::Parity(parity) => ((range.start + parity) % 2, 2),
+            };
+            let count = range.len().saturating_sub(first).div_ceil(step);
+            if count == 0 {
+                continue;
+            }
             let u = self.uniform(|p| {
                 p.frame0 = range.start as u32;
-                p.count = range.len() as u32;
+                p.count = count as u32;
+                p.first = first as u32;
+                p.step = step as u32;
+                p.mode = mode;
             });
             let mut bufs = vec![&u];
             bufs.extend(per_chunk(c));
-            out.push(self.pass(shader, "frames", &bufs, range.len())?);
+            out.push(self.pass(shader, entry, &bufs, count)?);
         }
+        Ok(out)
+    }
+
+    /// Entry `entry` as one workgroup with `buffers` after the uniform.
+    fn once(&self, shader: &str, entry: &str, buffers: &[&wgpu::Buffer]) -> Result<Pass> {
         let u = self.uniform(|_| ());
         let mut bufs = vec![&u];
-        bufs.extend_from_slice(betas);
-        out.push(self.pass(shader, "betas", &bufs, 1)?);
+        bufs.extend_from_slice(buffers);
+        self.pass(shader, entry, &bufs, 1)
+    }
+
+    /// Setup: the preconditioner's inverses and r = -g.
+    fn setup(&self, w: &Workspace) -> Result<Vec<Pass>> {
+        let s = self.sys;
+        let shader = "fit/pcg_setup.wgsl";
+        let chunk = |c: usize| {
+            let prev = c.checked_sub(1).map_or(&w.none, |p| &w.inverses[p]);
+            let next = w.inverses.get(c + 1).unwrap_or(&w.none);
+            vec![
+                &s.frames[c],
+                &s.active,
+                &s.grad,
+                &w.inverses[c],
+                &w.r,
+                &w.scalars,
+                &w.shares,
+                &s.off,
+                prev,
+                next,
+            ]
+        };
+        let mut out = self.chunks(shader, "frames", (Frames::All, SWEEP_ALONE), chunk)?;
+        if self.base.border != 0 {
+            for &pass in self.sweep {
+                out.extend(self.chunks(shader, "border", pass, chunk)?);
+            }
+        }
+        out.push(self.once(
+            shader,
+            "betas",
+            &[
+                &s.hbb, &s.active, &s.grad, &w.schur, &w.r, &w.scalars, &w.shares,
+            ],
+        )?);
+        Ok(out)
+    }
+
+    /// z = M^-1 r.
+    fn precond(&self, w: &Workspace) -> Result<Vec<Pass>> {
+        let s = self.sys;
+        let shader = "fit/pcg_precond.wgsl";
+        let chunk = |c: usize| {
+            vec![
+                &w.inverses[c],
+                &s.active,
+                &w.r,
+                &w.z,
+                &w.partial,
+                &s.frames[c],
+                &s.off,
+            ]
+        };
+        let mut out = Vec::new();
+        if self.base.border != 0 {
+            out.extend(self.chunks(shader, "border", (Frames::All, SWEEP_ALONE), chunk)?);
+        }
+        out.push(self.once(
+            shader,
+            "betas",
+            &[&w.schur, &s.active, &w.r, &w.z, &w.partial],
+        )?);
+        for &pass in self.sweep {
+            out.extend(self.chunks(shader, "frames", pass, chunk)?);
+        }
         Ok(out)
     }
 
     /// q = A x.
     fn matvec(&self, w: &Workspace, x: &wgpu::Buffer) -> Result<Vec<Pass>> {
         let s = self.sys;
-        self.blocks(
-            "fit/pcg_matvec.wgsl",
-            |c| vec![&s.frames[c], &s.active, x, &w.q, &w.partial, &s.off],
-            &[&s.hbb, &s.active, x, &w.q, &w.partial],
-        )
+        let shader = "fit/pcg_matvec.wgsl";
+        let mut out = self.chunks(shader, "frames", (Frames::All, SWEEP_ALONE), |c| {
+            vec![&s.frames[c], &s.active, x, &w.q, &w.partial, &s.off]
+        })?;
+        out.push(self.once(shader, "betas", &[&s.hbb, &s.active, x, &w.q, &w.partial])?);
+        Ok(out)
     }
 
     /// The two dot products (u.v, u.w) into `dots`, then the scalar recurrence `mode`.
@@ -434,8 +597,8 @@ fn record<'p>(enc: &mut wgpu::CommandEncoder, passes: impl IntoIterator<Item = &
     }
 }
 
-/// Solves the damped system of `sys` by block-Jacobi PCG on the device; returns the step (a new
-/// buffer of T * 159 + 16 f32, inactive entries 0) and how the iteration ended. One solve per
+/// Solves the damped system of `sys` by PCG with `opts.precond` on the device; returns the step (a
+/// new buffer of T * 159 + 16 f32, inactive entries 0) and how the iteration ended. One solve per
 /// system runs at a time (the solver's buffers live with the system).
 pub fn solve(
     ctx: &GpuContext,
@@ -446,33 +609,14 @@ pub fn solve(
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
     let x = ctx.storage("pcg step", bytes(sys.vector_len()));
-    let rec = Recorder::new(ctx, sys, lambda as f32, 1e-9, opts.tol as f32);
-    let setup = rec.blocks(
-        "fit/pcg_setup.wgsl",
-        |c| {
-            vec![
-                &sys.frames[c],
-                &sys.active,
-                &sys.grad,
-                &ws.factors[c],
-                &ws.r,
-                &ws.scalars,
-            ]
-        },
-        &[
-            &sys.hbb,
-            &sys.active,
-            &sys.grad,
-            &ws.factor_b,
-            &ws.r,
-            &ws.scalars,
-        ],
-    )?;
-    let precond = rec.blocks(
-        "fit/pcg_precond.wgsl",
-        |c| vec![&ws.factors[c], &sys.active, &ws.r, &ws.z],
-        &[&ws.factor_b, &sys.active, &ws.r, &ws.z],
-    )?;
+    let rec = Recorder::new(
+        ctx,
+        sys,
+        [lambda as f32, 1e-9, opts.tol as f32],
+        opts.precond,
+    );
+    let setup = rec.setup(ws)?;
+    let precond = rec.precond(ws)?;
     let new_p = [rec.update(ws, UPDATE_XPBY, &ws.z, &ws.p)?];
     let init = rec.dots(ws, MODE_INIT, [&ws.r, &ws.z, &ws.r])?;
     let matvec = rec.matvec(ws, &ws.p)?;
@@ -519,7 +663,8 @@ pub fn solve(
     }
     if state.status != 0.0 {
         return Err(Error::Numerical(if state.status == STATUS_NOT_PD {
-            "fit (GPU): a damped block of the normal equations is not positive definite in f32"
+            "fit (GPU): a damped block of the normal equations (or the betas' Schur complement) \
+             is not positive definite in f32"
                 .into()
         } else {
             format!(
@@ -564,7 +709,7 @@ fn read_state(ctx: &GpuContext, ws: &Workspace) -> Result<State> {
 pub fn predicted_decrease(ctx: &GpuContext, sys: &GpuSystem, step: &wgpu::Buffer) -> Result<f64> {
     let mut guard = sys.work.lock().unwrap_or_else(|p| p.into_inner());
     let ws = guard.get_or_insert_with(|| sys.workspace(ctx));
-    let rec = Recorder::new(ctx, sys, 0.0, 0.0, 0.0);
+    let rec = Recorder::new(ctx, sys, [0.0; 3], Preconditioner::BlockJacobi);
     let mut passes = rec.matvec(ws, step)?;
     passes.extend(rec.dots(ws, MODE_PRED, [step, &sys.grad, &ws.q])?);
     let mut enc = ctx.encoder();
