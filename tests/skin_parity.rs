@@ -83,12 +83,17 @@ fn golden_model_on_every_backend() {
 /// 65535 per dimension: the context splits it into a 2-D grid, and every vertex is still skinned.
 #[test]
 fn dispatches_past_65535_workgroups_use_a_2d_grid() {
-    let Some(gpu) = common::gpu_backend() else { return };
+    let Some(gpu) = common::gpu_backend() else {
+        return;
+    };
     let model = synth::model(1);
     let motion = Motion::random(650, 5, 1.0);
     assert!(650 * 6890 / 64 > 65535);
     let reference = lbs::skin(&model, &motion, true);
     let out = gpu.skin(&model, &motion, SkinOutput::Vertices).unwrap();
-    let dv = max_diff(&out.vertices.as_ref().unwrap().view(), &reference.vertices.view());
+    let dv = max_diff(
+        &out.vertices.as_ref().unwrap().view(),
+        &reference.vertices.view(),
+    );
     assert!(dv < TOL, "vertices differ by {dv}");
 }
