@@ -167,26 +167,8 @@ fn block_solve_matches_a_dense_solve() {
     for frames in [1usize, 2, 5] {
         let truth = common::limited_motion(frames, 8);
         let (cams, kp, gt) = common::fit_scene(&model, &truth, 3, 3.0, 0.0, 2);
-        let mut tri = TriOutput::empty(frames, 3);
-        for t in 0..frames {
-            for k in 0..67 {
-                tri.status[[t, k]] = 0;
-                for c in 0..3 {
-                    tri.points[[t, k, c]] = gt[[t, k, c]] as f32;
-                }
-                for v in 0..3 {
-                    tri.inliers[[t, k, v]] = 1;
-                }
-            }
-        }
-        let data = FitData {
-            cameras: &cams,
-            keypoints: kp.view(),
-            tri: Some(&tri),
-            head: None,
-            fps: 30.0,
-        };
-        let problem = FitProblem::new(&model, &data, &FitOptions::default(), None).unwrap();
+        let tri = common::exact_triangulation(&gt, 3);
+        let problem = common::fit_problem(&model, &cams, &kp, &tri, None);
         let state = FitState::from_motion(&truth);
         for active in [Active::all(true), Active::body()] {
             let sys = system::build(&problem, &state, &active, ehm_gpu::fit::Terms::full());

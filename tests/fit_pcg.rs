@@ -8,9 +8,8 @@ use ehm_gpu::backend::gpu::GpuContext;
 use ehm_gpu::fit::layout::{Active, FRAME_DIM};
 use ehm_gpu::fit::pcg::{self, PcgOptions, PcgStats, Preconditioner};
 use ehm_gpu::fit::system::{self, System};
-use ehm_gpu::fit::{FitData, FitOptions, FitProblem, FitState, Terms};
+use ehm_gpu::fit::{FitState, Terms};
 use ehm_gpu::model::synth;
-use ehm_gpu::triangulate::TriOutput;
 use std::time::Instant;
 
 /// The normal equations of a `frames`-frame scene (3 ring views, 3 px noise, triangulated points
@@ -19,26 +18,8 @@ fn scene_system(frames: usize, active: &Active) -> System {
     let model = synth::model(4);
     let truth = common::limited_motion(frames, 8);
     let (cams, kp, gt) = common::fit_scene(&model, &truth, 3, 3.0, 0.0, 2);
-    let mut tri = TriOutput::empty(frames, 3);
-    for t in 0..frames {
-        for k in 0..67 {
-            tri.status[[t, k]] = 0;
-            for c in 0..3 {
-                tri.points[[t, k, c]] = gt[[t, k, c]] as f32;
-            }
-            for v in 0..3 {
-                tri.inliers[[t, k, v]] = 1;
-            }
-        }
-    }
-    let data = FitData {
-        cameras: &cams,
-        keypoints: kp.view(),
-        tri: Some(&tri),
-        head: None,
-        fps: 30.0,
-    };
-    let problem = FitProblem::new(&model, &data, &FitOptions::default(), None).unwrap();
+    let tri = common::exact_triangulation(&gt, 3);
+    let problem = common::fit_problem(&model, &cams, &kp, &tri, None);
     let mut state = FitState::from_motion(&truth);
     for t in 0..frames {
         for i in 0..FRAME_DIM {
@@ -276,14 +257,7 @@ fn realistic_systems(frames: usize) -> Vec<(&'static str, System)> {
         &Progress::hidden(),
     )
     .unwrap();
-    let data = FitData {
-        cameras: &cams,
-        keypoints: kp.view(),
-        tri: Some(&tri),
-        head: None,
-        fps: 30.0,
-    };
-    let problem = FitProblem::new(&model, &data, &FitOptions::default(), None).unwrap();
+    let problem = common::fit_problem(&model, &cams, &kp, &tri, None);
     let state = ehm_gpu::fit::init::initial_state(&problem).unwrap();
     [
         ("root", Active::root()),

@@ -133,7 +133,7 @@ pub fn tri_scene(
     seed: u64,
 ) -> (CameraTable, ndarray::Array4<f32>, ndarray::Array3<f64>) {
     use rand::{RngExt, SeedableRng};
-    use rand_distr::{Distribution, StandardNormal};
+
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let cams = ring_cameras(views);
     let mut gt = ndarray::Array3::zeros((frames, 67, 3));
@@ -150,21 +150,10 @@ pub fn tri_scene(
             }
             for (v, cam) in cams.iter().enumerate() {
                 let Some(uv) = cam.project(&p) else { continue };
-                let (mut x, mut y) = (uv.x, uv.y);
-                let mut conf = rng.random_range(0.7..1.0);
-                if rng.random::<f64>() < outliers {
-                    x = rng.random_range(0.0..3840.0);
-                    y = rng.random_range(0.0..2160.0);
-                    conf = rng.random_range(0.61..0.9);
-                } else {
-                    let nx: f64 = StandardNormal.sample(&mut rng);
-                    let ny: f64 = StandardNormal.sample(&mut rng);
-                    x += noise_px * nx;
-                    y += noise_px * ny;
+                let o = corrupt(&mut rng, uv.x, uv.y, noise_px, outliers);
+                for c in 0..3 {
+                    kp[[v, t, k, c]] = o[c];
                 }
-                kp[[v, t, k, 0]] = x as f32;
-                kp[[v, t, k, 1]] = y as f32;
-                kp[[v, t, k, 2]] = conf as f32;
             }
         }
     }
@@ -222,8 +211,7 @@ pub fn fit_scene(
     outliers: f64,
     seed: u64,
 ) -> (CameraTable, ndarray::Array4<f32>, ndarray::Array3<f64>) {
-    use rand::{RngExt, SeedableRng};
-    use rand_distr::{Distribution, StandardNormal};
+    use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let t_n = motion.frames();
     let cams = CameraTable::fixed(ring_cameras(views), t_n);
@@ -237,19 +225,10 @@ pub fn fit_scene(
                 let Some(uv) = cams.get(v, t).project(&x) else {
                     continue;
                 };
-                let (mut a, mut b) = (uv.x, uv.y);
-                if rng.random::<f64>() < outliers {
-                    a = rng.random_range(0.0..3840.0);
-                    b = rng.random_range(0.0..2160.0);
-                } else {
-                    let n1: f64 = StandardNormal.sample(&mut rng);
-                    let n2: f64 = StandardNormal.sample(&mut rng);
-                    a += noise_px * n1;
-                    b += noise_px * n2;
+                let o = corrupt(&mut rng, uv.x, uv.y, noise_px, outliers);
+                for c in 0..3 {
+                    kp[[v, t, k, c]] = o[c];
                 }
-                kp[[v, t, k, 0]] = a as f32;
-                kp[[v, t, k, 1]] = b as f32;
-                kp[[v, t, k, 2]] = rng.random_range(0.7..1.0) as f32;
             }
         }
     }
@@ -282,4 +261,60 @@ pub fn synth_inputs(
         .map(|d| Some(d.t_world_device))
         .collect();
     (cams, kp, head)
+}
+
+/// A detector-like observation of pixel (x, y): Gaussian noise and confidence 0.7..1, or with
+/// probability `outliers` a uniform point of a 3840 x 2160 image with confidence 0.61..0.9.
+pub fn corrupt(
+    rng: &mut rand_chacha::ChaCha8Rng,
+    x: f64,
+    y: f64,
+    noise_px: f64,
+    outliers: f64,
+) -> [f32; 3] {
+    use rand::RngExt;
+    use rand_distr::{Distribution, StandardNormal};
+    if rng.random::<f64>() < outliers {
+        let (a, b) = (rng.random_range(0.0..3840.0), rng.random_range(0.0..2160.0));
+        return [a as f32, b as f32, rng.random_range(0.61..0.9) as f32];
+    }
+    let n1: f64 = StandardNormal.sample(rng);
+    let n2: f64 = StandardNormal.sample(rng);
+    [
+        (x + noise_px * n1) as f32,
+        (y + noise_px * n2) as f32,
+        rng.random_range(0.7..1.0) as f32,
+    ]
+}
+
+/// A triangulation that found every point exactly at the ground truth `gt` (T, 67, 3), seen by
+/// every one of `views` views.
+pub fn exact_triangulation(
+    gt: &ndarray::Array3<f64>,
+    views: usize,
+) -> ehm_gpu::triangulate::TriOutput {
+    let frames = gt.shape()[0];
+    let mut tri = ehm_gpu::triangulate::TriOutput::empty(frames, views);
+    tri.status.fill(0);
+    tri.inliers.fill(1);
+    tri.points = gt.mapv(|x| x as f32);
+    tri
+}
+
+/// The fit problem of a scene with default options.
+pub fn fit_problem(
+    model: &ehm_gpu::model::SmplhModel,
+    cams: &CameraTable,
+    kp: &ndarray::Array4<f32>,
+    tri: &ehm_gpu::triangulate::TriOutput,
+    head: Option<&[Option<[f64; 3]>]>,
+) -> ehm_gpu::fit::FitProblem {
+    let data = ehm_gpu::fit::FitData {
+        cameras: cams,
+        keypoints: kp.view(),
+        tri: Some(tri),
+        head,
+        fps: 30.0,
+    };
+    ehm_gpu::fit::FitProblem::new(model, &data, &ehm_gpu::fit::FitOptions::default(), None).unwrap()
 }
