@@ -150,7 +150,11 @@ pub fn gt_keypoints(take: &Take, min_views: u32) -> Option<Array3<f64>> {
     let hands = hand42();
     let mut any = false;
     for t in 0..take.frames {
-        let parts: [(Option<&[Option<crate::io::ego_pose::Joint3d>]>, Vec<usize>); 2] = [
+        type Part<'a> = (
+            Option<&'a [Option<crate::io::ego_pose::Joint3d>]>,
+            Vec<usize>,
+        );
+        let parts: [Part; 2] = [
             (gt.body_at(t), COCO17.iter().map(|(_, k)| *k).collect()),
             (gt.hand_at(t), hands.iter().map(|(_, k)| *k).collect()),
         ];

@@ -111,7 +111,11 @@ fn cpu_skinning_matches_direct_evaluation() {
     }
     special.set_full_pose(2, &p);
     for (j, x) in p.iter_mut().enumerate() {
-        *x = if j % 3 == 0 { 3.14159 } else { 1e-6 };
+        *x = if j % 3 == 0 {
+            std::f64::consts::PI - 1e-5
+        } else {
+            1e-6
+        };
     }
     special.set_full_pose(3, &p);
     for k in 0..3 {

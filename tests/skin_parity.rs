@@ -79,6 +79,8 @@ fn golden_model_on_every_backend() {
     }
 }
 
+const _: () = assert!(650 * 6890 / 64 > 65535);
+
 /// 650 frames make the per-vertex skinning dispatch 650 * 6890 / 64 = 70k workgroups, past the
 /// 65535 per dimension: the context splits it into a 2-D grid, and every vertex is still skinned.
 #[test]
@@ -88,7 +90,6 @@ fn dispatches_past_65535_workgroups_use_a_2d_grid() {
     };
     let model = synth::model(1);
     let motion = Motion::random(650, 5, 1.0);
-    assert!(650 * 6890 / 64 > 65535);
     let reference = lbs::skin(&model, &motion, true);
     let out = gpu.skin(&model, &motion, SkinOutput::Vertices).unwrap();
     let dv = max_diff(

@@ -215,7 +215,8 @@ impl Default for FitOptions {
 }
 
 impl FitOptions {
-    /// Checks that every weight is non-negative and every scale positive.
+    /// Checks that every weight is non-negative and every scale positive (NaN fails every check).
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn validate(&self) -> Result<()> {
         let weights = [
             ("w_2d", self.w_2d),
@@ -263,10 +264,12 @@ impl FitOptions {
             }
         }
         if self.stages.is_empty()
-            || self
-                .stages
-                .iter()
-                .any(|s| !(s.robust_mult > 0.0) || !(s.tol >= 0.0))
+            || self.stages.iter().any(|s| {
+                !(s.robust_mult > 0.0
+                    && s.robust_mult.is_finite()
+                    && s.tol >= 0.0
+                    && s.tol.is_finite())
+            })
         {
             return Err(Error::usage(
                 "fit options need at least one stage, each with a positive robust_mult",

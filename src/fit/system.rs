@@ -297,12 +297,11 @@ fn priors(p: &FitProblem, params: &[f64], active: &Active, fb: &mut FrameBlocks)
     }
 }
 
-/// Smoothness between frames a and b = a + 1: per block (residual / sigma, J_a, J_b).
-pub fn smoothness(
-    p: &FitProblem,
-    pa: &[f64],
-    pb: &[f64],
-) -> Vec<(usize, Vector3<f64>, Matrix3<f64>, Matrix3<f64>)> {
+/// One block's smoothness residual between frames a and a + 1: (block, residual / sigma, J_a, J_b).
+pub type SmoothTerm = (usize, Vector3<f64>, Matrix3<f64>, Matrix3<f64>);
+
+/// Smoothness between frames a and b = a + 1, per block.
+pub fn smoothness(p: &FitProblem, pa: &[f64], pb: &[f64]) -> Vec<SmoothTerm> {
     let (s_rot, s_tr) = p.smooth_sigmas();
     let wsq = p.opts.w_smooth.sqrt();
     let mut out = Vec::with_capacity(BLOCKS);

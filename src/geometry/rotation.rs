@@ -106,7 +106,7 @@ mod tests {
             Vector3::new(0.0, 0.0, 0.0),
             Vector3::new(1e-9, -2e-9, 3e-9),
             Vector3::new(0.3, -0.2, 0.9),
-            Vector3::new(3.14, 0.01, -0.02),
+            Vector3::new(3.1, 0.01, -0.02),
             Vector3::new(0.0, std::f64::consts::PI - 1e-7, 0.0),
         ] {
             let r = exp_so3(&w);

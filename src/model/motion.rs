@@ -44,28 +44,29 @@ impl Motion {
     /// The full 156-value axis-angle pose of frame `t`.
     pub fn full_pose(&self, t: usize) -> [f64; FULL_POSE] {
         let mut p = [0.0; FULL_POSE];
-        for k in 0..3 {
-            p[k] = self.root_orient[[t, k]];
-        }
-        for k in 0..63 {
-            p[3 + k] = self.pose_body[[t, k]];
-        }
-        for k in 0..90 {
-            p[66 + k] = self.pose_hand[[t, k]];
+        let parts = [
+            (0, &self.root_orient),
+            (3, &self.pose_body),
+            (66, &self.pose_hand),
+        ];
+        for (off, a) in parts {
+            for (dst, src) in p[off..].iter_mut().zip(a.row(t)) {
+                *dst = *src;
+            }
         }
         p
     }
 
     /// Sets frame `t` from a full 156-value pose.
     pub fn set_full_pose(&mut self, t: usize, p: &[f64]) {
-        for k in 0..3 {
-            self.root_orient[[t, k]] = p[k];
-        }
-        for k in 0..63 {
-            self.pose_body[[t, k]] = p[3 + k];
-        }
-        for k in 0..90 {
-            self.pose_hand[[t, k]] = p[66 + k];
+        for (off, a) in [
+            (0, &mut self.root_orient),
+            (3, &mut self.pose_body),
+            (66, &mut self.pose_hand),
+        ] {
+            for (dst, src) in a.row_mut(t).iter_mut().zip(&p[off..]) {
+                *dst = *src;
+            }
         }
     }
 

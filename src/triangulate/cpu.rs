@@ -64,6 +64,7 @@ pub fn prepare<'a>(view: usize, cam: &'a Camera, xyc: [f32; 3], opts: &TriOption
 }
 
 /// Weighted linear triangulation (inhomogeneous DLT) in normalised coordinates; None if singular.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(det > ..)` also rejects NaN
 pub fn dlt<'a>(obs: impl Iterator<Item = &'a Obs<'a>>) -> Option<Vector3<f64>> {
     let mut m = Matrix3::zeros();
     let mut b = Vector3::zeros();
