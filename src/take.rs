@@ -36,13 +36,15 @@ use crate::io::cameras_npz::{size_from_principal_point, CamerasNpz};
 use crate::io::ego_pose::{Annotation, GroundTruth, Part};
 use crate::io::gopro_calibs::read_gopro_calibs;
 use crate::io::manifest::{SpaceSpec, TakeManifest};
-use crate::io::openpose::{self, PersonSelect};
+use crate::io::openpose::{self, Keypoints67, PersonSelect};
 use crate::io::takes_json::{find_take, read_takes};
 use crate::io::timesync::Timesync;
 use crate::io::trajectory::Trajectory;
 use crate::io::wearer::{self, HeadHint};
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use crate::model::Motion;
+use crate::triangulate::wearer as wearer_check;
+use crate::triangulate::TriOptions;
 use nalgebra::Vector2;
 use ndarray::Array4;
 use std::collections::BTreeMap;
@@ -714,20 +716,34 @@ impl Take {
         }
         let mut keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
         let mut views = Vec::with_capacity(names.len());
+        // With the head test: every view-frame's ranked candidates, and the frames where some
+        // view sees more than one person, for the cross-view check.
+        let mut ranked: Vec<Vec<wearer_check::Ranked>> = vec![];
+        let mut crowded = vec![false; frames];
         for (vi, n) in names.iter().enumerate() {
             let view = p.view(n, frames, pose_only.contains(n))?;
             let hints = match person {
                 PersonSelect::Head => head_hints(&view, head.as_deref(), frames),
                 _ => vec![],
             };
+            let mut view_ranked = vec![vec![]; frames];
             let seq =
                 openpose::read_dir_with(p.keypoints_dir.join(n), Some(frames), |t, people| {
                     match person {
-                        PersonSelect::Head => wearer::select_hint(people, hints[t]),
-                        _ => openpose::select(people, person),
+                        PersonSelect::Head => {
+                            crowded[t] |= people.len() > 1;
+                            let r: Vec<Keypoints67> = wearer::rank_hint(people, hints[t])
+                                .into_iter()
+                                .map(|i| people[i])
+                                .collect();
+                            let first = r.first().copied();
+                            view_ranked[t] = r;
+                            first
+                        }
+                        _ => openpose::select(people, person).copied(),
                     }
-                    .copied()
                 })?;
+            ranked.push(view_ranked);
             views.push(view);
             let unknown = hints.iter().filter(|h| **h == HeadHint::Unknown).count();
             if unknown > 0 {
@@ -753,6 +769,33 @@ impl Take {
                         keypoints[[vi, t, j, c]] = pt[c] as f32;
                     }
                 }
+            }
+        }
+        let check = person == PersonSelect::Head && p.manifest.wearer_check.unwrap_or(true);
+        if check && crowded.iter().any(|c| *c) {
+            let head = head.as_deref().unwrap_or(&[]);
+            let camera = |v: usize, t: usize| views[v].camera(t);
+            let (picks, report) =
+                wearer_check::check(&ranked, &camera, head, &crowded, &TriOptions::default());
+            for (v, view_picks) in picks.iter().enumerate() {
+                for (t, pick) in view_picks.iter().enumerate() {
+                    if *pick == ranked[v][t].first().map(|_| 0) {
+                        continue;
+                    }
+                    let k = pick.map_or(openpose::EMPTY, |i| ranked[v][t][i]);
+                    for (j, pt) in k.iter().enumerate() {
+                        for c in 0..3 {
+                            keypoints[[v, t, j, c]] = pt[c] as f32;
+                        }
+                    }
+                }
+            }
+            if report.switched + report.dropped > 0 {
+                p.warnings.push(format!(
+                    "wearer check across views ({} frames with several people): {} view-frames \
+                     switched to the person the other views see, {} dropped as nobody there agrees",
+                    report.frames, report.switched, report.dropped
+                ));
             }
         }
         if let Some(gt) = &p.ground_truth {

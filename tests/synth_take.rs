@@ -5,7 +5,7 @@ use ehm_gpu::io::ego_pose::{Annotation, Part};
 use ehm_gpu::io::manifest::TakeManifest;
 use ehm_gpu::io::openpose::{Keypoints67, Layout, PersonSelect, EMPTY};
 use ehm_gpu::model::{SmplhModel, NUM_KEYPOINTS};
-use ehm_gpu::synth::{self, SynthOptions, SynthTake, WriteOptions, WrittenTake};
+use ehm_gpu::synth::{self, DetectOptions, SynthOptions, SynthTake, WriteOptions, WrittenTake};
 use ehm_gpu::take::{KeypointSpace, Take};
 use nalgebra::{Vector2, Vector3};
 use std::collections::BTreeMap;
@@ -403,4 +403,55 @@ fn keypoint_files_hold_every_person() {
             }
         }
     }
+}
+
+/// Under heavy occlusion (3 views, 35% dropout with whole heads gone for several frames) the 2D
+/// head test takes the bystander for the wearer in some view-frames; the check across views
+/// (on by default, `wearer_check: false` turns it off) corrects most of them.
+#[test]
+fn wearer_check_across_views_corrects_the_head_test() {
+    let o = SynthOptions {
+        frames: 150,
+        views: 3,
+        seed: 5,
+        detect: DetectOptions {
+            dropout: 0.35,
+            outliers: 0.1,
+            ..DetectOptions::default()
+        },
+        ..SynthOptions::default()
+    };
+    let s = synth::generate(model(), &o).expect("synthetic take");
+    let (dir, _) = write(&s, &WriteOptions::default());
+    let checked = Take::open(dir.path()).expect("open");
+    assert!(
+        checked.warnings.iter().any(|w| w.contains("wearer check")),
+        "{:?}",
+        checked.warnings
+    );
+    let m_path = dir.path().join("take.json");
+    let mut m = TakeManifest::read(&m_path).expect("take.json");
+    m.wearer_check = Some(false);
+    m.write(&m_path).expect("rewrite take.json");
+    let plain = Take::open(dir.path()).expect("open");
+    assert!(!plain.warnings.iter().any(|w| w.contains("wearer check")));
+    let wrong = |take: &Take| {
+        let mut n = 0;
+        for v in 0..3 {
+            for t in 0..150 {
+                n += usize::from(!same_keypoints(
+                    &read_keypoints(take, v, t),
+                    &wearer(&s, v, t),
+                ));
+            }
+        }
+        n
+    };
+    let (before, after) = (wrong(&plain), wrong(&checked));
+    println!("wrong picks: head test {before}, with the check {after} (of 450 view-frames)");
+    assert!(
+        before >= 10,
+        "the head test erred in only {before} view-frames"
+    );
+    assert!(after * 3 <= before, "{before} -> {after}");
 }

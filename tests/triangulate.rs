@@ -116,16 +116,28 @@ fn check_degenerate(b: &dyn Backend) {
             kp[[v, 1, 2, 2]] = 0.9;
         }
     }
+    // Frame 2, keypoint 3: two confident views that disagree by 400 px (across the roughly
+    // horizontal epipolar lines).
+    for v in 2..4 {
+        kp[[v, 2, 3, 2]] = 0.0;
+    }
+    kp[[1, 2, 3, 1]] += 400.0;
     let out = run(b, &cams, &kp, &TriOptions::default());
     assert_eq!(out.status[[0, 0]], Status::TooFewViews as u8);
     assert_eq!(out.status[[0, 1]], Status::TooFewViews as u8);
-    assert_ne!(out.status[[1, 2]], Status::Valid as u8, "{}", b.name());
+    assert_eq!(out.status[[1, 2]], Status::Degenerate as u8, "{}", b.name());
+    assert_eq!(
+        out.status[[2, 3]],
+        Status::NoConsensus as u8,
+        "{}",
+        b.name()
+    );
     assert_eq!(out.counts.bad_observations, 4);
     // Every other point is valid and finite.
     let mut valid = 0;
     for t in 0..4 {
         for k in 0..67 {
-            if (t, k) == (0, 0) || (t, k) == (0, 1) || (t, k) == (1, 2) {
+            if [(0, 0), (0, 1), (1, 2), (2, 3)].contains(&(t, k)) {
                 assert!(out.points[[t, k, 0]].is_nan());
                 continue;
             }
@@ -138,12 +150,11 @@ fn check_degenerate(b: &dyn Backend) {
             valid += 1;
         }
     }
-    assert_eq!(valid, 4 * 67 - 3);
-    assert!(
-        out.summary().contains("too_few_views 2"),
-        "{}",
-        out.summary()
-    );
+    assert_eq!(valid, 4 * 67 - 4);
+    let summary = out.summary();
+    for reason in ["too_few_views 2", "degenerate 1", "no_consensus 1"] {
+        assert!(summary.contains(reason), "{}: {summary}", b.name());
+    }
 }
 
 #[test]

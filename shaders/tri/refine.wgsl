@@ -17,6 +17,7 @@ const VALID: u32 = 0u;
 const TOO_FEW_VIEWS: u32 = 1u;
 const DEGENERATE: u32 = 2u;
 const REFINE_FAILED: u32 = 3u;
+const NO_CONSENSUS: u32 = 4u;
 
 fn write(id: u32, x: vec3<f32>, err: f32, status: u32, views: u32, bad: u32) {
     let o = id * 8u;
@@ -71,8 +72,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 best_cost = c;
             }
         }
-        if (best == NO_HYPOTHESIS || countOneBits(best) < 2u) {
+        if (best == NO_HYPOTHESIS) {
             write(id, zero, 0.0, DEGENERATE, 0u, bad);
+            return;
+        }
+        if (countOneBits(best) < 2u) {
+            write(id, zero, 0.0, NO_CONSENSUS, 0u, bad);
             return;
         }
         mask = best;

@@ -107,7 +107,8 @@ impl TriArgs {
 /// Fit settings: the main weights as flags, everything through a JSON file.
 #[derive(clap::Args, Clone, Debug)]
 pub struct FitArgs {
-    /// A JSON file with all fit options (the defaults are printed by `ehm-gpu fit --print-options`).
+    /// A JSON file of fit options: any subset of the keys `fit.json` records under "options";
+    /// the rest keep their defaults, unknown keys are errors.
     #[arg(long)]
     pub fit_options: Option<PathBuf>,
     /// Weight of the 2D reprojection term.

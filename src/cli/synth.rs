@@ -4,7 +4,7 @@ use clap::ValueEnum;
 use ehm_gpu::io::manifest::SpaceSpec;
 use ehm_gpu::io::openpose::Layout;
 use ehm_gpu::model::SmplhModel;
-use ehm_gpu::synth::{self, DetectOptions, SynthOptions, WriteOptions};
+use ehm_gpu::synth::{self, DetectOptions, MotionOptions, SynthOptions, WriteOptions};
 use ehm_gpu::Result;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -60,6 +60,10 @@ pub struct SynthArgs {
     /// No bystander.
     #[arg(long)]
     no_bystander: bool,
+    /// Let the pose leave the joint-limit boxes by up to this many radians (slow smooth offsets
+    /// on every body and hand joint), as real motion capture does; 0 keeps it within them.
+    #[arg(long, default_value_t = 0.0)]
+    beyond_limits: f64,
     /// Keypoint pixel space.
     #[arg(long, value_enum, default_value_t = Space::Raw)]
     space: Space,
@@ -85,6 +89,10 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         seed: a.seed,
         fps: a.fps,
         bystander: !a.no_bystander,
+        motion: MotionOptions {
+            beyond_limits: a.beyond_limits,
+            ..MotionOptions::default()
+        },
         detect: DetectOptions {
             body_noise_px: a.noise_body_px,
             hand_noise_px: a.noise_hand_px,

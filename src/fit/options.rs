@@ -82,6 +82,7 @@ impl Terms {
 
 /// One stage of Levenberg-Marquardt iterations.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Stage {
     /// What it frees.
     pub scope: StageScope,
@@ -109,6 +110,7 @@ impl Stage {
 /// each view's width; residuals are divided by their sigma, so a weight of 1 means "one sigma
 /// costs one".
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct FitOptions {
     /// Weight of the 2D reprojection term.
     pub w_2d: f64,
@@ -178,7 +180,7 @@ impl Default for FitOptions {
             sigma_smooth_trans: 0.02,
             sigma_pose_body: 1.5,
             sigma_pose_hand: 1.0,
-            sigma_limits: 0.02,
+            sigma_limits: 0.1,
             sigma_betas: 1.0,
             stages: vec![
                 Stage {
@@ -285,4 +287,26 @@ pub fn geman_mcclure(e2: f64, s: f64) -> (f64, f64) {
     let s2 = s * s;
     let d = s2 + e2;
     (s2 * e2 / d, s2 * s2 / (d * d))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_json_may_name_any_subset() {
+        let o: FitOptions =
+            serde_json::from_str(r#"{"sigma_limits": 0.5, "w_head": 0}"#).expect("partial options");
+        assert_eq!(o.sigma_limits, 0.5);
+        assert_eq!(o.w_head, 0.0);
+        assert_eq!(o.stages, FitOptions::default().stages);
+        // Every key round-trips, and a misspelt one is an error, not ignored.
+        let all = serde_json::to_string(&FitOptions::default()).expect("json");
+        let back: FitOptions = serde_json::from_str(&all).expect("full options");
+        assert_eq!(back, FitOptions::default());
+        assert!(serde_json::from_str::<FitOptions>(r#"{"sigma_limit": 0.5}"#).is_err());
+        let bad_stage = r#"{"stages": [{"scope": "root", "points": "torso", "max_iters": 3,
+            "robust_mult": 1.0, "tol": 0.1, "extra": 1}]}"#;
+        assert!(serde_json::from_str::<FitOptions>(bad_stage).is_err());
+    }
 }

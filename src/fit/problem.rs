@@ -227,8 +227,8 @@ impl FitState {
         let mut out = self.clone();
         for t in 0..t_n {
             let d = &step[t * FRAME_DIM..(t + 1) * FRAME_DIM];
-            for c in 0..3 {
-                out.frames[[t, c]] += d[c];
+            for (o, dc) in out.frames.row_mut(t).iter_mut().zip(&d[..3]) {
+                *o += dc;
             }
             for j in 0..NUM_JOINTS {
                 let b = 3 * joint_block(j);

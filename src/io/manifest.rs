@@ -99,6 +99,9 @@ pub struct TakeManifest {
     /// Which person to keep from multi-person keypoint files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub person: Option<PersonSelect>,
+    /// With `person: "head"`, check each view's pick against the other views (default true).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wearer_check: Option<bool>,
     /// Per-frame Aria device time for the head track.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub head_timestamps_ns: Option<Vec<Option<i64>>>,
@@ -110,7 +113,7 @@ pub struct TakeManifest {
     pub image_size: Option<[u32; 2]>,
 }
 
-const KEYS: [&str; 10] = [
+const KEYS: [&str; 11] = [
     "name",
     "fps",
     "frames",
@@ -118,6 +121,7 @@ const KEYS: [&str; 10] = [
     "keypoint_space",
     "view_keypoint_space",
     "person",
+    "wearer_check",
     "head_timestamps_ns",
     "timesync",
     "image_size",
@@ -193,6 +197,7 @@ impl TakeManifest {
                 })?
                 .unwrap_or_default(),
             person: root.opt("person", |a| a.de())?,
+            wearer_check: root.opt("wearer_check", |a| a.de())?,
             head_timestamps_ns: root.opt("head_timestamps_ns", |a| a.de())?,
             timesync: root.opt("timesync", |a| a.de())?,
             image_size: root.opt("image_size", |a| {

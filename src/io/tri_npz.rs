@@ -1,12 +1,12 @@
 //! `tri.npz`, the triangulation output: `points3d` (T,67,3) f32 (NaN where missing), `valid`
-//! (T,67) u8, `status` (T,67) u8 (0 valid, 1 too few views, 2 degenerate, 3 refinement failed),
-//! `inliers` (T,67,V) u8, `num_views` (T,67) u8, `reproj_px` (T,67) f32, and the scalars
+//! (T,67) u8, `status` (T,67) u8 (0 valid, 1 too few views, 2 degenerate, 3 refinement failed,
+//! 4 no consensus: see [`Status`]), `inliers` (T,67,V) u8, `num_views` (T,67) u8, `reproj_px` (T,67) f32, and the scalars
 //! `coverage`, `point_coverage` and `bad_observations`.
 
 use crate::error::{Error, Result};
 use crate::io::npz::{NpzIn, NpzOut};
 use crate::model::NUM_KEYPOINTS;
-use crate::triangulate::{TriCounts, TriOutput};
+use crate::triangulate::{Status, TriCounts, TriOutput};
 use ndarray::{arr0, Ix2, Ix3};
 use std::path::Path;
 
@@ -41,11 +41,12 @@ pub fn read(path: impl AsRef<Path>, frames: usize, views: usize) -> Result<TriOu
     let num_views = npz.int("num_views", &[Some(frames), k])?;
     let reproj = npz.float_any("reproj_px")?;
     npz.check_shape("reproj_px", reproj.shape(), &[Some(frames), k])?;
-    if let Some(s) = status.iter().find(|&&s| !(0..=3).contains(&s)) {
+    let codes = 0..Status::ALL.len() as i64;
+    if let Some(s) = status.iter().find(|&&s| !codes.contains(&s)) {
         return Err(Error::invalid(
             &file,
             "status",
-            format!("codes 0..=3, found {s}"),
+            format!("codes 0..={}, found {s}", codes.end - 1),
         ));
     }
     let mut tri = TriOutput::empty(frames, views);

@@ -176,32 +176,46 @@ fn candidates(people: &[Keypoints67], uv: [f64; 2], px_per_m: f64) -> Vec<Candid
     out
 }
 
-/// The wearer among `people`, given the Aria head projected to `uv` with image scale
-/// `px_per_m`: of the people near it (see the module docs), those whose head is seen before those
-/// whose head is occluded, then the nearer (the earlier on a tie); `None` if nobody is near.
+/// The indices of the people near the Aria head projected to `uv` with image scale `px_per_m`,
+/// best first: those whose head is seen before those whose head is occluded, then the nearer
+/// (the earlier on a tie). Empty if nobody is near.
+pub fn rank_near_head(people: &[Keypoints67], uv: [f64; 2], px_per_m: f64) -> Vec<usize> {
+    let mut c = candidates(people, uv, px_per_m);
+    c.sort_by(|a, b| {
+        (a.occluded.cmp(&b.occluded))
+            .then(a.d.total_cmp(&b.d))
+            .then(a.index.cmp(&b.index))
+    });
+    c.iter().map(|c| c.index).collect()
+}
+
+/// The wearer among `people`: the first of [`rank_near_head`], `None` if nobody is near.
 pub fn select_near_head(
     people: &[Keypoints67],
     uv: [f64; 2],
     px_per_m: f64,
 ) -> Option<&Keypoints67> {
-    candidates(people, uv, px_per_m)
-        .iter()
-        .min_by(|a, b| {
-            (a.occluded.cmp(&b.occluded))
-                .then(a.d.total_cmp(&b.d))
-                .then(a.index.cmp(&b.index))
-        })
-        .map(|c| &people[c.index])
+    rank_near_head(people, uv, px_per_m)
+        .first()
+        .map(|&i| &people[i])
 }
 
-/// [`select_near_head`] for a frame's [`HeadHint`]: nobody when the head is behind the camera,
-/// the highest confidence when it is unknown.
-pub fn select_hint(people: &[Keypoints67], hint: HeadHint) -> Option<&Keypoints67> {
+/// [`rank_near_head`] for a frame's [`HeadHint`]: nobody when the head is behind the camera,
+/// the person with the highest confidence alone when it is unknown.
+pub fn rank_hint(people: &[Keypoints67], hint: HeadHint) -> Vec<usize> {
     match hint {
-        HeadHint::At { uv, px_per_m } => select_near_head(people, uv, px_per_m),
-        HeadHint::NotInView => None,
-        HeadHint::Unknown => openpose::select(people, PersonSelect::HighestConfidence),
+        HeadHint::At { uv, px_per_m } => rank_near_head(people, uv, px_per_m),
+        HeadHint::NotInView => vec![],
+        HeadHint::Unknown => openpose::select(people, PersonSelect::HighestConfidence)
+            .and_then(|k| people.iter().position(|p| std::ptr::eq(p, k)))
+            .into_iter()
+            .collect(),
     }
+}
+
+/// The first of [`rank_hint`].
+pub fn select_hint(people: &[Keypoints67], hint: HeadHint) -> Option<&Keypoints67> {
+    rank_hint(people, hint).first().map(|&i| &people[i])
 }
 
 #[cfg(test)]

@@ -47,6 +47,7 @@ pub struct SmplhModel {
 
 impl SmplhModel {
     /// Assembles a model from validated parts and derives the regressed joint quantities.
+    #[allow(clippy::too_many_arguments)] // the model file's arrays, one argument each
     pub fn from_parts(
         source: String,
         v_template: Array2<f64>,

@@ -92,6 +92,10 @@ pub struct MotionOptions {
     pub weights: ActivityWeights,
     /// Initial heading, radians about world Z from +X; `None` draws one (default).
     pub start_heading: Option<f64>,
+    /// Amplitude, radians, of slow smooth offsets (0.05-0.3 Hz) added to every body and hand
+    /// pose component after the joint limits, so the motion leaves the limit boxes by up to
+    /// about this much, as real motion capture does (default 0: within the limits; at most 1).
+    pub beyond_limits: f64,
 }
 
 impl Default for MotionOptions {
@@ -103,6 +107,7 @@ impl Default for MotionOptions {
             beta_std: 0.5,
             weights: ActivityWeights::default(),
             start_heading: None,
+            beyond_limits: 0.0,
         }
     }
 }
@@ -124,14 +129,15 @@ impl MotionOptions {
             && self.beta_std >= 0.0
             && w.iter().all(|x| x.is_finite() && *x >= 0.0)
             && w.iter().sum::<f64>() > 0.0
-            && self.start_heading.is_none_or(f64::is_finite);
+            && self.start_heading.is_none_or(f64::is_finite)
+            && (0.0..=1.0).contains(&self.beyond_limits);
         if ok {
             Ok(())
         } else {
             Err(Error::usage(format!(
                 "motion options: need a finite centre, area_radius > 0, 0 < blend_seconds.0 <= \
                  blend_seconds.1 <= 2, beta_std >= 0, non-negative weights with a positive sum \
-                 and a finite start heading; got {self:?}"
+                 a finite start heading and 0 <= beyond_limits <= 1; got {self:?}"
             )))
         }
     }
@@ -156,6 +162,9 @@ pub struct Generated {
     /// The activities, in order.
     pub activities: Vec<ActivitySpan>,
 }
+
+/// Stream tag of the beyond-limits offsets, mixed into the motion seed.
+const BEYOND_LIMITS_STREAM: u64 = 0x6265_796f_6e64;
 
 /// The rotation from the model's rest frame (Y up, facing +Z, left +X) to the world at heading 0
 /// (Z up, facing +X, left +Y).
@@ -216,8 +225,21 @@ pub fn generate_logged(
     let mut one = Motion::zeros(1);
     one.betas = motion.betas.clone();
     let mut prev: Option<Placed> = None;
+    // Drawn from a stream of its own, so the option leaves every other draw alone.
+    let beyond: Vec<Wobble> = if opts.beyond_limits > 0.0 {
+        let mut r = ChaCha8Rng::seed_from_u64(seed ^ BEYOND_LIMITS_STREAM);
+        (0..POSE_LEN)
+            .map(|_| Wobble::new(&mut r, opts.beyond_limits, 0.05, 0.3))
+            .collect()
+    } else {
+        vec![]
+    };
+    let mut offset = [0.0; POSE_LEN];
     for i in 0..frames {
         let t = i as f64 * dt;
+        for (o, w) in offset.iter_mut().zip(&beyond) {
+            *o = w.at(t);
+        }
         if let Some(n) = next.take() {
             if t >= cur.end() {
                 log.push(cur.span(i));
@@ -240,7 +262,7 @@ pub fn generate_logged(
         micro.apply(&mut f, t);
 
         ctx.heading += f.yaw_rate * dt;
-        let (full, placed) = place(model, &mut one, &f, ctx.heading, prev, ctx.pos);
+        let (full, placed) = place(model, &mut one, &f, &offset, ctx.heading, prev, ctx.pos);
         ctx.pos = placed.pelvis;
         motion.set_full_pose(i, &full);
         motion
@@ -269,18 +291,20 @@ struct Placed {
     pelvis: [f64; 2],
 }
 
-/// Assembles frame `f` at `heading` into a full pose and places it in the world: after `prev`,
-/// keeping the supporting foot planted; first, with the pelvis at `start`. `one` is a one-frame
-/// motion with the subject's shape, reused for the forward kinematics.
+/// Assembles frame `f` (plus `offset`, see [`assemble`]) at `heading` into a full pose and places
+/// it in the world: after `prev`, keeping the supporting foot planted; first, with the pelvis at
+/// `start`. `one` is a one-frame motion with the subject's shape, reused for the forward
+/// kinematics.
 fn place(
     model: &SmplhModel,
     one: &mut Motion,
     f: &Frame,
+    offset: &[f64; POSE_LEN],
     heading: f64,
     prev: Option<Placed>,
     start: [f64; 2],
 ) -> ([f64; FULL_POSE], Placed) {
-    let (root, pose) = assemble(f, heading);
+    let (root, pose) = assemble(f, offset, heading);
     let root_aa = continuous_aa(prev.map(|p| p.root), &root);
     let mut full = [0.0; FULL_POSE];
     full[..3].copy_from_slice(root_aa.as_slice());
@@ -342,14 +366,17 @@ fn random_betas(rng: &mut ChaCha8Rng, std: f64) -> Array2<f64> {
 }
 
 /// Pelvis-local pose and world root rotation of a frame: hips move from the heading frame into
-/// the tilted pelvis, the pose is clamped to the joint limits.
-fn assemble(f: &Frame, heading: f64) -> (Matrix3<f64>, [f64; POSE_LEN]) {
+/// the tilted pelvis, the pose is clamped to the joint limits, then `offset` is added.
+fn assemble(f: &Frame, offset: &[f64; POSE_LEN], heading: f64) -> (Matrix3<f64>, [f64; POSE_LEN]) {
     let tilt = exp_so3_slice(&f.tilt);
     let mut local = f.clone();
     for hip in [J::LEFT_HIP, J::RIGHT_HIP] {
         local.set(hip, aa(&(tilt.transpose() * exp_so3_slice(&f.get(hip)))));
     }
     clamp(&mut local.pose);
+    for (p, o) in local.pose.iter_mut().zip(offset) {
+        *p += o;
+    }
     let yaw = exp_so3_slice(&[0.0, 0.0, heading]);
     (yaw * rest_to_world() * tilt, local.pose)
 }
@@ -569,6 +596,50 @@ mod tests {
         // A longer take starts with the same frames.
         let (d, _) = run(11, 200, &o);
         assert_eq!(d.motion.slice(0..120), a.motion);
+    }
+
+    #[test]
+    fn beyond_limits_leaves_the_boxes_by_its_amplitude() {
+        let within = run(5, 200, &MotionOptions::default()).0.motion;
+        let o = MotionOptions {
+            beyond_limits: 0.3,
+            ..MotionOptions::default()
+        };
+        let (g, j) = run(5, 200, &o);
+        let m = &g.motion;
+        let mut worst: f64 = 0.0;
+        for t in 0..200 {
+            let mut pose: Vec<f64> = m.pose_body.row(t).to_vec();
+            pose.extend(m.pose_hand.row(t).iter());
+            worst = worst.max(max_excess(&pose));
+            // Slow: the offsets change by far less per frame than the motion may.
+            if t > 0 {
+                let step = |p: &Motion| {
+                    let mut d: Vec<f64> = (&p.pose_body.row(t) - &p.pose_body.row(t - 1)).to_vec();
+                    d.extend((&p.pose_hand.row(t) - &p.pose_hand.row(t - 1)).iter());
+                    d
+                };
+                let d = step(m)
+                    .iter()
+                    .zip(step(&within))
+                    .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+                assert!(d < 0.03, "frame {t}: offset step {d}");
+            }
+            let low = (57..63).map(|k| j[[t, k, 2]]).fold(f64::INFINITY, f64::min);
+            assert!(low.abs() < 1e-9, "frame {t}: lowest foot {low}");
+        }
+        assert!(
+            worst > 0.05 && worst <= 0.3 + 1e-9,
+            "largest excess {worst}"
+        );
+        // The same activities and shape: only the offsets differ.
+        assert_eq!(m.betas, within.betas);
+        assert_ne!(m.pose_body, within.pose_body);
+        let bad = MotionOptions {
+            beyond_limits: f64::NAN,
+            ..MotionOptions::default()
+        };
+        assert!(bad.validate().is_err());
     }
 
     #[test]

@@ -228,7 +228,7 @@ pub fn point(obs: &[Obs], ransac: bool, opts: &TriOptions) -> PointResult {
         }
         match best {
             Some((m, _)) if m.count_ones() >= 2 => m,
-            Some(_) => return PointResult::missing(Status::Degenerate),
+            Some(_) => return PointResult::missing(Status::NoConsensus),
             None => return PointResult::missing(Status::Degenerate),
         }
     } else {

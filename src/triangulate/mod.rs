@@ -12,6 +12,7 @@
 
 pub mod baselines;
 pub mod cpu;
+pub mod wearer;
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::CameraTable;
@@ -116,15 +117,18 @@ pub enum Status {
     Degenerate = 2,
     /// The refinement failed (non-finite or behind an inlier camera).
     RefineFailed = 3,
+    /// No two views agree: every well-posed pair has a view off by more than the threshold.
+    NoConsensus = 4,
 }
 
 impl Status {
     /// All statuses, in code order.
-    pub const ALL: [Status; 4] = [
+    pub const ALL: [Status; 5] = [
         Status::Valid,
         Status::TooFewViews,
         Status::Degenerate,
         Status::RefineFailed,
+        Status::NoConsensus,
     ];
 
     /// A short name for summaries.
@@ -134,6 +138,7 @@ impl Status {
             Status::TooFewViews => "too_few_views",
             Status::Degenerate => "degenerate",
             Status::RefineFailed => "refine_failed",
+            Status::NoConsensus => "no_consensus",
         }
     }
 }
@@ -174,7 +179,7 @@ impl TriInput<'_> {
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct TriCounts {
     /// Points per status, in [`Status::ALL`] order.
-    pub status: [u64; 4],
+    pub status: [u64; Status::ALL.len()],
     /// Observations rejected as invalid: non-finite coordinates, confidence outside [0, 1],
     /// or not undistortable (at or past 90 degrees off axis).
     pub bad_observations: u64,
@@ -245,7 +250,7 @@ impl TriOutput {
         for t in 0..t_n {
             for k in 0..NUM_KEYPOINTS {
                 let s = self.status[[t, k]] as usize;
-                c.status[s.min(3)] += 1;
+                c.status[s.min(Status::ALL.len() - 1)] += 1;
                 for v in 0..v_n {
                     let conf = input.keypoints[[v, t, k, 2]];
                     if (conf as f64) > opts.min_conf && conf <= 1.0 {

@@ -231,6 +231,7 @@ fn undistorted_take_folder_with_manifest() {
         )]
         .into(),
         person: Some(PersonSelect::Index(0)),
+        wearer_check: Some(false),
         head_timestamps_ns: Some(vec![
             Some(5_000_000_000),
             None,

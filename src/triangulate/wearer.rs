@@ -1,0 +1,404 @@
+//! The wearer selection checked across views. The 2D head test ([`crate::io::wearer`]) ranks, in
+//! each view and frame, the people near the projected Aria head; it can take a bystander for the
+//! wearer when the wearer's head is occluded in that view or the wearer is not detected at all,
+//! and the bystander stands near the line of sight. Here each view's pick is tested against the
+//! other views: their picks are triangulated keypoint by keypoint (RANSAC, as stage 2), and a
+//! candidate agrees when most of its confident keypoints lie within the inlier threshold of that
+//! consensus projected into its view. A pick that disagrees is replaced by a candidate that agrees,
+//! or dropped when none does. Only a consensus that is the wearer decides: the other views must
+//! agree among themselves, and nearly all the points must lie within reach of the Aria head, an
+//! upper-body one among them; frames without a head position keep the 2D test's pick.
+
+use super::cpu::{self, Prepared};
+use super::{Status, TriOptions};
+use crate::geometry::camera::Camera;
+use crate::io::openpose::Keypoints67;
+use crate::model::skeleton::{is_hand_keypoint, kp};
+use crate::model::NUM_KEYPOINTS;
+use nalgebra::{Vector2, Vector3};
+use rayon::prelude::*;
+
+/// The candidates of one view and frame, best first by the 2D head test.
+pub type Ranked = Vec<Keypoints67>;
+
+/// A candidate's keypoints are tested from this confidence up.
+const TEST_CONF: f64 = 0.3;
+/// A candidate is judged on at least this many tested keypoints.
+const MIN_TESTED: usize = 5;
+/// A candidate agrees with the other views when this share of its tested keypoints does.
+const AGREE: f64 = 0.6;
+/// A pick agreeing on less than this share is dropped when no candidate agrees (and at least
+/// three other views make the consensus).
+const DISAGREE: f64 = 0.2;
+/// A consensus is the wearer if this share of its points lies within [`reach`] of the Aria head
+/// ...
+const REACH_SHARE: f64 = 0.9;
+/// ... and one of them is an upper-body point (head, neck, shoulders, elbows) within reach.
+const UPPER_REACH_M: f64 = 0.75;
+/// Rounds of decisions per frame (a corrected view helps the others in the next round).
+const ROUNDS: usize = 2;
+
+/// The head keypoints: nose, eyes, ears.
+const HEAD: [usize; 5] = [kp::NOSE, kp::R_EYE, kp::L_EYE, kp::R_EAR, kp::L_EAR];
+
+/// How far keypoint `k` of the wearer can be from the Aria head (the device sits a few
+/// centimetres from the eyes), metres: generous bounds for a tall person in any posture.
+fn reach(k: usize) -> f64 {
+    match k {
+        _ if HEAD.contains(&k) => 0.3,
+        kp::NECK => 0.4,
+        kp::R_SHOULDER | kp::L_SHOULDER => 0.45,
+        kp::R_ELBOW | kp::L_ELBOW => 0.75,
+        kp::MID_HIP | kp::R_HIP | kp::L_HIP => 1.0,
+        kp::R_KNEE | kp::L_KNEE => 1.45,
+        kp::R_WRIST | kp::L_WRIST => 1.15,
+        _ if is_hand_keypoint(k) => 1.15,
+        // Ankles, toes and heels.
+        _ => 2.0,
+    }
+}
+
+/// What [`check`] changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CheckReport {
+    /// Frames checked (those where some view saw more than one person).
+    pub frames: usize,
+    /// View-frames whose pick was replaced by another candidate.
+    pub switched: usize,
+    /// View-frames whose pick was dropped.
+    pub dropped: usize,
+}
+
+/// The picks after the check, per view and frame: an index into that view-frame's candidates,
+/// or `None`. `cands[v][t]` are the ranked candidates; `camera(v, t)` the observation camera;
+/// `head[t]` the Aria head; `frames` the frames to check (the others keep their first
+/// candidate).
+pub fn check(
+    cands: &[Vec<Ranked>],
+    camera: &(dyn Fn(usize, usize) -> Camera + Sync),
+    head: &[Option<[f64; 3]>],
+    frames: &[bool],
+    opts: &TriOptions,
+) -> (Vec<Vec<Option<usize>>>, CheckReport) {
+    let views = cands.len();
+    let n = cands.first().map_or(0, Vec::len);
+    let per_frame: Vec<(Vec<Option<usize>>, usize, usize)> = (0..n)
+        .into_par_iter()
+        .map(|t| {
+            let ranked: Vec<&Ranked> = (0..views).map(|v| &cands[v][t]).collect();
+            let first = ranked
+                .iter()
+                .map(|c| (!c.is_empty()).then_some(0))
+                .collect();
+            if !frames.get(t).copied().unwrap_or(false) {
+                return (first, 0, 0);
+            }
+            let cams: Vec<Camera> = (0..views).map(|v| camera(v, t)).collect();
+            check_frame(&ranked, &cams, head.get(t).copied().flatten(), first, opts)
+        })
+        .collect();
+    let mut picks = vec![vec![None; n]; views];
+    let mut report = CheckReport {
+        frames: frames.iter().take(n).filter(|f| **f).count(),
+        ..CheckReport::default()
+    };
+    for (t, (p, s, d)) in per_frame.into_iter().enumerate() {
+        for (v, pv) in p.into_iter().enumerate() {
+            picks[v][t] = pv;
+        }
+        report.switched += s;
+        report.dropped += d;
+    }
+    (picks, report)
+}
+
+/// One frame: the picks, and how many views were switched and dropped (against the first
+/// candidates).
+fn check_frame(
+    ranked: &[&Ranked],
+    cams: &[Camera],
+    head: Option<[f64; 3]>,
+    first: Vec<Option<usize>>,
+    opts: &TriOptions,
+) -> (Vec<Option<usize>>, usize, usize) {
+    let mut pick = first.clone();
+    for _ in 0..ROUNDS {
+        let next: Vec<Option<usize>> = (0..ranked.len())
+            .map(|v| decide(v, ranked, cams, &pick, head, opts))
+            .collect();
+        if next == pick {
+            break;
+        }
+        pick = next;
+    }
+    let switched = pick
+        .iter()
+        .zip(&first)
+        .filter(|(p, f)| p.is_some() && p != f)
+        .count();
+    let dropped = pick
+        .iter()
+        .zip(&first)
+        .filter(|(p, f)| p.is_none() && f.is_some())
+        .count();
+    (pick, switched, dropped)
+}
+
+/// View `v`'s pick given the other views' current picks.
+fn decide(
+    v: usize,
+    ranked: &[&Ranked],
+    cams: &[Camera],
+    pick: &[Option<usize>],
+    head: Option<[f64; 3]>,
+    opts: &TriOptions,
+) -> Option<usize> {
+    let current = pick[v];
+    if ranked[v].is_empty() {
+        return None;
+    }
+    let others: Vec<(usize, &Keypoints67)> = (0..ranked.len())
+        .filter(|&w| w != v)
+        .filter_map(|w| pick[w].map(|i| (w, &ranked[w][i])))
+        .collect();
+    if others.len() < 2 {
+        return current;
+    }
+    let Some(points) = head.and_then(|h| consensus(&others, cams, h, opts)) else {
+        return current;
+    };
+    let cam = &cams[v];
+    let thr = opts.threshold_for(cam.intrinsics.width);
+    let scores: Vec<Option<f64>> = ranked[v]
+        .iter()
+        .map(|c| agreement(c, &points, cam, thr))
+        .collect();
+    let best = scores
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| s.filter(|s| *s >= AGREE).map(|s| (i, s)))
+        .fold(None, |b: Option<(usize, f64)>, (i, s)| match b {
+            Some((_, bs)) if bs >= s => b,
+            _ => Some((i, s)),
+        });
+    let cur_score = current.and_then(|i| scores[i]);
+    match (current, best) {
+        // Only a pick shown to disagree is replaced: one with too few keypoints to judge may
+        // be the wearer, mostly occluded, with a bystander behind it that agrees in part.
+        (Some(p), Some((b, _))) if b != p => match cur_score {
+            Some(s) if s < AGREE => Some(b),
+            _ => Some(p),
+        },
+        (None, Some((b, _))) => Some(b),
+        // Two views of different people can triangulate consistently (offsets along the
+        // epipolar lines), so only three or more views are trusted to drop a pick.
+        (Some(_), None) if others.len() >= 3 && cur_score.is_some_and(|s| s < DISAGREE) => None,
+        _ => current,
+    }
+}
+
+/// The other views' picks triangulated per keypoint, if they agree among themselves (most
+/// keypoints seen twice triangulate) and the result is the wearer: nearly every point within
+/// [`reach`] of the Aria head, an upper-body one among them.
+fn consensus(
+    others: &[(usize, &Keypoints67)],
+    cams: &[Camera],
+    head: [f64; 3],
+    opts: &TriOptions,
+) -> Option<Vec<Option<Vector3<f64>>>> {
+    let mut points = vec![None; NUM_KEYPOINTS];
+    let (mut attempted, mut valid) = (0usize, 0usize);
+    for (k, p) in points.iter_mut().enumerate() {
+        let obs: Vec<cpu::Obs> = others
+            .iter()
+            .filter_map(|&(w, kp)| {
+                let q = kp[k];
+                match cpu::prepare(w, &cams[w], [q[0] as f32, q[1] as f32, q[2] as f32], opts) {
+                    Prepared::Ok(o) => Some(o),
+                    _ => None,
+                }
+            })
+            .collect();
+        if obs.len() < 2 {
+            continue;
+        }
+        attempted += 1;
+        let r = cpu::point(&obs, true, opts);
+        if r.status == Status::Valid {
+            *p = Some(r.x);
+            valid += 1;
+        }
+    }
+    // The other views must agree among themselves: picks of different people rarely do.
+    if attempted < MIN_TESTED || (valid as f64) < AGREE * attempted as f64 {
+        return None;
+    }
+    // The wearer's keypoints lie within reach of its head, and an upper-body one must be seen.
+    let head = Vector3::from(head);
+    let (mut within, mut upper) = (0usize, false);
+    for (k, p) in points.iter().enumerate() {
+        if let Some(p) = p {
+            let r = reach(k);
+            within += usize::from((p - head).norm() <= r);
+            upper |= r <= UPPER_REACH_M && (p - head).norm() <= r;
+        }
+    }
+    (upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points)
+}
+
+/// The share of a candidate's confident keypoints within `thr` pixels of the consensus points
+/// projected by `cam`; `None` on fewer than [`MIN_TESTED`] such keypoints.
+fn agreement(
+    c: &Keypoints67,
+    points: &[Option<Vector3<f64>>],
+    cam: &Camera,
+    thr: f64,
+) -> Option<f64> {
+    let (mut tested, mut agree) = (0usize, 0usize);
+    for (q, x) in c.iter().zip(points) {
+        let Some(x) = x else { continue };
+        if !(q[2] > TEST_CONF && q[2] <= 1.0 && q[0].is_finite() && q[1].is_finite()) {
+            continue;
+        }
+        tested += 1;
+        if cam
+            .project(x)
+            .is_some_and(|uv| (uv - Vector2::new(q[0], q[1])).norm() < thr)
+        {
+            agree += 1;
+        }
+    }
+    (tested >= MIN_TESTED).then(|| agree as f64 / tested as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{self, SynthOptions};
+
+    /// A wearer seen by `views` cameras, and a bystander standing `behind` metres beyond the
+    /// wearer on camera 0's line of sight and `side` metres to its side.
+    struct Scene {
+        cams: Vec<Camera>,
+        wearer: Vec<Vector3<f64>>,
+        bystander: Vec<Vector3<f64>>,
+    }
+
+    fn scene(views: usize, behind: f64, side: f64) -> Scene {
+        let opts = SynthOptions {
+            frames: 1,
+            views,
+            bystander: false,
+            ..SynthOptions::default()
+        };
+        let take = synth::generate(synth::test_model(), &opts).expect("take");
+        let cams: Vec<Camera> = take.cameras.iter().map(|(_, c)| *c).collect();
+        let wearer: Vec<Vector3<f64>> = (0..NUM_KEYPOINTS)
+            .map(|k| Vector3::from_fn(|c, _| take.keypoints3d[[0, k, c]]))
+            .collect();
+        let pelvis = wearer[kp::MID_HIP];
+        let ray = (pelvis - cams[0].center()).normalize();
+        let across = ray.cross(&Vector3::z()).normalize();
+        let shift = ray * behind + across * side;
+        let bystander = wearer.iter().map(|p| p + shift).collect();
+        Scene {
+            cams,
+            wearer,
+            bystander,
+        }
+    }
+
+    /// The detections of `points` by `cam`, with the head keypoints left out if `no_head`.
+    fn seen(cam: &Camera, points: &[Vector3<f64>], no_head: bool) -> Keypoints67 {
+        std::array::from_fn(|k| match cam.project(&points[k]) {
+            Some(uv) if !(no_head && HEAD.contains(&k)) => [uv.x, uv.y, 0.9],
+            _ => [0.0; 3],
+        })
+    }
+
+    /// The check of one frame with view 0's candidates `first` and the wearer alone in the other
+    /// views, with the Aria head at the wearer's eyes moved by `head_offset`.
+    fn run(s: &Scene, first: Ranked, head_offset: Vector3<f64>) -> (Option<usize>, CheckReport) {
+        let mut cands = vec![vec![first]];
+        for v in 1..s.cams.len() {
+            cands.push(vec![vec![seen(&s.cams[v], &s.wearer, false)]]);
+        }
+        let eyes = (s.wearer[kp::L_EYE] + s.wearer[kp::R_EYE]) / 2.0 + head_offset;
+        let cams = s.cams.clone();
+        let camera = move |v: usize, _t: usize| cams[v];
+        let (picks, report) = check(
+            &cands,
+            &camera,
+            &[Some(eyes.into())],
+            &[true],
+            &TriOptions::default(),
+        );
+        for p in &picks[1..] {
+            assert_eq!(p[0], Some(0));
+        }
+        (picks[0][0], report)
+    }
+
+    #[test]
+    fn a_bystander_behind_an_occluded_head_is_replaced_by_the_wearer() {
+        let s = scene(3, 1.0, 0.1);
+        let by = seen(&s.cams[0], &s.bystander, false);
+        let wearer = seen(&s.cams[0], &s.wearer, true);
+        let (pick, report) = run(&s, vec![by, wearer], Vector3::zeros());
+        assert_eq!(pick, Some(1));
+        assert_eq!(
+            report,
+            CheckReport {
+                frames: 1,
+                switched: 1,
+                dropped: 0
+            }
+        );
+        // The wearer picked first stays.
+        let (pick, report) = run(&s, vec![wearer, by], Vector3::zeros());
+        assert_eq!((pick, report.switched, report.dropped), (Some(0), 0, 0));
+        // A consensus whose head is far from the Aria head decides nothing.
+        let (pick, report) = run(&s, vec![by, wearer], Vector3::new(0.8, 0.0, 0.0));
+        assert_eq!((pick, report.switched), (Some(0), 0));
+    }
+
+    #[test]
+    fn a_lone_bystander_where_the_wearer_is_not_detected_is_dropped() {
+        let s = scene(4, 1.0, 0.4);
+        let by = seen(&s.cams[0], &s.bystander, false);
+        let (pick, report) = run(&s, vec![by], Vector3::zeros());
+        assert_eq!(pick, None);
+        assert_eq!(report.dropped, 1);
+        // Two other views are not trusted to drop it.
+        let s3 = scene(3, 1.0, 0.4);
+        let (pick, report) = run(
+            &s3,
+            vec![seen(&s3.cams[0], &s3.bystander, false)],
+            Vector3::zeros(),
+        );
+        assert_eq!((pick, report.dropped), (Some(0), 0));
+        // Too few keypoints to judge: kept.
+        let mut few = by;
+        for q in few.iter_mut().skip(3) {
+            *q = [0.0; 3];
+        }
+        let (pick, report) = run(&s, vec![few], Vector3::zeros());
+        assert_eq!((pick, report.dropped), (Some(0), 0));
+    }
+
+    #[test]
+    fn frames_not_asked_for_keep_their_first_candidate() {
+        let s = scene(3, 1.0, 0.4);
+        let by = seen(&s.cams[0], &s.bystander, false);
+        let cands = vec![
+            vec![vec![by]],
+            vec![vec![seen(&s.cams[1], &s.wearer, false)]],
+            vec![vec![seen(&s.cams[2], &s.wearer, false)]],
+        ];
+        let cams = s.cams.clone();
+        let camera = move |v: usize, _t: usize| cams[v];
+        let (picks, report) = check(&cands, &camera, &[None], &[false], &TriOptions::default());
+        assert_eq!(picks, vec![vec![Some(0)]; 3]);
+        assert_eq!(report, CheckReport::default());
+    }
+}
