@@ -690,6 +690,23 @@ fn openpose_layouts_round_trip() {
     let f = openpose::parse_people(&text, "x.json").unwrap().0;
     assert_eq!(f[0][24], [72.0, 73.0, 1.0]); // confidence 74 clamped to 1
     assert_eq!(f[0][30], [0.0; 3]);
+    // OpenPose's 18-point COCO model: mapped into BODY_25 (no MidHip, no feet), hands kept.
+    let text = format!(
+        r#"{{"people": [{{"pose_keypoints_2d": {:?}, "hand_right_keypoints_2d": {:?}}}]}}"#,
+        (0..18)
+            .flat_map(|i| [i as f64 * 10.0, 5.0, 0.5])
+            .collect::<Vec<_>>(),
+        (0..21)
+            .flat_map(|i| [i as f64, 1.0, 0.8])
+            .collect::<Vec<_>>()
+    );
+    let f = openpose::parse_people(&text, "coco.json").unwrap().0;
+    assert_eq!(f[0][7], [70.0, 5.0, 0.5]); // LWrist
+    assert_eq!(f[0][8], [0.0; 3]); // no MidHip
+    assert_eq!(f[0][9], [80.0, 5.0, 0.5]); // RHip
+    assert_eq!(f[0][18], [170.0, 5.0, 0.5]); // LEar
+    assert!(f[0][19..25].iter().all(|p| *p == [0.0; 3])); // no feet
+    assert_eq!(f[0][46 + 20], [20.0, 1.0, 0.8]);
     let (p, _) = openpose::parse_people(r#"{"people": []}"#, "e.json").unwrap();
     assert!(p.is_empty());
     let e = openpose::read_frame(
@@ -759,8 +776,8 @@ fn openpose_malformed() {
     };
     let n = |k: usize| (0..k).map(|_| "0.5").collect::<Vec<_>>().join(",");
     case(
-        &format!(r#"{{"people": [{{"pose_keypoints_2d": [{}]}}]}}"#, n(54)),
-        &["people[0].pose_keypoints_2d", "75 or 201", "found 54"],
+        &format!(r#"{{"people": [{{"pose_keypoints_2d": [{}]}}]}}"#, n(57)),
+        &["people[0].pose_keypoints_2d", "75 or 54 or 201", "found 57"],
     );
     case(
         &format!(

@@ -4,7 +4,9 @@
 //! - standard OpenPose: `pose_keypoints_2d` with 25 x 3 = 75 values (BODY_25),
 //!   `hand_left_keypoints_2d` and `hand_right_keypoints_2d` with 21 x 3 = 63 values each;
 //!   missing or empty arrays are missing keypoints;
-//! - Ego-Exo4D-HM: `pose_keypoints_2d` with all 67 x 3 = 201 values (hand arrays then ignored).
+//! - Ego-Exo4D-HM: `pose_keypoints_2d` with all 67 x 3 = 201 values (hand arrays then ignored);
+//! - OpenPose's COCO model: `pose_keypoints_2d` with 18 x 3 = 54 values (no MidHip, no feet),
+//!   mapped into BODY_25, with the hand arrays as in the standard layout.
 //!
 //! Confidence policy: a confidence that is NaN, null or infinite becomes 0; one outside [0, 1] is
 //! clamped into it; both are counted in [`FrameKeypoints::sanitized`]. A point whose final
@@ -16,6 +18,12 @@ use crate::io::json::{parse_json, write_json, At};
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use serde_json::{json, Value};
 use std::path::Path;
+
+/// BODY_25 index of each keypoint of OpenPose's 18-point COCO model (nose, neck, right arm,
+/// left arm, right leg, left leg, eyes, ears).
+const COCO18_TO_BODY25: [usize; 18] = [
+    0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18,
+];
 
 /// One person's (or one frame's) keypoints: (x, y, confidence) in the 67-point layout.
 pub type Keypoints67 = [[f64; 3]; NUM_KEYPOINTS];
@@ -120,7 +128,21 @@ fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
     if pose_len == 3 * NUM_KEYPOINTS {
         read_block(p, "pose_keypoints_2d", &[201], &mut k, sanitized)?;
     } else {
-        read_block(p, "pose_keypoints_2d", &[75, 201], &mut k[..25], sanitized)?;
+        if pose_len == 3 * COCO18_TO_BODY25.len() {
+            let mut coco = [[0.0; 3]; 18];
+            read_block(p, "pose_keypoints_2d", &[54], &mut coco, sanitized)?;
+            for (c, &b) in coco.iter().zip(&COCO18_TO_BODY25) {
+                k[b] = *c;
+            }
+        } else {
+            read_block(
+                p,
+                "pose_keypoints_2d",
+                &[75, 54, 201],
+                &mut k[..25],
+                sanitized,
+            )?;
+        }
         read_block(
             p,
             "hand_left_keypoints_2d",
