@@ -716,10 +716,10 @@ impl Take {
         }
         let mut keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
         let mut views = Vec::with_capacity(names.len());
-        // With the head test: every view-frame's ranked candidates, and the frames where some
-        // view sees more than one person, for the cross-view check.
+        // With the head test: every view-frame's ranked candidates, and whether some view sees
+        // more than one person somewhere, for the cross-view check.
         let mut ranked: Vec<Vec<wearer_check::Ranked>> = vec![];
-        let mut crowded = vec![false; frames];
+        let mut crowded = false;
         for (vi, n) in names.iter().enumerate() {
             let view = p.view(n, frames, pose_only.contains(n))?;
             let hints = match person {
@@ -731,7 +731,7 @@ impl Take {
                 openpose::read_dir_with(p.keypoints_dir.join(n), Some(frames), |t, people| {
                     match person {
                         PersonSelect::Head => {
-                            crowded[t] |= people.len() > 1;
+                            crowded |= people.len() > 1;
                             let r: Vec<Keypoints67> = wearer::rank_hint(people, hints[t])
                                 .into_iter()
                                 .map(|i| people[i])
@@ -764,36 +764,31 @@ impl Take {
                 ));
             }
             for (t, k) in seq.frames.iter().enumerate() {
-                for (j, pt) in k.iter().enumerate() {
-                    for c in 0..3 {
-                        keypoints[[vi, t, j, c]] = pt[c] as f32;
-                    }
-                }
+                set_keypoints(&mut keypoints, vi, t, k);
             }
         }
         let check = person == PersonSelect::Head && p.manifest.wearer_check.unwrap_or(true);
-        if check && crowded.iter().any(|c| *c) {
+        // A take with other people in it is checked at every frame: a lone bystander in one view
+        // (the wearer hidden behind it) is one person in that file.
+        if check && crowded {
             let head = head.as_deref().unwrap_or(&[]);
             let camera = |v: usize, t: usize| views[v].camera(t);
+            let all = vec![true; frames];
             let (picks, report) =
-                wearer_check::check(&ranked, &camera, head, &crowded, &TriOptions::default());
+                wearer_check::check(&ranked, &camera, head, &all, &TriOptions::default());
             for (v, view_picks) in picks.iter().enumerate() {
                 for (t, pick) in view_picks.iter().enumerate() {
                     if *pick == ranked[v][t].first().map(|_| 0) {
                         continue;
                     }
                     let k = pick.map_or(openpose::EMPTY, |i| ranked[v][t][i]);
-                    for (j, pt) in k.iter().enumerate() {
-                        for c in 0..3 {
-                            keypoints[[v, t, j, c]] = pt[c] as f32;
-                        }
-                    }
+                    set_keypoints(&mut keypoints, v, t, &k);
                 }
             }
             if report.switched + report.dropped > 0 {
                 p.warnings.push(format!(
-                    "wearer check across views ({} frames with several people): {} view-frames \
-                     switched to the person the other views see, {} dropped as nobody there agrees",
+                    "wearer check across views ({} frames): {} view-frames switched to the person \
+                     the other views see, {} dropped as nobody there agrees",
                     report.frames, report.switched, report.dropped
                 ));
             }
@@ -930,6 +925,15 @@ fn model_name(d: &Distortion) -> &'static str {
         Distortion::None => "pinhole",
         Distortion::Fisheye(_) => "KB4",
         Distortion::RadTan(_) => "radtan",
+    }
+}
+
+/// Stores one view-frame's keypoints into the take's (V, T, 67, 3) array.
+fn set_keypoints(keypoints: &mut Array4<f32>, view: usize, frame: usize, k: &Keypoints67) {
+    for (j, pt) in k.iter().enumerate() {
+        for (c, x) in pt.iter().enumerate() {
+            keypoints[[view, frame, j, c]] = *x as f32;
+        }
     }
 }
 

@@ -71,8 +71,8 @@ fn direct(m: &synth::SynthModel, motion: &Motion, t: usize) -> (Vec<[f64; 3]>, V
                         .sum::<f64>()
                 });
             let mut mv = Matrix4::zeros();
-            for j in 0..NUM_JOINTS {
-                mv += a[j] * m.weights[[v, j]];
+            for (j, aj) in a.iter().enumerate().take(NUM_JOINTS) {
+                mv += aj * m.weights[[v, j]];
             }
             let x = mv * Vector4::new(vp.x, vp.y, vp.z, 1.0);
             [x.x + tr.x, x.y + tr.y, x.z + tr.z]

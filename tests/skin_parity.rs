@@ -79,6 +79,7 @@ fn golden_model_on_every_backend() {
     }
 }
 
+#[allow(clippy::assertions_on_constants)] // a compile-time check of the comment below
 const _: () = assert!(650 * 6890 / 64 > 65535);
 
 /// 650 frames make the per-vertex skinning dispatch 650 * 6890 / 64 = 70k workgroups, past the

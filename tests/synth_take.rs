@@ -43,9 +43,7 @@ fn wearer(s: &SynthTake, v: usize, t: usize) -> Keypoints67 {
 fn read_keypoints(take: &Take, v: usize, t: usize) -> Keypoints67 {
     let mut k = EMPTY;
     for (j, p) in k.iter_mut().enumerate() {
-        for c in 0..3 {
-            p[c] = take.keypoints[[v, t, j, c]] as f64;
-        }
+        *p = std::array::from_fn(|c| take.keypoints[[v, t, j, c]] as f64);
     }
     k
 }

@@ -61,7 +61,7 @@ fn reach(k: usize) -> f64 {
 /// What [`check`] changed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CheckReport {
-    /// Frames checked (those where some view saw more than one person).
+    /// Frames checked.
     pub frames: usize,
     /// View-frames whose pick was replaced by another candidate.
     pub switched: usize,
