@@ -9,12 +9,13 @@
 //!
 //! Limitation: a bystander seen within about 6 degrees of the wearer's line of sight, with both
 //! fully detected (which real occlusion prevents), can be taken for a wearer whose head is
-//! occluded in that frame.
+//! occluded in that frame; [`crate::triangulate::wearer`] checks the picks across views.
 //!
 //! Detections carry gross outliers (a keypoint far from its person, with a fair confidence), so
 //! the box and the head estimate come from a person's inlier keypoints: the BODY_25 keypoints
 //! with confidence > [`HEAD_CONF`] (all 67 if fewer than 3 of those) that lie within
-//! [`STRAY_FACTOR`] times the median distance from their coordinate-wise median.
+//! [`STRAY_FACTOR`] times the median distance from their coordinate-wise median; of the head
+//! keypoints among them, only the largest group lying within a head's span counts.
 
 use crate::geometry::camera::Camera;
 use crate::io::openpose::{self, Keypoints67, PersonSelect};
@@ -117,15 +118,53 @@ fn bounds(k: &Keypoints67, idx: &[usize]) -> Option<[f64; 4]> {
     })
 }
 
-/// A person's inlier box and, when head keypoints are among the inliers, their coordinate-wise
-/// median.
+/// A person's inlier box and, when head keypoints are among the inliers, the coordinate-wise
+/// median of the largest group of them that lie together (see [`head_group`]).
 fn head_and_box(k: &Keypoints67) -> Option<(Option<[f64; 2]>, [f64; 4])> {
     let idx = inliers(k);
     let b = bounds(k, &idx)?;
     let head: Vec<usize> = idx.iter().copied().filter(|i| HEAD.contains(i)).collect();
+    let head = head_group(k, &head, b);
     let h =
         (!head.is_empty()).then(|| [0, 1].map(|c| median(head.iter().map(|&i| k[i][c]).collect())));
     Some((h, b))
+}
+
+/// A head is this fraction of the visible body's box height across, at least [`HEAD_MIN_PX`].
+const HEAD_SPAN: f64 = 0.2;
+/// The smallest head span, pixels.
+const HEAD_MIN_PX: f64 = 20.0;
+
+/// The head keypoints `head` that belong together: a stray keypoint that passed the body's stray
+/// test (a gross outlier not far enough off, a point of another person) would otherwise drag the
+/// head median away. Each keypoint gathers those within a head's span of it; the largest group
+/// wins, and on a tie the one nearest the shoulders (the top of the box without them).
+fn head_group(k: &Keypoints67, head: &[usize], b: [f64; 4]) -> Vec<usize> {
+    let span = (HEAD_SPAN * (b[3] - b[1])).max(HEAD_MIN_PX);
+    let dist = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let at = |i: usize| [k[i][0], k[i][1]];
+    let shoulders: Vec<[f64; 2]> = [kp::R_SHOULDER, kp::L_SHOULDER]
+        .iter()
+        .filter(|&&i| k[i][2] > HEAD_CONF)
+        .map(|&i| at(i))
+        .collect();
+    let anchor = if shoulders.is_empty() {
+        [0.5 * (b[0] + b[2]), b[1]]
+    } else {
+        [0, 1].map(|c| shoulders.iter().map(|p| p[c]).sum::<f64>() / shoulders.len() as f64)
+    };
+    head.iter()
+        .map(|&i| {
+            let g: Vec<usize> = head
+                .iter()
+                .copied()
+                .filter(|&j| dist(at(i), at(j)) <= span)
+                .collect();
+            (g, dist(at(i), anchor))
+        })
+        .min_by(|a, b| b.0.len().cmp(&a.0.len()).then(a.1.total_cmp(&b.1)))
+        .map(|(g, _)| g)
+        .unwrap_or_default()
 }
 
 /// A person's head in the image: the coordinate-wise median of the inlier nose, eye and ear
@@ -254,6 +293,17 @@ mod tests {
         let mut c = a;
         c[kp::L_EYE] = [3500.0, 2000.0, 0.9];
         assert_eq!(head_point(&c), head_point(&a));
+        // Nor does a nearer stray ear when only the nose is seen with it.
+        let mut d = a;
+        for i in [kp::R_EYE, kp::L_EYE, kp::R_EAR] {
+            d[i] = [0.0; 3];
+        }
+        d[kp::L_EAR] = [1150.0, 250.0, 0.9];
+        let h = head_point(&d).expect("head");
+        assert!(
+            (h[0] - a[kp::NOSE][0]).abs() < 1e-9 && (h[1] - 100.0).abs() < 1e-9,
+            "{h:?}"
+        );
         for i in HEAD {
             c[i] = [0.0; 3];
         }
