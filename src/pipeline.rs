@@ -3,13 +3,13 @@
 
 use crate::backend::{Backend, SkinOutput};
 use crate::error::Result;
-use crate::fit::{self, points, FitData, FitOptions, PosePrior, StageLog};
+use crate::fit::{init, points, FitBatch, FitData, FitJob, FitOptions, FitOutcome, FitProblem, FitRun, PosePrior};
 use crate::geometry::camera::CameraTable;
 use crate::model::{Motion, SmplhModel, NUM_KEYPOINTS};
 use crate::progress::Progress;
-use crate::quality::{self, QualityOptions, QualityReport};
+use crate::quality::{self, QualityOptions};
 use crate::take::Take;
-use crate::triangulate::{self, TriInput, TriOptions, TriOutput};
+use crate::triangulate::{TriInput, TriOptions, TriOutput};
 use ndarray::Array3;
 
 /// The observation cameras of every view and frame of `take`.
@@ -46,7 +46,55 @@ pub fn triangulate_take(
         cameras: cams,
         keypoints: take.keypoints.view(),
     };
-    triangulate::triangulate(backend, &input, opts, progress)
+    triangulate(backend, &input, opts, progress)
+}
+
+/// Stage 2 on `backend`: validates the options and the input, then triangulates every point.
+pub fn triangulate(
+    backend: &dyn Backend,
+    input: &TriInput,
+    opts: &TriOptions,
+    progress: &Progress,
+) -> Result<TriOutput> {
+    opts.validate()?;
+    input.validate()?;
+    backend.triangulate(input, opts, progress)
+}
+
+/// Stage 3 on `backend` for several problems at once (one engine batch on the GPU), each from its
+/// initialisation on the triangulated points.
+pub fn fit_problems(
+    backend: &dyn Backend,
+    problems: &[&FitProblem],
+    progress: &Progress,
+) -> Result<FitBatch> {
+    let jobs = problems
+        .iter()
+        .map(|p| {
+            Ok(FitJob {
+                problem: p,
+                start: init::initial_state(p)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    backend.fit_batch(&jobs, progress)
+}
+
+/// Stage 3 on `backend` for one take's data: the problem, the initialisation, the fit.
+pub fn fit(
+    backend: &dyn Backend,
+    model: &SmplhModel,
+    data: &FitData,
+    opts: &FitOptions,
+    prior: Option<PosePrior>,
+    progress: &Progress,
+) -> Result<FitOutcome> {
+    let problem = FitProblem::new(model, data, opts, prior)?;
+    let mut batch = fit_problems(backend, &[&problem], progress)?;
+    batch
+        .fits
+        .pop()
+        .unwrap_or_else(|| Err(crate::Error::Numerical("fit: the engine returned no fit".into())))
 }
 
 /// Fills the observation counts of a triangulation read from a file.
@@ -80,21 +128,6 @@ pub fn model_keypoints(
     ))
 }
 
-/// What a fit of a take produced.
-#[derive(Clone, Debug)]
-pub struct FitRun {
-    /// The fitted motion.
-    pub motion: Motion,
-    /// Per stage: iterations and costs.
-    pub stages: Vec<StageLog>,
-    /// The model's 67 keypoints (T, 67, 3).
-    pub keypoints: Array3<f64>,
-    /// The paper's quality filter.
-    pub quality: QualityReport,
-    /// Per frame: whether enough of it was triangulated (10 or more keypoints).
-    pub valid: Vec<bool>,
-}
-
 /// Fits `take` from its triangulation, then applies the quality filter.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_take(
@@ -115,8 +148,9 @@ pub fn fit_take(
         head: take.head.as_deref(),
         fps: take.fps,
     };
-    let res = fit::fit(backend, model, &data, opts, prior, progress)?;
-    let keypoints = model_keypoints(backend, model, &res.motion, opts.hip_adjust)?;
+    let res = fit(backend, model, &data, opts, prior, progress)?;
+    let motion = res.state.to_motion();
+    let keypoints = model_keypoints(backend, model, &motion, opts.hip_adjust)?;
     let quality = quality::check_quality(
         keypoints.view(),
         take.keypoints.view(),
@@ -133,7 +167,7 @@ pub fn fit_take(
         })
         .collect();
     Ok(FitRun {
-        motion: res.motion,
+        motion,
         stages: res.stages,
         keypoints,
         quality,

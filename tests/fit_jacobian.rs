@@ -173,7 +173,7 @@ fn block_solve_matches_a_dense_solve() {
         for active in [Active::all(true), Active::body()] {
             let sys = system::build(&problem, &state, &active, ehm_gpu::fit::Terms::full());
             let lambda = 0.01;
-            let (step, _) = sys.solve(lambda).unwrap();
+            let step = ehm_gpu::fit::solve::solve(&sys, lambda).unwrap();
             // Dense assembly of the same damped system over the active unknowns.
             let fidx = active.frame_indices();
             let mut gi: Vec<usize> = Vec::new();
@@ -183,6 +183,7 @@ fn block_solve_matches_a_dense_solve() {
             if active.betas {
                 gi.extend((0..16).map(|l| frames * FRAME_DIM + l));
             }
+            assert!(sys.frames.iter().all(|f| f.h.len() == 9 * sys.pattern.num_pairs()));
             let n = gi.len();
             let get = |a: usize, b: usize| -> f64 {
                 let (ta, ia, tb, ib) = (a / FRAME_DIM, a % FRAME_DIM, b / FRAME_DIM, b % FRAME_DIM);
@@ -191,7 +192,7 @@ fn block_solve_matches_a_dense_solve() {
                     (true, true) => sys.hbb[(a - nf, b - nf)],
                     (false, true) => sys.frames[ta].hb[ia * 16 + (b - nf)],
                     (true, false) => sys.frames[tb].hb[ib * 16 + (a - nf)],
-                    (false, false) if ta == tb => sys.frames[ta].h[ia * FRAME_DIM + ib],
+                    (false, false) if ta == tb => sys.h(ta, ia, ib),
                     (false, false) if ta + 1 == tb && ia / 3 == ib / 3 => {
                         sys.off[ta][ia / 3][(ia % 3, ib % 3)]
                     }

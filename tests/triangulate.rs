@@ -16,7 +16,7 @@ fn run(
         cameras: cams,
         keypoints: kp.view(),
     };
-    triangulate::triangulate(b, &input, opts, &Progress::hidden()).unwrap()
+    ehm_gpu::pipeline::triangulate(b, &input, opts, &Progress::hidden()).unwrap()
 }
 
 /// The one test body: accurate points and outliers rejected on noisy data with 5% outliers.

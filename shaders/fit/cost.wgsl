@@ -1,46 +1,48 @@
-// The fit's cost at the current or candidate state, one workgroup per frame: the data terms of the
-// 68 fit points, the priors and the smoothness to the next frame (twin of fit::system::cost).
-// Writes each frame's cost to partial[t * PARTIAL_STRIDE + 272].
-// #include common.wgsl
+// The candidate's cost, one workgroup per frame of the takes being solved (twin of
+// fit::system::cost): the data terms of the 68 fit points under the stage's terms, the priors and
+// the smoothness to the next frame. Writes each frame's share to its partial-sum slot.
 // #include rotation.wgsl
 // #include camera.wgsl
-// #include smplh.wgsl
-// #include fit/params.wgsl
-// #include fit/layout.wgsl
+// #include fit/frame.wgsl
 // #include fit/kinematics.wgsl
 // #include fit/terms.wgsl
 // #include fit/prior.wgsl
 
 @group(0) @binding(0) var<uniform> params: FitParams;
-@group(0) @binding(1) var<storage, read> state: array<f32>;
-@group(0) @binding(2) var<storage, read> model_f: array<f32>;
-@group(0) @binding(3) var<storage, read> model_u: array<u32>;
-@group(0) @binding(4) var<storage, read> data: array<f32>;
-@group(0) @binding(5) var<storage, read> cams: array<Cam>;
-@group(0) @binding(6) var<storage, read_write> scratch: array<f32>;
-@group(0) @binding(7) var<storage, read_write> partial: array<f32>;
+@group(0) @binding(1) var<storage, read> takes: array<TakeInfo>;
+@group(0) @binding(2) var<storage, read> stages: array<StageInfo>;
+@group(0) @binding(3) var<storage, read> lm: array<LmState>;
+@group(0) @binding(4) var<storage, read> lists: array<u32>;
+@group(0) @binding(5) var<storage, read> model: array<f32>;
+@group(0) @binding(6) var<storage, read> tables: array<u32>;
+@group(0) @binding(7) var<storage, read> xs: array<f32>;
+@group(0) @binding(8) var<storage, read> obs: array<f32>;
+@group(0) @binding(9) var<storage, read> cams: array<Cam>;
+@group(0) @binding(10) var<storage, read_write> jac: array<f32>;
+@group(0) @binding(11) var<storage, read_write> partial: array<f32>;
 
-
-@compute @workgroup_size(128)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let lt = group_index(wg, nwg);
-    let live = lt < params.chunk_frames;
-    let t = params.chunk_start + min(lt, max(params.chunk_frames, 1u) - 1u);
-    kinematics(t, lt, lid, false);
+    let slot = uniform_frame_slot(LIST_SOLVE, wg, nwg, lid);
+    if (slot.w == 0u) {
+        return;
+    }
+    let k = slot.x;
+    let t = slot.y;
+    let f = slot.z;
+    let st = uniform_stage(k, lid);
+    let robust = stage_of(k).robust_mult;
+    kinematics(k, t, f, lid, false);
     var cost = 0.0;
-    for (var k = lid; k < NUM_POINTS; k += WG) {
-        cost += point_info(t, lt, k, point_pos(k)).cost;
+    for (var kp = lid; kp < NUM_POINTS; kp += WG) {
+        cost += point_info(k, t, kp, point_pos(kp), st.w, robust).cost;
     }
     for (var b = lid; b < BLOCKS; b += WG) {
-        cost += prior_block(b).cost + prior_grad(b).w;
-        if (t + 1u < params.frames) {
-            let s = smooth_pair(1u, b);
-            cost += dot(s.r, s.r);
-        }
+        cost += block_cost(k, t, b);
     }
-    let total = workgroup_sum(lid, cost);
-    if (live && lid == 0u) {
-        partial[t * PARTIAL_STRIDE + 272u] = total;
+    let sum = workgroup_sum(lid, cost);
+    if (lid == 0u) {
+        partial[f * PARTIAL_STRIDE + PARTIAL_COST] = sum;
     }
 }

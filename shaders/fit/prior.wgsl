@@ -11,7 +11,7 @@ fn precision3(bi: u32, bj: u32) -> mat3x3<f32> {
     var m = Z3;
     for (var c = 0u; c < 3u; c++) {
         for (var r = 0u; r < 3u; r++) {
-            m[c][r] = model_f[MF_PRIOR_FACTOR + (3u * (bi - 2u) + r) * n + 3u * (bj - 2u) + c];
+            m[c][r] = model[MF_PRIOR_PREC + (3u * (bi - 2u) + r) * n + 3u * (bj - 2u) + c];
         }
     }
     return m;
@@ -19,7 +19,7 @@ fn precision3(bi: u32, bj: u32) -> mat3x3<f32> {
 
 fn prior_delta(b: u32) -> vec3<f32> {
     let o = 3u * (b - 2u);
-    return wp3(1u, b) - vec3<f32>(model_f[MF_PRIOR_MEAN + o], model_f[MF_PRIOR_MEAN + o + 1u], model_f[MF_PRIOR_MEAN + o + 2u]);
+    return wp3(1u, b) - vec3<f32>(model[MF_PRIOR_MEAN + o], model[MF_PRIOR_MEAN + o + 1u], model[MF_PRIOR_MEAN + o + 2u]);
 }
 
 // The prior's Hessian block of blocks (bi, bj).

@@ -1,35 +1,29 @@
 // The fit's terms and Jacobians for one frame (twin of fit/system.rs), on the workgroup's
-// kinematics. Uses the including kernel's `params`, `model_f`, `model_u`, `data`, `cams` and
-// `scratch` bindings.
+// kinematics. Uses the including kernel's `params`, `takes`, `model`, `tables`, `obs`, `cams`
+// and `jac` bindings.
 
-const I3 = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
-const Z3 = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
-
-fn block_active(b: u32) -> bool {
-    return bit64(params.active_lo, params.active_hi, b);
+fn bit64(lo: u32, hi: u32, i: u32) -> bool {
+    if (i < 32u) {
+        return (lo & (1u << i)) != 0u;
+    }
+    return (hi & (1u << (i - 32u))) != 0u;
 }
 
-fn point_includes(k: u32) -> bool {
-    if (params.point_set == 0u) {
-        // Hips, shoulders, neck, mid-hip.
-        return k == 9u || k == 12u || k == 2u || k == 5u || k == 1u || k == 8u;
-    }
-    if (params.point_set == 1u) {
-        return k < 25u || k == HEAD_POINT;
-    }
-    return true;
+// Whether fit point k takes part in point set `set` (PointSet: torso, body, all).
+fn point_includes(pset: u32, k: u32) -> bool {
+    return (POINT_SETS[pset * 3u + k / 32u] & (1u << (k % 32u))) != 0u;
 }
 
 fn combo_count(k: u32) -> u32 {
-    return model_u[MU_COMBO_COUNT + k];
+    return tables[TU_COMBO_COUNT + k];
 }
 
 fn combo_joint(k: u32, i: u32) -> u32 {
-    return model_u[MU_COMBO_JOINT + 3u * k + i];
+    return tables[TU_COMBO_JOINT + 3u * k + i];
 }
 
 fn combo_coef(k: u32, i: u32) -> f32 {
-    return model_f[MF_COMBO_COEF + 3u * k + i];
+    return model[MF_COMBO_COEF + 3u * k + i];
 }
 
 fn point_pos(k: u32) -> vec3<f32> {
@@ -40,16 +34,12 @@ fn point_pos(k: u32) -> vec3<f32> {
     return x;
 }
 
-fn point_dep(k: u32, b: u32) -> bool {
-    return bit64(model_u[MU_POINT_DEPS + 2u * k], model_u[MU_POINT_DEPS + 2u * k + 1u], b);
-}
-
 fn joint_dep(m: u32, j: u32) -> bool {
-    return bit64(model_u[MU_JOINT_DEPS + 2u * m], model_u[MU_JOINT_DEPS + 2u * m + 1u], j);
+    return bit64(tables[TU_JOINT_DEPS + 2u * m], tables[TU_JOINT_DEPS + 2u * m + 1u], j);
 }
 
 fn vert_pose_joint(v: u32, j: u32) -> bool {
-    return bit64(model_u[MU_VERT_POSE_JOINTS + 2u * v], model_u[MU_VERT_POSE_JOINTS + 2u * v + 1u], j);
+    return bit64(tables[TU_VERT_POSE_JOINTS + 2u * v], tables[TU_VERT_POSE_JOINTS + 2u * v + 1u], j);
 }
 
 // d x_m / d (rotation of joint j) for model joint m.
@@ -104,31 +94,27 @@ fn jac_block(k: u32, b: u32) -> mat3x3<f32> {
     return out;
 }
 
-fn dodb(lt: u32, j: u32, l: u32) -> vec3<f32> {
-    return vec3<f32>(scratch[dodb_index(lt, j, 0u, l)], scratch[dodb_index(lt, j, 1u, l)], scratch[dodb_index(lt, j, 2u, l)]);
-}
-
-// d x_m / d beta_l.
-fn jac_model_beta(lt: u32, m: u32, l: u32) -> vec3<f32> {
+// d x_m / d beta_l (frame f's d o / d betas in the scratch).
+fn jac_model_beta(f: u32, m: u32, l: u32) -> vec3<f32> {
     if (m < NUM_JOINTS) {
-        return dodb(lt, m, l);
+        return dodb(f, m, l);
     }
     let v = m - NUM_JOINTS;
-    let sv = vec3<f32>(model_f[MF_VERT_SHAPE + (v * 3u) * 16u + l], model_f[MF_VERT_SHAPE + (v * 3u + 1u) * 16u + l],
-                       model_f[MF_VERT_SHAPE + (v * 3u + 2u) * 16u + l]);
+    let sv = vec3<f32>(model[MF_VERT_SHAPE + (v * 3u) * BETA_DIM + l],
+                       model[MF_VERT_SHAPE + (v * 3u + 1u) * BETA_DIM + l],
+                       model[MF_VERT_SHAPE + (v * 3u + 2u) * BETA_DIM + l]);
     var out = vec3<f32>(0.0);
     for (var i = 0u; i < vert_weight_count(v); i++) {
         let ji = vert_weight_joint(v, i);
-        let dj = vec3<f32>(joint_shape(ji, 0u, 1u + l), joint_shape(ji, 1u, 1u + l), joint_shape(ji, 2u, 1u + l));
-        out += (wg_g[ji] * (sv - dj) + dodb(lt, ji, l)) * vert_weight(v, i);
+        out += (wg_g[ji] * (sv - joint_shape3(ji, 1u + l)) + dodb(f, ji, l)) * vert_weight(v, i);
     }
     return out;
 }
 
-fn jac_point_beta(lt: u32, k: u32, l: u32) -> vec3<f32> {
+fn jac_point_beta(f: u32, k: u32, l: u32) -> vec3<f32> {
     var out = vec3<f32>(0.0);
     for (var i = 0u; i < combo_count(k); i++) {
-        out += jac_model_beta(lt, combo_joint(k, i), l) * combo_coef(k, i);
+        out += jac_model_beta(f, combo_joint(k, i), l) * combo_coef(k, i);
     }
     return out;
 }
@@ -140,21 +126,30 @@ fn gm(e2: f32, s: f32) -> vec2<f32> {
     return vec2<f32>(s2 * e2 / d, s2 * s2 / (d * d));
 }
 
+// Information about one fit point from its data terms: M = sum w J^T J (symmetric: diagonal and
+// (xy, xz, yz)), b = sum w J^T r (J with respect to the point's position), and the cost.
 struct Info {
-    m: mat3x3<f32>,
+    diag: vec3<f32>,
+    offd: vec3<f32>,
     b: vec3<f32>,
     cost: f32,
 }
 
-fn data_stride() -> u32 {
-    return params.views * 201u + 272u;
+fn info_m(i: Info) -> mat3x3<f32> {
+    return mat3x3<f32>(vec3<f32>(i.diag.x, i.offd.x, i.offd.y), vec3<f32>(i.offd.x, i.diag.y, i.offd.z),
+                       vec3<f32>(i.offd.y, i.offd.z, i.diag.z));
 }
 
-fn cam_of(v: u32, t: u32) -> Cam {
-    if (params.per_frame_cams != 0u) {
-        return cams[v * params.frames + t];
+fn obs_stride(k: u32) -> u32 {
+    return takes[k].views * NUM_KEYPOINTS * 3u + NUM_KEYPOINTS * 4u + 4u;
+}
+
+fn cam_of(k: u32, v: u32, t: u32) -> Cam {
+    let tk = takes[k];
+    if (tk.per_frame_cams != 0u) {
+        return cams[tk.cam0 + v * tk.frames + t];
     }
-    return cams[v];
+    return cams[tk.cam0 + v];
 }
 
 fn add_3d(info: ptr<function, Info>, r: vec3<f32>, w: f32, sigma: f32, scale: f32) {
@@ -162,59 +157,66 @@ fn add_3d(info: ptr<function, Info>, r: vec3<f32>, w: f32, sigma: f32, scale: f3
     let g = gm(e2, scale / sigma);
     (*info).cost += w * g.x;
     let ws = w * g.y / (sigma * sigma);
-    (*info).m += I3 * ws;
+    (*info).diag += vec3<f32>(ws);
     (*info).b += r * ws;
 }
 
-// The data terms (2D, 3D, head) of fit point k of frame t (lt: its index in the chunk) at x.
-fn point_info(t: u32, lt: u32, k: u32, x: vec3<f32>) -> Info {
-    var info = Info(Z3, vec3<f32>(0.0), 0.0);
-    if (!point_includes(k)) {
+// The data terms (2D, 3D, head) of fit point kp of frame t of take k at x, under the stage's
+// point set and robust multiplier.
+fn point_info(k: u32, t: u32, kp: u32, x: vec3<f32>, pset: u32, robust_mult: f32) -> Info {
+    var info = Info(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0), 0.0);
+    if (!point_includes(pset, kp)) {
         return info;
     }
-    let base = lt * data_stride();
-    if (k < 67u) {
-        let hand = k >= 25u;
-        for (var v = 0u; v < params.views; v++) {
-            let o = base + (v * 67u + k) * 3u;
-            let w = data[o + 2u];
+    let tk = takes[k];
+    let base = tk.data0 + t * obs_stride(k);
+    let b3 = base + tk.views * NUM_KEYPOINTS * 3u;
+    if (kp < NUM_KEYPOINTS) {
+        let hand = kp >= HAND_FIRST;
+        for (var v = 0u; v < tk.views; v++) {
+            let o = base + (v * NUM_KEYPOINTS + kp) * 3u;
+            let w = obs[o + 2u];
             if (w <= 0.0) {
                 continue;
             }
-            let c = cam_of(v, t);
+            let c = cam_of(k, v, t);
             let p = cam_project(c, x);
             if (!p.ok) {
                 continue;
             }
-            let r = p.uv - vec2<f32>(data[o], data[o + 1u]);
+            let r = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
             let s = cam_width(c) / 1920.0;
             let sigma = params.sigma_2d_px * s;
             var scale = params.robust_body_px;
             if (hand) {
                 scale = params.robust_hand_px;
             }
-            scale *= params.robust_mult * s;
+            scale *= robust_mult * s;
             let e2 = dot(r, r) / (sigma * sigma);
             let g = gm(e2, scale / sigma);
             let wt = params.w_2d * w;
             info.cost += wt * g.x;
             let ws = wt * g.y / (sigma * sigma);
-            let jt = transpose(p.j);
-            info.m += jt * p.j * ws;
-            info.b += jt * r * ws;
+            // J^T J of the 2 x 3 projection Jacobian (columns of p.j are d uv / d x, y, z).
+            let c0 = p.j[0];
+            let c1 = p.j[1];
+            let c2 = p.j[2];
+            info.diag += vec3<f32>(dot(c0, c0), dot(c1, c1), dot(c2, c2)) * ws;
+            info.offd += vec3<f32>(dot(c0, c1), dot(c0, c2), dot(c1, c2)) * ws;
+            info.b += vec3<f32>(dot(c0, r), dot(c1, r), dot(c2, r)) * ws;
         }
-        if (params.has_tri != 0u && params.w_3d > 0.0) {
-            let o = base + params.views * 201u + 4u * k;
-            if (data[o + 3u] > 0.5) {
-                let xt = vec3<f32>(data[o], data[o + 1u], data[o + 2u]);
-                add_3d(&info, x - xt, params.w_3d, params.sigma_3d, params.robust_mult * params.robust_3d);
+        if (tk.has_tri != 0u && params.w_3d > 0.0) {
+            let o = b3 + 4u * kp;
+            if (obs[o + 3u] > 0.5) {
+                let xt = vec3<f32>(obs[o], obs[o + 1u], obs[o + 2u]);
+                add_3d(&info, x - xt, params.w_3d, params.sigma_3d, robust_mult * params.robust_3d);
             }
         }
-    } else if (k == HEAD_POINT && params.has_head != 0u && params.w_head > 0.0) {
-        let o = base + params.views * 201u + 268u;
-        if (data[o + 3u] > 0.5) {
-            let xh = vec3<f32>(data[o], data[o + 1u], data[o + 2u]);
-            add_3d(&info, x - xh, params.w_head, params.sigma_head, params.robust_mult * params.robust_head);
+    } else if (kp == HEAD_POINT && tk.has_head != 0u && params.w_head > 0.0) {
+        let o = b3 + NUM_KEYPOINTS * 4u;
+        if (obs[o + 3u] > 0.5) {
+            let xh = vec3<f32>(obs[o], obs[o + 1u], obs[o + 2u]);
+            add_3d(&info, x - xh, params.w_head, params.sigma_head, robust_mult * params.robust_head);
         }
     }
     return info;
@@ -236,7 +238,7 @@ fn prior_block(b: u32) -> Quad {
     let th = wp3(1u, b);
     let d = right_jacobian_inv(th);
     var sigma = params.sigma_pose_body;
-    if (j > 21u) {
+    if (j > NUM_BODY_JOINTS) {
         sigma = params.sigma_pose_hand;
     }
     let jm = d * (1.0 / sigma);
@@ -245,8 +247,8 @@ fn prior_block(b: u32) -> Quad {
     q.h = transpose(jm) * jm;
     q.g = transpose(jm) * r;
     for (var c = 0u; c < 3u; c++) {
-        let lo = model_f[MF_LIMITS + ((j - 1u) * 3u + c) * 2u];
-        let hi = model_f[MF_LIMITS + ((j - 1u) * 3u + c) * 2u + 1u];
+        let lo = model[MF_LIMITS + ((j - 1u) * 3u + c) * 2u];
+        let hi = model[MF_LIMITS + ((j - 1u) * 3u + c) * 2u + 1u];
         var ex = 0.0;
         if (th[c] > hi) {
             ex = th[c] - hi;
@@ -271,15 +273,25 @@ struct Smooth {
     jb: mat3x3<f32>,
 }
 
-// Smoothness of block b between frame slots fa and fa + 1.
-fn smooth_pair(fa: u32, b: u32) -> Smooth {
+// Smoothness of block b between frame slots fa and fa + 1 of take k.
+fn smooth_pair(k: u32, fa: u32, b: u32) -> Smooth {
     if (b == 0u) {
-        let f = params.smooth_wsq / params.sigma_trans;
+        let f = params.smooth_wsq / takes[k].sigma_trans;
         return Smooth((wp3(fa + 1u, 0u) - wp3(fa, 0u)) * f, I3 * -f, I3 * f);
     }
     let ra = rodrigues(wp3(fa, b));
     let rb = rodrigues(wp3(fa + 1u, b));
     let s = log_so3(transpose(ra) * rb);
-    let f = params.smooth_wsq / params.sigma_rot;
+    let f = params.smooth_wsq / takes[k].sigma_rot;
     return Smooth(s * f, right_jacobian_inv(-s) * -f, right_jacobian_inv(s) * f);
+}
+
+// Frame t's share of the cost from the priors of block b and its smoothness to frame t + 1.
+fn block_cost(k: u32, t: u32, b: u32) -> f32 {
+    var c = prior_block(b).cost + prior_grad(b).w;
+    if (t + 1u < takes[k].frames) {
+        let s = smooth_pair(k, 1u, b);
+        c += dot(s.r, s.r);
+    }
+    return c;
 }

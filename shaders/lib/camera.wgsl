@@ -1,21 +1,8 @@
 // Camera models in f32 (twins of geometry/camera.rs): pinhole (model 0), OpenCV fisheye KB4 (1)
 // and OpenCV radial-tangential (2). Points are in the take-local frame.
 
-// 112 bytes; mirrors GpuCamera in backend/gpu/camera.rs.
-struct Cam {
-    // fx, fy, cx, cy
-    intr: vec4<f32>,
-    // fisheye k1..k4, or radtan k1, k2, p1, p2
-    dist: vec4<f32>,
-    // radtan k3, model, width, height
-    extra: vec4<f32>,
-    // rows of the world-to-camera [R | t]
-    r0: vec4<f32>,
-    r1: vec4<f32>,
-    r2: vec4<f32>,
-    // camera centre, then padding
-    center: vec4<f32>,
-}
+// Cam (112 bytes) is generated from backend/gpu/camera.rs.
+// #include gen/camera.wgsl
 
 const MIN_DEPTH: f32 = 1e-6;
 

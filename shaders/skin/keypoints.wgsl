@@ -1,7 +1,7 @@
 // The 21 vertex keypoints without the full mesh, one thread per (frame, keypoint): blend shapes of
 // just that vertex (3 dot products of length NUM_BLEND), then skinning as in lbs.wgsl.
 // #include common.wgsl
-// #include smplh.wgsl
+// #include gen/smplh.wgsl
 // #include skin/params.wgsl
 // #include skin/skinning.wgsl
 

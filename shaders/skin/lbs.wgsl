@@ -2,7 +2,7 @@
 // (template + blend shapes) moved by the weighted sum of the joints' skinning transforms, plus the
 // frame's translation.
 // #include common.wgsl
-// #include smplh.wgsl
+// #include gen/smplh.wgsl
 // #include skin/params.wgsl
 // #include skin/skinning.wgsl
 

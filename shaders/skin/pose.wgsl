@@ -3,7 +3,7 @@
 // posed skeleton joints.
 // #include common.wgsl
 // #include rotation.wgsl
-// #include smplh.wgsl
+// #include gen/smplh.wgsl
 // #include skin/params.wgsl
 
 @group(0) @binding(0) var<uniform> params: SkinParams;

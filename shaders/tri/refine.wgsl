@@ -13,14 +13,10 @@
 // (frames, 67, 8): x, y, z, error, status, views, bad observations, unused.
 @group(0) @binding(4) var<storage, read_write> result: array<f32>;
 
-const VALID: u32 = 0u;
-const TOO_FEW_VIEWS: u32 = 1u;
-const DEGENERATE: u32 = 2u;
-const REFINE_FAILED: u32 = 3u;
-const NO_CONSENSUS: u32 = 4u;
+// The status codes (VALID, TOO_FEW_VIEWS, ...) come from gen/tri.wgsl (triangulate::Status).
 
 fn write(id: u32, x: vec3<f32>, err: f32, status: u32, views: u32, bad: u32) {
-    let o = id * 8u;
+    let o = id * RESULT_STRIDE;
     result[o] = x.x;
     result[o + 1u] = x.y;
     result[o + 2u] = x.z;

@@ -11,7 +11,7 @@ pub use cpu::CpuBackend;
 pub use gpu::GpuBackend;
 
 use crate::error::Result;
-use crate::fit::{FitEngine, FitProblem, FitState};
+use crate::fit::{FitBatch, FitJob};
 use crate::model::{Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -52,12 +52,15 @@ pub trait Backend: Send + Sync {
         opts: &TriOptions,
         progress: &Progress,
     ) -> Result<TriOutput>;
-    /// A fitting engine for `problem` starting at `start` (stage 3).
-    fn fit_engine<'a>(
-        &'a self,
-        problem: &'a FitProblem,
-        start: FitState,
-    ) -> Result<Box<dyn FitEngine + 'a>>;
+    /// Fits every job (stage 3), as one batch where the backend can. A take that fails carries
+    /// its own error in the result; an error of the whole batch (the device lost) is returned.
+    fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch>;
+    /// Sets the device memory one fit batch may take, bytes (GPU; the CPU ignores it).
+    fn set_memory_budget(&self, _bytes: u64) {}
+    /// Compiles what the fit needs ahead of the first batch (GPU kernels; nothing on the CPU).
+    fn prepare_fit(&self) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// The `--backend` choice.

@@ -6,6 +6,8 @@ use ehm_gpu::model::{synth, Motion};
 use ehm_gpu::Result;
 use std::time::Instant;
 
+mod fit;
+
 /// What to measure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum What {
@@ -22,19 +24,28 @@ pub enum What {
 pub struct BenchArgs {
     /// The work to measure.
     #[arg(long, value_enum, default_value_t = What::Skin)]
-    what: What,
+    pub what: What,
     /// Frames of work (default: skin 2000, triangulate 10000, fit 1000).
     #[arg(long)]
-    frames: Option<usize>,
+    pub frames: Option<usize>,
     /// Views of the synthetic take (triangulate, fit).
     #[arg(long, default_value_t = 4)]
-    views: usize,
+    pub views: usize,
     /// Repetitions; the best is reported (the fit runs once).
     #[arg(long, default_value_t = 3)]
-    repeat: usize,
+    pub repeat: usize,
     /// Measure only this backend (default: the CPU and, when an adapter opens, the GPU).
     #[arg(long, value_enum)]
-    backend: Option<BackendChoice>,
+    pub backend: Option<BackendChoice>,
+    /// Fit: synthetic takes (seeds 0, 1, ...) fitted together as one batch.
+    #[arg(long, default_value_t = 1)]
+    pub takes: usize,
+    /// Fit: also write the runs as JSON to this file.
+    #[arg(long)]
+    pub json: Option<std::path::PathBuf>,
+    /// Device memory one GPU fit batch may use, GB.
+    #[arg(long, default_value_t = 4.0)]
+    pub gpu_memory: f64,
 }
 
 /// One measured row.
@@ -46,14 +57,19 @@ struct Row {
     unit: &'static str,
 }
 
-fn backends(only: Option<BackendChoice>) -> Vec<Box<dyn Backend>> {
+fn backends(only: Option<BackendChoice>, gpu_memory: f64) -> Vec<Box<dyn Backend>> {
     let choices = match only {
         Some(c) => vec![c],
         None => vec![BackendChoice::Cpu, BackendChoice::Gpu],
     };
     let mut out = Vec::new();
     for c in choices {
-        match (BackendArgs { backend: c }).open() {
+        match (BackendArgs {
+            backend: c,
+            gpu_memory,
+        })
+        .open()
+        {
             Ok(b) => out.push(b),
             Err(e) => eprintln!("note: skipping the {c:?} backend: {e}"),
         }
@@ -75,7 +91,7 @@ fn best_of(repeat: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
 
 pub fn run(a: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
-    let bs = backends(a.backend);
+    let bs = backends(a.backend, a.gpu_memory);
     let frames = a.frames.unwrap_or(match a.what {
         What::Skin => 2000,
         What::Triangulate => 10000,
@@ -110,7 +126,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 }
             }
         }
-        What::Triangulate | What::Fit => {
+        What::Triangulate => {
             let model = synth::model(0);
             let opts = ehm_gpu::synth::SynthOptions {
                 frames,
@@ -126,57 +142,26 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             };
             let tri_opts = ehm_gpu::triangulate::TriOptions::default();
             let hidden = ehm_gpu::progress::Progress::hidden();
-            if a.what == What::Triangulate {
-                println!(
-                    "triangulate: synthetic take, {frames} frames x {} views x 67 keypoints = {} points (RANSAC over view pairs, Gauss-Newton refinement)",
-                    a.views,
-                    frames * 67
-                );
-                for b in &bs {
-                    let s = best_of(a.repeat, || {
-                        ehm_gpu::triangulate::triangulate(b.as_ref(), &input, &tri_opts, &hidden)
-                            .map(|_| ())
-                    })?;
-                    rows.push(Row {
-                        backend: b.name(),
-                        what: "ransac+refine".into(),
-                        seconds: s,
-                        items: (frames * 67) as f64,
-                        unit: "points/s",
-                    });
-                }
-            } else {
-                let cpu = ehm_gpu::backend::CpuBackend::new();
-                let tri = ehm_gpu::triangulate::triangulate(&cpu, &input, &tri_opts, &hidden)?;
-                let head = take.head_track();
-                let data = ehm_gpu::fit::FitData {
-                    cameras: &cams,
-                    keypoints: kp.view(),
-                    tri: Some(&tri),
-                    head: Some(&head),
-                    fps: take.fps,
-                };
-                let fit_opts = ehm_gpu::fit::FitOptions::default();
-                println!("fit: synthetic take, {frames} frames x {} views, all stages from the triangulated start", a.views);
-                for b in &bs {
-                    let run = || {
-                        ehm_gpu::fit::fit(b.as_ref(), &model, &data, &fit_opts, None, &hidden)
-                            .map(|_| ())
-                    };
-                    // One run: a fit is long enough to time on its own.
-                    let t0 = Instant::now();
-                    run()?;
-                    let s = t0.elapsed().as_secs_f64();
-                    rows.push(Row {
-                        backend: b.name(),
-                        what: "whole take".into(),
-                        seconds: s,
-                        items: frames as f64,
-                        unit: "frames/s",
-                    });
-                }
+            println!(
+                "triangulate: synthetic take, {frames} frames x {} views x 67 keypoints = {} points (RANSAC over view pairs, Gauss-Newton refinement)",
+                a.views,
+                frames * 67
+            );
+            for b in &bs {
+                let s = best_of(a.repeat, || {
+                    ehm_gpu::pipeline::triangulate(b.as_ref(), &input, &tri_opts, &hidden)
+                        .map(|_| ())
+                })?;
+                rows.push(Row {
+                    backend: b.name(),
+                    what: "ransac+refine".into(),
+                    seconds: s,
+                    items: (frames * 67) as f64,
+                    unit: "points/s",
+                });
             }
         }
+        What::Fit => return fit::run(a, &bs, frames),
     }
     print_rows(&rows);
     Ok(())

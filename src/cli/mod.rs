@@ -31,12 +31,24 @@ pub struct BackendArgs {
     /// adapter search.
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
+    /// Device memory one GPU fit batch may use, GB (wgpu reports no memory size; lower it on
+    /// small GPUs).
+    #[arg(long, default_value_t = 4.0)]
+    pub gpu_memory: f64,
 }
 
 impl BackendArgs {
     /// Opens the backend and prints the auto-selection notice, if any.
     pub fn open(&self) -> Result<Box<dyn backend::Backend>> {
+        if !(self.gpu_memory > 0.0 && self.gpu_memory.is_finite()) {
+            return Err(ehm_gpu::Error::usage(format!(
+                "--gpu-memory must be a positive number of GB, got {}",
+                self.gpu_memory
+            )));
+        }
         let sel = backend::select(self.backend)?;
+        sel.backend
+            .set_memory_budget((self.gpu_memory * (1u64 << 30) as f64) as u64);
         if let Some(n) = sel.notice {
             eprintln!("{n}");
         }

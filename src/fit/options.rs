@@ -265,6 +265,18 @@ impl FitOptions {
                 )));
             }
         }
+        if self.stages.len() > super::lm::MAX_STAGES {
+            return Err(Error::usage(format!(
+                "fit options: at most {} stages, got {}",
+                super::lm::MAX_STAGES,
+                self.stages.len()
+            )));
+        }
+        if self.stages.iter().any(|s| s.max_iters == 0 || s.max_iters > 10_000) {
+            return Err(Error::usage(
+                "fit options: every stage needs max_iters between 1 and 10000",
+            ));
+        }
         if self.stages.is_empty()
             || self.stages.iter().any(|s| {
                 !(s.robust_mult > 0.0

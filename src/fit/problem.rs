@@ -4,6 +4,7 @@
 use super::kinematics::FitModel;
 use super::layout::{joint_block, BETA_DIM, FRAME_DIM};
 use super::options::FitOptions;
+use super::pattern::Pattern;
 use super::points;
 use crate::error::{Error, Result};
 use crate::geometry::camera::CameraTable;
@@ -60,6 +61,10 @@ pub struct FitProblem {
     pub combos: Vec<Vec<(usize, f64)>>,
     /// The model's fit view.
     pub model: FitModel,
+    /// The id of the model it came from ([`SmplhModel::id`]).
+    pub model_id: u64,
+    /// The sparsity of a frame's normal equations (from the model, the points and the prior).
+    pub pattern: std::sync::Arc<Pattern>,
     /// Settings.
     pub opts: FitOptions,
     /// Optional Gaussian pose prior.
@@ -145,6 +150,13 @@ impl FitProblem {
                 ));
             }
         }
+        let fit_model = FitModel::new(model);
+        let combos = points::combinations(opts.hip_adjust);
+        let pattern = std::sync::Arc::new(Pattern::new(
+            &fit_model,
+            &combos,
+            prior.as_ref().map_or(0, |p| p.dim),
+        ));
         Ok(FitProblem {
             frames: t_n,
             views: v_n,
@@ -156,8 +168,10 @@ impl FitProblem {
             tri,
             head,
             fps: data.fps,
-            combos: points::combinations(opts.hip_adjust),
-            model: FitModel::new(model),
+            combos,
+            model: fit_model,
+            model_id: model.id,
+            pattern,
             opts: opts.clone(),
             prior,
         })

@@ -1,65 +1,65 @@
-//! The normal equations of the whole take (CPU reference, f64) and their exact solution.
+//! The normal equations of the whole take (CPU reference, f64).
 //!
-//! Per frame: the dense block H_tt (159 x 159), the border H_tb (159 x 16) coupling it to the
-//! betas, and the gradient g_t; per pair of neighbouring frames: the smoothness coupling H_t,t+1,
-//! which is block-diagonal (53 blocks of 3 x 3); per take: H_bb and g_b. Only the unknowns of the
-//! active stage are assembled. The solve is a block-tridiagonal elimination with the betas as a
-//! border (Schur complement), exact up to rounding.
+//! Per frame: H_tt in the sparse block layout of [`Pattern`] (3 x 3 blocks of the pairs of blocks
+//! that share a fit point, the diagonal, and the pose prior's pairs), the border H_tb (159 x 16)
+//! coupling it to the betas, and the gradient g_t; per pair of neighbouring frames: the smoothness
+//! coupling H_t,t+1, which is block-diagonal (53 blocks of 3 x 3); per take: H_bb and g_b. Only the
+//! unknowns of the active stage are assembled. Each fit point's Jacobian blocks are computed once
+//! per linearisation and reused for every product. The exact solve is in [`super::solve`].
 
-use super::kinematics::{FitModel, FrameKin};
+use super::kinematics::FrameKin;
 use super::layout::{joint_block, Active, BETA_DIM, BLOCKS, FRAME_DIM};
 use super::options::{geman_mcclure, Terms};
+use super::pattern::Pattern;
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
-use crate::error::{Error, Result};
 use crate::geometry::rotation::{exp_so3_slice, log_so3, right_jacobian_inv};
 use crate::model::limits;
 use crate::model::{is_hand_keypoint, NUM_JOINTS, NUM_KEYPOINTS};
 use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector3};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 type BetaJac = SMatrix<f64, 3, BETA_DIM>;
 
 /// One frame's blocks.
 #[derive(Clone, Debug)]
 pub struct FrameBlocks {
-    /// H_tt, row-major 159 x 159.
+    /// H_tt: pair p of the pattern at `9 p`, row-major 3 x 3 (rows of block bi, columns of bj).
     pub h: Vec<f64>,
-    /// H_tb, row-major 159 x 16.
+    /// H_tb, row-major 159 x 16 (zero unless the betas are active).
     pub hb: Vec<f64>,
-    /// g_t.
+    /// g_t (zero at inactive unknowns).
     pub g: Vec<f64>,
-    /// This frame's share of H_bb (16 x 16) and g_b.
-    pub hbb: Vec<f64>,
-    /// This frame's share of g_b.
-    pub gb: Vec<f64>,
     /// This frame's share of the cost.
     pub cost: f64,
 }
 
-impl FrameBlocks {
-    fn new() -> Self {
-        FrameBlocks {
-            h: vec![0.0; FRAME_DIM * FRAME_DIM],
-            hb: vec![0.0; FRAME_DIM * BETA_DIM],
-            g: vec![0.0; FRAME_DIM],
-            hbb: vec![0.0; BETA_DIM * BETA_DIM],
-            gb: vec![0.0; BETA_DIM],
-            cost: 0.0,
-        }
-    }
+/// A frame's blocks as they are assembled, with its shares of H_bb and g_b.
+struct Assembly<'a> {
+    pattern: &'a Pattern,
+    fb: FrameBlocks,
+    hbb: SMatrix<f64, BETA_DIM, BETA_DIM>,
+    gb: nalgebra::SVector<f64, BETA_DIM>,
+}
 
+impl Assembly<'_> {
+    /// Adds `m` to the block of rows `bi`, columns `bj` (a stored pair in either order).
     fn add_block(&mut self, bi: usize, bj: usize, m: &Matrix3<f64>) {
+        let p = self.pattern.pair(bi, bj).expect("block pair in the pattern");
+        let dst = &mut self.fb.h[9 * p..9 * p + 9];
         for r in 0..3 {
             for c in 0..3 {
-                self.h[(3 * bi + r) * FRAME_DIM + 3 * bj + c] += m[(r, c)];
+                // Stored with the smaller block as rows.
+                let v = if bi <= bj { m[(r, c)] } else { m[(c, r)] };
+                dst[3 * r + c] += v;
             }
         }
     }
 
     fn add_grad(&mut self, bi: usize, v: &Vector3<f64>) {
         for r in 0..3 {
-            self.g[3 * bi + r] += v[r];
+            self.fb.g[3 * bi + r] += v[r];
         }
     }
 }
@@ -79,6 +79,93 @@ pub struct System {
     pub cost: f64,
     /// What is active.
     pub active: Active,
+    /// The layout of the frame blocks.
+    pub pattern: Arc<Pattern>,
+}
+
+impl System {
+    /// Entry (i, j) of H_tt (zero outside the pattern).
+    pub fn h(&self, t: usize, i: usize, j: usize) -> f64 {
+        let (bi, bj) = (i / 3, j / 3);
+        match self.pattern.pair(bi, bj) {
+            None => 0.0,
+            Some(p) => {
+                let (r, c) = if bi <= bj {
+                    (i % 3, j % 3)
+                } else {
+                    (j % 3, i % 3)
+                };
+                self.frames[t].h[9 * p + 3 * r + c]
+            }
+        }
+    }
+
+    /// The 3 x 3 block `b` of H_{a,c} for neighbouring frames a and c.
+    pub fn coupling(&self, a: usize, c: usize, b: usize) -> Matrix3<f64> {
+        if c == a + 1 {
+            self.off[a][b]
+        } else {
+            self.off[c][b].transpose()
+        }
+    }
+
+    /// The damped model's decrease -g.x - x.(H + damping).x / 2 for a full step: the quantity the
+    /// exact solve maximises at damping `lambda` (fit::solve::damp on every active diagonal entry).
+    pub fn damped_decrease(&self, step: &[f64], lambda: f64) -> f64 {
+        let t_n = self.frames.len();
+        let mut extra = 0.0;
+        for t in 0..t_n {
+            for i in 0..self.active.n() {
+                let d = self.h(t, i, i);
+                let x = step[t * FRAME_DIM + i];
+                extra += (super::solve::damp(d, lambda) - d) * x * x;
+            }
+        }
+        for a in 0..self.active.nb() {
+            let d = self.hbb[(a, a)];
+            let x = step[t_n * FRAME_DIM + a];
+            extra += (super::solve::damp(d, lambda) - d) * x * x;
+        }
+        self.predicted_decrease(step) - 0.5 * extra
+    }
+
+    /// -g.x - x.H.x / 2 for a full step (the model's predicted cost decrease; positive is good).
+    pub fn predicted_decrease(&self, step: &[f64]) -> f64 {
+        let t_n = self.frames.len();
+        let xb = &step[t_n * FRAME_DIM..];
+        let mut gx = 0.0;
+        let mut xhx = 0.0;
+        for (t, fb) in self.frames.iter().enumerate() {
+            let x = &step[t * FRAME_DIM..(t + 1) * FRAME_DIM];
+            for r in 0..FRAME_DIM {
+                if x[r] == 0.0 {
+                    continue;
+                }
+                gx += fb.g[r] * x[r];
+                xhx += x[r] * (0..FRAME_DIM).map(|c| self.h(t, r, c) * x[c]).sum::<f64>();
+                xhx += 2.0
+                    * x[r]
+                    * (0..BETA_DIM)
+                        .map(|l| fb.hb[r * BETA_DIM + l] * xb[l])
+                        .sum::<f64>();
+            }
+            if t + 1 < t_n {
+                let xn = &step[(t + 1) * FRAME_DIM..(t + 2) * FRAME_DIM];
+                for b in 0..BLOCKS {
+                    let a = Vector3::new(x[3 * b], x[3 * b + 1], x[3 * b + 2]);
+                    let c = Vector3::new(xn[3 * b], xn[3 * b + 1], xn[3 * b + 2]);
+                    xhx += 2.0 * a.dot(&(self.off[t][b] * c));
+                }
+            }
+        }
+        for a in 0..BETA_DIM {
+            gx += self.gb[a] * xb[a];
+            for c in 0..BETA_DIM {
+                xhx += xb[a] * self.hbb[(a, c)] * xb[c];
+            }
+        }
+        -gx - 0.5 * xhx
+    }
 }
 
 /// Information about one fit point from its data terms: the cost, M = sum w J^T J and
@@ -178,41 +265,21 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
     info
 }
 
-/// The Jacobian of fit point `k`: (block, 3 x 3) for its active dependent blocks, and 3 x 16.
-pub fn point_jacobian(
-    fm: &FitModel,
-    p: &FitProblem,
-    kin: &FrameKin,
-    k: usize,
-    active: &Active,
-) -> (Vec<(usize, Matrix3<f64>)>, BetaJac) {
-    let mut deps = 0u64;
-    for &(m, _) in &p.combos[k] {
-        deps |= fm.depends[m];
-    }
-    let mut blocks = Vec::with_capacity(16);
-    if active.blocks[0] {
-        let c: f64 = p.combos[k].iter().map(|&(_, c)| c).sum();
-        blocks.push((0, Matrix3::identity() * c));
-    }
-    for j in 0..NUM_JOINTS {
-        let b = joint_block(j);
-        if deps & (1 << j) == 0 || !active.blocks[b] {
-            continue;
-        }
-        let mut jm = Matrix3::zeros();
-        for &(m, c) in &p.combos[k] {
-            jm += kin.jac_block(fm, m, b) * c;
-        }
-        blocks.push((b, jm));
-    }
-    let mut jb = BetaJac::zeros();
-    if active.betas {
-        for &(m, c) in &p.combos[k] {
-            jb += kin.jac_betas(fm, m) * c;
-        }
-    }
-    (blocks, jb)
+/// d (fit point k) / d (block b): 3 x 3 (the combination's coefficient sum times the identity for
+/// the translation).
+pub fn point_block(p: &FitProblem, kin: &FrameKin, k: usize, b: usize) -> Matrix3<f64> {
+    p.combos[k]
+        .iter()
+        .map(|&(m, c)| kin.jac_block(&p.model, m, b) * c)
+        .sum()
+}
+
+/// d (fit point k) / d betas: 3 x 16.
+pub fn point_betas(p: &FitProblem, kin: &FrameKin, k: usize) -> BetaJac {
+    p.combos[k]
+        .iter()
+        .map(|&(m, c)| kin.jac_betas(&p.model, m) * c)
+        .sum()
 }
 
 /// The 3 x 3 factor d theta / d delta of joint j's axis-angle (right Jacobian inverse).
@@ -220,10 +287,12 @@ fn dtheta(w: &[f64]) -> Matrix3<f64> {
     right_jacobian_inv(&Vector3::new(w[0], w[1], w[2]))
 }
 
-/// Priors of one frame: pose magnitude, joint limits and the optional Gaussian pose prior.
-fn priors(p: &FitProblem, params: &[f64], active: &Active, fb: &mut FrameBlocks) {
+/// Priors of one frame: pose magnitude, joint limits and the optional Gaussian pose prior. The
+/// cost always; H and g for the active blocks when `asm` is given.
+fn priors(p: &FitProblem, params: &[f64], active: &Active, mut asm: Option<&mut Assembly>) -> f64 {
     let o = &p.opts;
     let lim = limits::limits();
+    let mut cost = 0.0;
     for j in 1..NUM_JOINTS {
         let b = joint_block(j);
         let w = &params[3 * b..3 * b + 3];
@@ -235,7 +304,7 @@ fn priors(p: &FitProblem, params: &[f64], active: &Active, fb: &mut FrameBlocks)
             o.sigma_pose_hand
         };
         let r = th / sigma;
-        fb.cost += r.norm_squared();
+        cost += r.norm_squared();
         let jm = d / sigma;
         // Joint limits as hinges on the axis-angle components.
         let mut hinge_h = Matrix3::zeros();
@@ -250,14 +319,14 @@ fn priors(p: &FitProblem, params: &[f64], active: &Active, fb: &mut FrameBlocks)
                 continue;
             };
             let e = ex / o.sigma_limits;
-            fb.cost += e * e;
+            cost += e * e;
             let row = d.row(c).transpose() / o.sigma_limits;
             hinge_h += row * row.transpose();
             hinge_g += row * e;
         }
-        if active.blocks[b] {
-            fb.add_block(b, b, &(jm.transpose() * jm + hinge_h));
-            fb.add_grad(b, &(jm.transpose() * r + hinge_g));
+        if let Some(asm) = asm.as_deref_mut().filter(|_| active.block(b)) {
+            asm.add_block(b, b, &(jm.transpose() * jm + hinge_h));
+            asm.add_grad(b, &(jm.transpose() * r + hinge_g));
         }
     }
     if let Some(pr) = &p.prior {
@@ -266,35 +335,40 @@ fn priors(p: &FitProblem, params: &[f64], active: &Active, fb: &mut FrameBlocks)
         let r: Vec<f64> = (0..n)
             .map(|a| (0..n).map(|c| pr.factor[a * n + c] * theta[c]).sum())
             .collect();
-        fb.cost += r.iter().map(|x| x * x).sum::<f64>();
-        // J = L * blockdiag(d theta / d delta) over joints 1..
-        let ds: Vec<Matrix3<f64>> = (0..n / 3)
-            .map(|i| dtheta(&params[6 + 3 * i..9 + 3 * i]))
-            .collect();
-        let mut jac = vec![0.0; n * n];
-        for a in 0..n {
-            for c in 0..n {
-                let (ji, cc) = (c / 3, c % 3);
-                jac[a * n + c] = (0..3)
-                    .map(|e| pr.factor[a * n + 3 * ji + e] * ds[ji][(e, cc)])
-                    .sum();
+        cost += r.iter().map(|x| x * x).sum::<f64>();
+        if let Some(asm) = asm {
+            // J = L * blockdiag(d theta / d delta) over joints 1..
+            let ds: Vec<Matrix3<f64>> = (0..n / 3)
+                .map(|i| dtheta(&params[6 + 3 * i..9 + 3 * i]))
+                .collect();
+            let mut jac = vec![0.0; n * n];
+            for a in 0..n {
+                for c in 0..n {
+                    let (ji, cc) = (c / 3, c % 3);
+                    jac[a * n + c] = (0..3)
+                        .map(|e| pr.factor[a * n + 3 * ji + e] * ds[ji][(e, cc)])
+                        .sum();
+                }
             }
-        }
-        for c1 in 0..n {
-            let b1 = joint_block(1 + c1 / 3);
-            if !active.blocks[b1] {
-                continue;
-            }
-            fb.g[6 + c1] += (0..n).map(|a| jac[a * n + c1] * r[a]).sum::<f64>();
-            for c2 in 0..n {
-                if active.blocks[joint_block(1 + c2 / 3)] {
-                    fb.h[(6 + c1) * FRAME_DIM + 6 + c2] += (0..n)
-                        .map(|a| jac[a * n + c1] * jac[a * n + c2])
-                        .sum::<f64>();
+            for c1 in 0..n {
+                let b1 = joint_block(1 + c1 / 3);
+                if !active.block(b1) {
+                    continue;
+                }
+                asm.fb.g[6 + c1] += (0..n).map(|a| jac[a * n + c1] * r[a]).sum::<f64>();
+                for c2 in 0..n {
+                    let b2 = joint_block(1 + c2 / 3);
+                    if b2 < b1 || !active.block(b2) {
+                        continue;
+                    }
+                    let v: f64 = (0..n).map(|a| jac[a * n + c1] * jac[a * n + c2]).sum();
+                    let q = asm.pattern.pair(b1, b2).expect("prior pairs are stored");
+                    asm.fb.h[9 * q + 3 * (c1 % 3) + c2 % 3] += v;
                 }
             }
         }
     }
+    cost
 }
 
 /// One block's smoothness residual between frames a and a + 1: (block, residual / sigma, J_a, J_b).
@@ -325,112 +399,124 @@ pub fn smoothness(p: &FitProblem, pa: &[f64], pb: &[f64]) -> Vec<SmoothTerm> {
     out
 }
 
-/// The frame's own terms: data terms of every fit point, priors, and the diagonal parts of the
-/// smoothness with both neighbours.
-pub fn frame_blocks(
+/// The frame's own terms: data terms of every fit point (each point's Jacobian blocks computed
+/// once), priors, and the diagonal parts of the smoothness with both neighbours. Returns the blocks
+/// and the frame's shares of H_bb and g_b.
+fn frame_blocks(
     p: &FitProblem,
     state: &FitState,
     t: usize,
     active: &Active,
     terms: Terms,
-) -> FrameBlocks {
-    let mut fb = FrameBlocks::new();
+) -> (FrameBlocks, SMatrix<f64, BETA_DIM, BETA_DIM>, nalgebra::SVector<f64, BETA_DIM>) {
+    let pat = &*p.pattern;
+    let mut asm = Assembly {
+        pattern: pat,
+        fb: FrameBlocks {
+            h: vec![0.0; 9 * pat.num_pairs()],
+            hb: vec![0.0; FRAME_DIM * BETA_DIM],
+            g: vec![0.0; FRAME_DIM],
+            cost: 0.0,
+        },
+        hbb: SMatrix::zeros(),
+        gb: nalgebra::SVector::zeros(),
+    };
     let params = state.frame(t);
     let kin = FrameKin::new(&p.model, params, &state.betas);
+    let mut jac: Vec<(usize, Matrix3<f64>)> = Vec::with_capacity(BLOCKS);
     for k in 0..NUM_POINTS {
         let x = point_position(p, &kin, k);
         let info = point_info(p, t, k, &x, terms);
-        fb.cost += info.cost;
+        asm.fb.cost += info.cost;
         if info.m == Matrix3::zeros() {
             continue;
         }
-        let (blocks, jb) = point_jacobian(&p.model, p, &kin, k, active);
-        for (bi, ji) in &blocks {
-            let a = ji.transpose() * info.m;
-            for (bj, jj) in &blocks {
-                fb.add_block(*bi, *bj, &(a * jj));
+        jac.clear();
+        for e in pat.point(k) {
+            let b = pat.entries[e].block as usize;
+            if active.block(b) {
+                jac.push((b, point_block(p, &kin, k, b)));
             }
-            fb.add_grad(*bi, &(ji.transpose() * info.b));
-            if active.betas {
+        }
+        let jb = active.betas.then(|| point_betas(p, &kin, k));
+        for (i, (bi, ji)) in jac.iter().enumerate() {
+            let a = ji.transpose() * info.m;
+            for (bj, jj) in &jac[i..] {
+                asm.add_block(*bi, *bj, &(a * jj));
+            }
+            asm.add_grad(*bi, &(ji.transpose() * info.b));
+            if let Some(jb) = &jb {
                 let ab = a * jb;
                 for r in 0..3 {
                     for l in 0..BETA_DIM {
-                        fb.hb[(3 * bi + r) * BETA_DIM + l] += ab[(r, l)];
+                        asm.fb.hb[(3 * bi + r) * BETA_DIM + l] += ab[(r, l)];
                     }
                 }
             }
         }
-        if active.betas {
-            let hbb = jb.transpose() * info.m * jb;
-            let gb = jb.transpose() * info.b;
-            for a in 0..BETA_DIM {
-                fb.gb[a] += gb[a];
-                for c in 0..BETA_DIM {
-                    fb.hbb[a * BETA_DIM + c] += hbb[(a, c)];
-                }
-            }
+        if let Some(jb) = &jb {
+            asm.hbb += jb.transpose() * info.m * jb;
+            asm.gb += jb.transpose() * info.b;
         }
     }
-    priors(p, params, active, &mut fb);
+    asm.fb.cost += priors(p, params, active, Some(&mut asm));
     // Smoothness: the pair (t-1, t) contributes through J_b, the pair (t, t+1) through J_a; the
     // pair's cost is counted by its first frame.
     if t > 0 {
         for (b, r, _, jb) in smoothness(p, state.frame(t - 1), params) {
-            if active.blocks[b] {
-                fb.add_block(b, b, &(jb.transpose() * jb));
-                fb.add_grad(b, &(jb.transpose() * r));
+            if active.block(b) {
+                asm.add_block(b, b, &(jb.transpose() * jb));
+                asm.add_grad(b, &(jb.transpose() * r));
             }
         }
     }
     if t + 1 < p.frames {
         for (b, r, ja, _) in smoothness(p, params, state.frame(t + 1)) {
-            fb.cost += r.norm_squared();
-            if active.blocks[b] {
-                fb.add_block(b, b, &(ja.transpose() * ja));
-                fb.add_grad(b, &(ja.transpose() * r));
+            asm.fb.cost += r.norm_squared();
+            if active.block(b) {
+                asm.add_block(b, b, &(ja.transpose() * ja));
+                asm.add_grad(b, &(ja.transpose() * r));
             }
         }
     }
-    fb
+    (asm.fb, asm.hbb, asm.gb)
 }
 
-/// The total cost at `state` under `terms`.
+/// Frame t's share of the cost at `state` under `terms`.
+fn frame_cost(p: &FitProblem, state: &FitState, t: usize, terms: Terms) -> f64 {
+    let params = state.frame(t);
+    let kin = FrameKin::new(&p.model, params, &state.betas);
+    let mut c = 0.0;
+    for k in 0..NUM_POINTS {
+        c += point_info(p, t, k, &point_position(p, &kin, k), terms).cost;
+    }
+    c += priors(p, params, &Active::none(), None);
+    if t + 1 < p.frames {
+        c += smoothness(p, params, state.frame(t + 1))
+            .iter()
+            .map(|s| s.1.norm_squared())
+            .sum::<f64>();
+    }
+    c
+}
+
+/// The total cost at `state` under `terms`. The frames' shares are summed in frame order, so the
+/// result does not depend on the thread count or scheduling.
 pub fn cost(p: &FitProblem, state: &FitState, terms: Terms) -> f64 {
-    let none = Active {
-        blocks: [false; BLOCKS],
-        betas: false,
-    };
-    let frames: f64 = (0..p.frames)
+    let shares: Vec<f64> = (0..p.frames)
         .into_par_iter()
-        .map(|t| {
-            let params = state.frame(t);
-            let kin = FrameKin::new(&p.model, params, &state.betas);
-            let mut c = 0.0;
-            for k in 0..NUM_POINTS {
-                c += point_info(p, t, k, &point_position(p, &kin, k), terms).cost;
-            }
-            let mut fb = FrameBlocks::new();
-            priors(p, params, &none, &mut fb);
-            c += fb.cost;
-            if t + 1 < p.frames {
-                c += smoothness(p, params, state.frame(t + 1))
-                    .iter()
-                    .map(|s| s.1.norm_squared())
-                    .sum::<f64>();
-            }
-            c
-        })
-        .sum();
-    frames + shape_cost(p, &state.betas)
+        .map(|t| frame_cost(p, state, t, terms))
+        .collect();
+    shares.iter().sum::<f64>() + shape_cost(p, &state.betas)
 }
 
 fn shape_cost(p: &FitProblem, betas: &[f64]) -> f64 {
     betas.iter().map(|b| (b / p.opts.sigma_betas).powi(2)).sum()
 }
 
-/// Assembles the normal equations at `state`.
+/// Assembles the normal equations at `state` (frame shares summed in frame order).
 pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) -> System {
-    let frames: Vec<FrameBlocks> = (0..p.frames)
+    let parts: Vec<_> = (0..p.frames)
         .into_par_iter()
         .map(|t| frame_blocks(p, state, t, active, terms))
         .collect();
@@ -439,7 +525,7 @@ pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) ->
         .map(|t| {
             let mut o = [Matrix3::zeros(); BLOCKS];
             for (b, _, ja, jb) in smoothness(p, state.frame(t), state.frame(t + 1)) {
-                if active.blocks[b] {
+                if active.block(b) {
                     o[b] = ja.transpose() * jb;
                 }
             }
@@ -448,16 +534,15 @@ pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) ->
         .collect();
     let mut hbb = DMatrix::zeros(BETA_DIM, BETA_DIM);
     let mut gb = DVector::zeros(BETA_DIM);
-    let mut cost = shape_cost(p, &state.betas);
-    for fb in &frames {
+    let mut cost = 0.0;
+    let mut frames = Vec::with_capacity(p.frames);
+    for (fb, fh, fg) in parts {
         cost += fb.cost;
-        for a in 0..BETA_DIM {
-            gb[a] += fb.gb[a];
-            for c in 0..BETA_DIM {
-                hbb[(a, c)] += fb.hbb[a * BETA_DIM + c];
-            }
-        }
+        hbb += fh;
+        gb += fg;
+        frames.push(fb);
     }
+    cost += shape_cost(p, &state.betas);
     if active.betas {
         let s2 = p.opts.sigma_betas * p.opts.sigma_betas;
         for a in 0..BETA_DIM {
@@ -472,291 +557,6 @@ pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) ->
         gb,
         cost,
         active: *active,
-    }
-}
-
-/// One frame's eliminated block: its inverse and its reduced right-hand sides.
-struct Eliminated {
-    inverse: faer::Mat<f64>,
-    rhs: faer::Mat<f64>,
-}
-
-/// The active part of a system, for the solve.
-struct Reduced<'a> {
-    sys: &'a System,
-    idx: Vec<usize>,
-    blocks: Vec<usize>,
-    nb: usize,
-    lambda: f64,
-}
-
-impl Reduced<'_> {
-    fn n(&self) -> usize {
-        self.idx.len()
-    }
-
-    fn damp(&self, d: f64) -> f64 {
-        d * (1.0 + self.lambda) + 1e-9
-    }
-
-    /// Block `b` of H_{a,c} for neighbouring frames a and c.
-    fn h_block(&self, a: usize, c: usize, b: usize) -> Matrix3<f64> {
-        if c == a + 1 {
-            self.sys.off[a][b]
-        } else {
-            self.sys.off[c][b].transpose()
-        }
-    }
-
-    /// H_{a,c} m for neighbouring frames a and c (block-diagonal coupling).
-    fn couple(&self, a: usize, c: usize, m: &faer::Mat<f64>) -> faer::Mat<f64> {
-        let mut out = faer::Mat::<f64>::zeros(self.n(), m.ncols());
-        for (bi, &b) in self.blocks.iter().enumerate() {
-            let h = self.h_block(a, c, b);
-            for col in 0..m.ncols() {
-                let src = m.col_as_slice(col);
-                let dst = out.col_as_slice_mut(col);
-                for r in 0..3 {
-                    dst[3 * bi + r] = (0..3).map(|e| h[(r, e)] * src[3 * bi + e]).sum();
-                }
-            }
-        }
-        out
-    }
-
-    /// The damped frame block (column-major) and its right-hand sides [B_t | -g_t].
-    fn frame(&self, t: usize) -> (Vec<f64>, faer::Mat<f64>) {
-        let n = self.n();
-        let fb = &self.sys.frames[t];
-        let mut d = vec![0.0; n * n];
-        for (c, &ic) in self.idx.iter().enumerate() {
-            let row = &fb.h[ic * FRAME_DIM..(ic + 1) * FRAME_DIM];
-            let col = &mut d[c * n..(c + 1) * n];
-            for (r, &ir) in self.idx.iter().enumerate() {
-                col[r] = row[ir];
-            }
-            col[c] = self.damp(col[c]);
-        }
-        let nb = self.nb;
-        let rhs = faer::Mat::<f64>::from_fn(n, nb + 1, |r, c| {
-            if c < nb {
-                fb.hb[self.idx[r] * BETA_DIM + c]
-            } else {
-                -fb.g[self.idx[r]]
-            }
-        });
-        (d, rhs)
-    }
-
-    /// Removes an eliminated neighbour `p` from frame `t`: D -= H_{t,p} D_p^{-1} H_{p,t} and
-    /// R -= H_{t,p} D_p^{-1} R_p.
-    fn absorb(&self, t: usize, p: usize, e: &Eliminated, d: &mut [f64], rhs: &mut faer::Mat<f64>) {
-        let n = self.n();
-        let ks: Vec<Matrix3<f64>> = self.blocks.iter().map(|&b| self.h_block(p, t, b)).collect();
-        for (bj, kj) in ks.iter().enumerate() {
-            for (bi, ki) in ks.iter().enumerate() {
-                let mut dinv = Matrix3::zeros();
-                for c in 0..3 {
-                    let col = e.inverse.col_as_slice(3 * bj + c);
-                    for r in 0..3 {
-                        dinv[(r, c)] = col[3 * bi + r];
-                    }
-                }
-                let sblk = ki.transpose() * dinv * kj;
-                for c in 0..3 {
-                    let col = &mut d[(3 * bj + c) * n..(3 * bj + c + 1) * n];
-                    for r in 0..3 {
-                        col[3 * bi + r] -= sblk[(r, c)];
-                    }
-                }
-            }
-        }
-        let w = &e.inverse * &e.rhs;
-        *rhs -= self.couple(t, p, &w);
-    }
-
-    /// Factors and inverts a reduced frame block.
-    fn eliminate(&self, t: usize, d: Vec<f64>, rhs: faer::Mat<f64>) -> Result<Eliminated> {
-        use faer::linalg::solvers::DenseSolveCore;
-        let n = self.n();
-        let llt = faer::MatRef::from_column_major_slice(&d, n, n)
-            .llt(faer::Side::Lower)
-            .map_err(|_| {
-                Error::Numerical(format!(
-                    "fit: the normal equations of frame {t} are not positive definite"
-                ))
-            })?;
-        Ok(Eliminated {
-            inverse: llt.inverse(),
-            rhs,
-        })
-    }
-
-    /// Eliminates frames in `order`, each absorbing the one before it.
-    fn sweep(&self, order: &[usize]) -> Result<Vec<Eliminated>> {
-        let mut out: Vec<Eliminated> = Vec::with_capacity(order.len());
-        for (i, &t) in order.iter().enumerate() {
-            let (mut d, mut rhs) = self.frame(t);
-            if i > 0 {
-                self.absorb(t, order[i - 1], &out[i - 1], &mut d, &mut rhs);
-            }
-            out.push(self.eliminate(t, d, rhs)?);
-        }
-        Ok(out)
-    }
-
-    /// Back-substitution along a sweep, from the frame next to the solved `z_next`.
-    fn back(
-        &self,
-        order: &[usize],
-        elim: &[Eliminated],
-        next: usize,
-        z_next: &faer::Mat<f64>,
-    ) -> Vec<faer::Mat<f64>> {
-        let mut z: Vec<faer::Mat<f64>> = Vec::with_capacity(order.len());
-        let mut q = next;
-        let mut zq = z_next.clone();
-        for i in (0..order.len()).rev() {
-            let t = order[i];
-            let r = &elim[i].rhs - self.couple(t, q, &zq);
-            let zt = &elim[i].inverse * &r;
-            z.push(zt.clone());
-            q = t;
-            zq = zt;
-        }
-        z.reverse();
-        z
-    }
-}
-
-impl System {
-    /// Solves (H + lambda D) x = -g exactly, D the diagonal of H (floored), over the active
-    /// unknowns; returns the full step (per frame 159, then 16 betas; inactive entries zero) and
-    /// the predicted cost decrease -g.x - x.H.x/2.
-    ///
-    /// Block-tridiagonal elimination from both ends of the take at once (one sweep per thread)
-    /// meeting in the middle frame: each frame absorbs its eliminated neighbour,
-    /// D_t -= H_t,p D_p^{-1} H_p,t (block-diagonal coupling, so O(n^2)), with the right-hand sides
-    /// [B_t | -g_t]; then back-substitution outwards, and the 16 x 16 Schur complement of the
-    /// betas as a border.
-    pub fn solve(&self, lambda: f64) -> Result<(Vec<f64>, f64)> {
-        // Frame blocks are small: faer's own threading only adds overhead here.
-        faer::set_global_parallelism(faer::Par::Seq);
-        let red = Reduced {
-            sys: self,
-            idx: self.active.frame_indices(),
-            blocks: (0..BLOCKS).filter(|&b| self.active.blocks[b]).collect(),
-            nb: if self.active.betas { BETA_DIM } else { 0 },
-            lambda,
-        };
-        let t_n = self.frames.len();
-        let (n, nb) = (red.n(), red.nb);
-        let m = t_n / 2;
-        let top: Vec<usize> = (0..m).collect();
-        let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
-        let (up, down) = rayon::join(|| red.sweep(&top), || red.sweep(&bottom));
-        let (up, down) = (up?, down?);
-        let (mut d, mut rhs) = red.frame(m);
-        if let (Some(&p), Some(e)) = (top.last(), up.last()) {
-            red.absorb(m, p, e, &mut d, &mut rhs);
-        }
-        if let (Some(&p), Some(e)) = (bottom.last(), down.last()) {
-            red.absorb(m, p, e, &mut d, &mut rhs);
-        }
-        let mid = red.eliminate(m, d, rhs)?;
-        let zm = &mid.inverse * &mid.rhs;
-        let (zt, zb) = rayon::join(
-            || red.back(&top, &up, m, &zm),
-            || red.back(&bottom, &down, m, &zm),
-        );
-        let mut z: Vec<faer::Mat<f64>> = vec![faer::Mat::zeros(0, 0); t_n];
-        for (t, zz) in top.iter().zip(zt).chain(bottom.iter().zip(zb)) {
-            z[*t] = zz;
-        }
-        z[m] = zm;
-        // Border: (H_bb + damp - B^T X) db = -g_b - B^T y; then frames x = y - X db.
-        let mut db = DVector::zeros(nb);
-        if nb > 0 {
-            let mut s = self.hbb.clone();
-            for i in 0..nb {
-                s[(i, i)] = red.damp(s[(i, i)]);
-            }
-            let mut rb = -self.gb.clone();
-            for (t, zt) in z.iter().enumerate() {
-                let fb = &self.frames[t];
-                for r in 0..n {
-                    let brow = &fb.hb[red.idx[r] * BETA_DIM..(red.idx[r] + 1) * BETA_DIM];
-                    for a in 0..nb {
-                        rb[a] -= brow[a] * zt[(r, nb)];
-                        for c in 0..nb {
-                            s[(a, c)] -= brow[a] * zt[(r, c)];
-                        }
-                    }
-                }
-            }
-            db = s
-                .cholesky()
-                .ok_or_else(|| {
-                    Error::Numerical(
-                        "fit: the shape block of the normal equations is not positive definite"
-                            .into(),
-                    )
-                })?
-                .solve(&rb);
-        }
-        let mut step = vec![0.0; t_n * FRAME_DIM + BETA_DIM];
-        for (t, zt) in z.iter().enumerate() {
-            for (i, &gi) in red.idx.iter().enumerate() {
-                let mut x = zt[(i, nb)];
-                for l in 0..nb {
-                    x -= zt[(i, l)] * db[l];
-                }
-                step[t * FRAME_DIM + gi] = x;
-            }
-        }
-        for l in 0..nb {
-            step[t_n * FRAME_DIM + l] = db[l];
-        }
-        let pred = self.predicted_decrease(&step);
-        Ok((step, pred))
-    }
-
-    /// -g.x - x.H.x / 2 for a full step (the model's predicted cost decrease; positive is good).
-    pub fn predicted_decrease(&self, step: &[f64]) -> f64 {
-        let t_n = self.frames.len();
-        let xb = &step[t_n * FRAME_DIM..];
-        let mut gx = 0.0;
-        let mut xhx = 0.0;
-        for (t, fb) in self.frames.iter().enumerate() {
-            let x = &step[t * FRAME_DIM..(t + 1) * FRAME_DIM];
-            for r in 0..FRAME_DIM {
-                if x[r] == 0.0 {
-                    continue;
-                }
-                gx += fb.g[r] * x[r];
-                let row = &fb.h[r * FRAME_DIM..(r + 1) * FRAME_DIM];
-                xhx += x[r] * row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
-                xhx += 2.0
-                    * x[r]
-                    * (0..BETA_DIM)
-                        .map(|l| fb.hb[r * BETA_DIM + l] * xb[l])
-                        .sum::<f64>();
-            }
-            if t + 1 < t_n {
-                let xn = &step[(t + 1) * FRAME_DIM..(t + 2) * FRAME_DIM];
-                for b in 0..BLOCKS {
-                    let a = Vector3::new(x[3 * b], x[3 * b + 1], x[3 * b + 2]);
-                    let c = Vector3::new(xn[3 * b], xn[3 * b + 1], xn[3 * b + 2]);
-                    xhx += 2.0 * a.dot(&(self.off[t][b] * c));
-                }
-            }
-        }
-        for a in 0..BETA_DIM {
-            gx += self.gb[a] * xb[a];
-            for c in 0..BETA_DIM {
-                xhx += xb[a] * self.hbb[(a, c)] * xb[c];
-            }
-        }
-        -gx - 0.5 * xhx
+        pattern: p.pattern.clone(),
     }
 }

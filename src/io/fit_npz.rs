@@ -13,7 +13,7 @@
 use crate::error::Result;
 use crate::geometry::camera::{CameraTable, Distortion};
 use crate::io::npz::NpzOut;
-use crate::pipeline::FitRun;
+use crate::fit::FitRun;
 use crate::triangulate::TriOutput;
 use ndarray::{arr0, Array1, Array2, Array3, Array4, Axis};
 use std::path::Path;

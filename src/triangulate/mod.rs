@@ -299,15 +299,3 @@ impl TriOutput {
         s
     }
 }
-
-/// Triangulates `input` on `backend`.
-pub fn triangulate(
-    backend: &dyn crate::backend::Backend,
-    input: &TriInput,
-    opts: &TriOptions,
-    progress: &crate::progress::Progress,
-) -> Result<TriOutput> {
-    opts.validate()?;
-    input.validate()?;
-    backend.triangulate(input, opts, progress)
-}

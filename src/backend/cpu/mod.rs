@@ -2,7 +2,7 @@
 
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
-use crate::fit::{FitEngine, FitProblem, FitState};
+use crate::fit::{FitBatch, FitJob};
 use crate::model::{lbs, Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -62,11 +62,7 @@ impl Backend for CpuBackend {
         Ok(crate::triangulate::cpu::run(input, opts, progress))
     }
 
-    fn fit_engine<'a>(
-        &'a self,
-        problem: &'a FitProblem,
-        start: FitState,
-    ) -> Result<Box<dyn FitEngine + 'a>> {
-        Ok(Box::new(crate::fit::solver::CpuEngine::new(problem, start)))
+    fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
+        Ok(crate::fit::engine::fit_batch_cpu(jobs, progress))
     }
 }

@@ -1,24 +1,31 @@
 //! Cameras packed for the WGSL camera library (shaders/lib/camera.wgsl), in a take-local frame.
 
 use crate::geometry::camera::{Camera, CameraTable, Distortion};
-use bytemuck::{Pod, Zeroable};
+use super::shared::Vec4;
 use nalgebra::Vector3;
 
-/// One camera as the shaders read it (112 bytes; mirrors `Cam` in camera.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct GpuCamera {
-    /// fx, fy, cx, cy.
-    pub intr: [f32; 4],
-    /// Fisheye k1..k4, or radial-tangential k1, k2, p1, p2.
-    pub dist: [f32; 4],
-    /// Radial-tangential k3, model (0 pinhole, 1 fisheye, 2 radtan), width, height.
-    pub extra: [f32; 4],
-    /// Rows of world-to-camera [R | t] in the local frame.
-    pub rows: [[f32; 4]; 3],
-    /// Camera centre in the local frame, then padding.
-    pub center: [f32; 4],
+crate::shared_struct! {
+    /// One camera as the shaders read it (112 bytes; `Cam` in the generated gen/camera.wgsl).
+    pub struct Cam {
+        /// fx, fy, cx, cy.
+        pub intr: Vec4,
+        /// Fisheye k1..k4, or radial-tangential k1, k2, p1, p2.
+        pub dist: Vec4,
+        /// Radial-tangential k3, model (0 pinhole, 1 fisheye, 2 radtan), width, height.
+        pub extra: Vec4,
+        /// Rows of world-to-camera [R | t] in the local frame.
+        pub r0: Vec4,
+        /// Second row.
+        pub r1: Vec4,
+        /// Third row.
+        pub r2: Vec4,
+        /// Camera centre in the local frame, then padding.
+        pub center: Vec4,
+    }
 }
+
+/// The cameras' packed form.
+pub type GpuCamera = Cam;
 
 impl GpuCamera {
     /// Packs `cam` for a frame whose origin is `origin` (world), so that p_local = p_world - origin.
@@ -33,12 +40,15 @@ impl GpuCamera {
         let t = cam.pose.t + r * origin;
         let c = cam.center() - origin;
         let f = |x: f64| x as f32;
-        GpuCamera {
-            intr: [f(i.fx), f(i.fy), f(i.cx), f(i.cy)],
-            dist: dist.map(f),
-            extra: [f(k3), model, i.width as f32, i.height as f32],
-            rows: [0, 1, 2].map(|a| [f(r[(a, 0)]), f(r[(a, 1)]), f(r[(a, 2)]), f(t[a])]),
-            center: [f(c.x), f(c.y), f(c.z), 0.0],
+        let row = |a: usize| Vec4([f(r[(a, 0)]), f(r[(a, 1)]), f(r[(a, 2)]), f(t[a])]);
+        Cam {
+            intr: Vec4([f(i.fx), f(i.fy), f(i.cx), f(i.cy)]),
+            dist: Vec4(dist.map(f)),
+            extra: Vec4([f(k3), model, i.width as f32, i.height as f32]),
+            r0: row(0),
+            r1: row(1),
+            r2: row(2),
+            center: Vec4([f(c.x), f(c.y), f(c.z), 0.0]),
         }
     }
 

@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use bytemuck::Pod;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
@@ -121,16 +122,12 @@ pub struct Kernel {
     pub label: String,
 }
 
-/// The group-0 binding indices that entry point `entry` of `source` uses.
-fn used_bindings(source: &str, entry: &str) -> Result<Vec<u32>> {
-    let module =
-        naga::front::wgsl::parse_str(source).map_err(|e| Error::gpu(e.emit_to_string(source)))?;
-    let info = naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
-    )
-    .validate(&module)
-    .map_err(|e| Error::gpu(format!("{e:?}")))?;
+/// The group-0 binding indices that entry point `entry` of a validated module uses.
+fn used_bindings(
+    module: &naga::Module,
+    info: &naga::valid::ModuleInfo,
+    entry: &str,
+) -> Result<Vec<u32>> {
     let idx = module
         .entry_points
         .iter()
@@ -152,6 +149,60 @@ fn used_bindings(source: &str, entry: &str) -> Result<Vec<u32>> {
     Ok(used)
 }
 
+/// What the device was asked to do, counted as it happens (read with [`GpuContext::stats`]).
+#[derive(Debug, Default)]
+pub struct Stats {
+    dispatches: AtomicU64,
+    submits: AtomicU64,
+    waits: AtomicU64,
+    uploaded: AtomicU64,
+    read_back: AtomicU64,
+    buffers: AtomicU64,
+    buffer_bytes: AtomicU64,
+    bind_groups: AtomicU64,
+}
+
+/// A snapshot of [`Stats`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StatsSnapshot {
+    /// Compute dispatches recorded.
+    pub dispatches: u64,
+    /// Queue submissions.
+    pub submits: u64,
+    /// Blocking waits (polls that wait, buffer maps).
+    pub waits: u64,
+    /// Bytes written to buffers (initial contents included).
+    pub uploaded: u64,
+    /// Bytes read back.
+    pub read_back: u64,
+    /// Buffers created.
+    pub buffers: u64,
+    /// Bytes of the buffers created.
+    pub buffer_bytes: u64,
+    /// Bind groups created.
+    pub bind_groups: u64,
+}
+
+impl std::ops::Sub for StatsSnapshot {
+    type Output = StatsSnapshot;
+    fn sub(self, o: StatsSnapshot) -> StatsSnapshot {
+        StatsSnapshot {
+            dispatches: self.dispatches - o.dispatches,
+            submits: self.submits - o.submits,
+            waits: self.waits - o.waits,
+            uploaded: self.uploaded - o.uploaded,
+            read_back: self.read_back - o.read_back,
+            buffers: self.buffers - o.buffers,
+            buffer_bytes: self.buffer_bytes - o.buffer_bytes,
+            bind_groups: self.bind_groups - o.bind_groups,
+        }
+    }
+}
+
+fn bump(c: &AtomicU64, n: u64) {
+    c.fetch_add(n, Ordering::Relaxed);
+}
+
 /// An open GPU device with its queue.
 pub struct GpuContext {
     /// The chosen adapter's description.
@@ -166,6 +217,7 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     kernels: Mutex<HashMap<String, Arc<Kernel>>>,
     errors: Arc<Mutex<Option<String>>>,
+    stats: Stats,
 }
 
 impl GpuContext {
@@ -237,6 +289,7 @@ impl GpuContext {
             queue,
             kernels: Mutex::new(HashMap::new()),
             errors,
+            stats: Stats::default(),
         })
     }
 
@@ -276,11 +329,13 @@ impl GpuContext {
             return Ok(k.clone());
         }
         let source = super::shaders::source(shader)?;
+        let (module, info) = source.validate(shader)?;
+        let used = used_bindings(&module, &info, entry)?;
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
-                source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
+                source: wgpu::ShaderSource::Wgsl(source.text.as_str().into()),
             });
         let pipeline = self
             .device
@@ -295,7 +350,6 @@ impl GpuContext {
         self.check()
             .map_err(|e| Error::gpu(format!("compiling {key}: {e}")))?;
         let layout = pipeline.get_bind_group_layout(0);
-        let used = used_bindings(&source, entry)?;
         let k = Arc::new(Kernel {
             pipeline,
             layout,
@@ -309,6 +363,40 @@ impl GpuContext {
         Ok(k)
     }
 
+    /// What the device was asked to do so far.
+    pub fn stats(&self) -> StatsSnapshot {
+        let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        let st = &self.stats;
+        StatsSnapshot {
+            dispatches: g(&st.dispatches),
+            submits: g(&st.submits),
+            waits: g(&st.waits),
+            uploaded: g(&st.uploaded),
+            read_back: g(&st.read_back),
+            buffers: g(&st.buffers),
+            buffer_bytes: g(&st.buffer_bytes),
+            bind_groups: g(&st.bind_groups),
+        }
+    }
+
+    /// Counts `n` recorded dispatches (for passes recorded outside [`GpuContext::dispatch`]).
+    pub fn count_dispatches(&self, n: u64) {
+        bump(&self.stats.dispatches, n);
+    }
+
+    /// A buffer of `bytes` bytes (rounded up to 4) with `usage`, zeroed.
+    pub fn buffer(&self, label: &str, bytes: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let size = bytes.max(4).div_ceil(4) * 4;
+        bump(&self.stats.buffers, 1);
+        bump(&self.stats.buffer_bytes, size);
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size,
+            usage,
+            mapped_at_creation: false,
+        })
+    }
+
     /// A storage buffer initialised with `data` (at least 4 bytes).
     pub fn upload<T: Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
         let bytes: &[u8] = bytemuck::cast_slice(data);
@@ -317,6 +405,9 @@ impl GpuContext {
         } else {
             bytes.to_vec()
         };
+        bump(&self.stats.buffers, 1);
+        bump(&self.stats.buffer_bytes, contents.len() as u64);
+        bump(&self.stats.uploaded, contents.len() as u64);
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -329,24 +420,59 @@ impl GpuContext {
 
     /// A zeroed storage buffer of `bytes` bytes (rounded up to 4).
     pub fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
-        self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: bytes.max(4).div_ceil(4) * 4,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_SRC
-                | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        })
+        self.buffer(
+            label,
+            bytes,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+        )
     }
 
     /// A uniform buffer holding `value`.
     pub fn uniform<T: Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        let contents = bytemuck::bytes_of(value);
+        bump(&self.stats.buffers, 1);
+        bump(&self.stats.buffer_bytes, contents.len() as u64);
+        bump(&self.stats.uploaded, contents.len() as u64);
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
-                contents: bytemuck::bytes_of(value),
+                contents,
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             })
+    }
+
+    /// A bind group of `kernel` binding `buffers[i]` to binding i where the kernel uses it.
+    pub fn bind(&self, kernel: &Kernel, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| kernel.used.contains(&(*i as u32)))
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        bump(&self.stats.bind_groups, 1);
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&kernel.label),
+            layout: &kernel.layout,
+            entries: &entries,
+        })
+    }
+
+    /// A bind group of `layout` from explicit entries.
+    pub fn bind_entries(
+        &self,
+        layout: &wgpu::BindGroupLayout,
+        label: &str,
+        entries: &[wgpu::BindGroupEntry],
+    ) -> wgpu::BindGroup {
+        bump(&self.stats.bind_groups, 1);
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(label),
+            layout,
+            entries,
+        })
     }
 
     /// Records one dispatch of `kernel` over `groups` workgroups (split over x and y so that no
@@ -375,20 +501,8 @@ impl GpuContext {
         if x == 0 || y == 0 {
             return;
         }
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| kernel.used.contains(&(*i as u32)))
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(&kernel.label),
-            layout: &kernel.layout,
-            entries: &entries,
-        });
+        let bind = self.bind(kernel, buffers);
+        bump(&self.stats.dispatches, 1);
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(&kernel.label),
             timestamp_writes: None,
@@ -406,13 +520,46 @@ impl GpuContext {
             })
     }
 
-    /// Submits `encoder` and waits for the GPU to finish.
-    pub fn submit_wait(&self, encoder: wgpu::CommandEncoder) -> Result<()> {
+    /// Submits `encoder` without waiting.
+    pub fn submit(&self, encoder: wgpu::CommandEncoder) {
+        bump(&self.stats.submits, 1);
         self.queue.submit(Some(encoder.finish()));
+    }
+
+    /// Blocks until the device has finished everything submitted (one host wait).
+    pub fn wait(&self) -> Result<()> {
+        bump(&self.stats.waits, 1);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::gpu(format!("waiting for the GPU: {e}")))?;
         self.check()
+    }
+
+    /// Submits `encoder` and waits for the GPU to finish.
+    pub fn submit_wait(&self, encoder: wgpu::CommandEncoder) -> Result<()> {
+        self.submit(encoder);
+        self.wait()
+    }
+
+    /// Maps `staging` (a MAP_READ buffer the submitted work has written), waits, and returns its
+    /// first `bytes` bytes as `T`s (one host wait).
+    pub fn map_read<T: Pod>(&self, staging: &wgpu::Buffer, bytes: u64) -> Result<Vec<T>> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|_| Error::gpu("readback callback dropped"))?
+            .map_err(|e| Error::gpu(format!("mapping a readback buffer: {e}")))?;
+        bump(&self.stats.read_back, bytes);
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| Error::gpu(format!("mapping a readback buffer: {e}")))?;
+        let out: Vec<T> = bytemuck::cast_slice::<u8, T>(&view[..bytes as usize]).to_vec();
+        drop(view);
+        staging.unmap();
+        Ok(out)
     }
 
     /// Copies `count` elements of `T` starting at element `offset` of `buffer` back to the host.
@@ -423,41 +570,29 @@ impl GpuContext {
             return Ok(Vec::new());
         }
         let padded = bytes.div_ceil(wgpu::COPY_BUFFER_ALIGNMENT) * wgpu::COPY_BUFFER_ALIGNMENT;
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: padded,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let staging = self.buffer(
+            "readback",
+            padded,
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        );
         let mut enc = self.encoder();
         enc.copy_buffer_to_buffer(buffer, offset * sz, &staging, 0, padded);
-        self.queue.submit(Some(enc.finish()));
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::gpu(format!("waiting for the GPU: {e}")))?;
-        rx.recv()
-            .map_err(|_| Error::gpu("readback callback dropped"))?
-            .map_err(|e| Error::gpu(format!("mapping a readback buffer: {e}")))?;
-        self.check()?;
-        let view = staging
-            .get_mapped_range(..)
-            .map_err(|e| Error::gpu(format!("mapping a readback buffer: {e}")))?;
-        let out: Vec<T> = bytemuck::cast_slice::<u8, T>(&view[..bytes as usize]).to_vec();
-        drop(view);
-        staging.unmap();
-        Ok(out)
+        self.submit(enc);
+        self.map_read(&staging, bytes)
+    }
+
+    /// Overwrites `buffer` from byte `offset` with `data`.
+    pub fn write_at<T: Pod>(&self, buffer: &wgpu::Buffer, offset: u64, data: &[T]) {
+        if !data.is_empty() {
+            let bytes: &[u8] = bytemuck::cast_slice(data);
+            bump(&self.stats.uploaded, bytes.len() as u64);
+            self.queue.write_buffer(buffer, offset, bytes);
+        }
     }
 
     /// Overwrites the start of `buffer` with `data`.
     pub fn write<T: Pod>(&self, buffer: &wgpu::Buffer, data: &[T]) {
-        if !data.is_empty() {
-            self.queue
-                .write_buffer(buffer, 0, bytemuck::cast_slice(data));
-        }
+        self.write_at(buffer, 0, data);
     }
 }
 

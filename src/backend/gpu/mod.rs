@@ -3,7 +3,7 @@
 pub mod camera;
 pub mod context;
 pub mod fit;
-pub mod fit_solve;
+pub mod shared;
 pub mod shaders;
 pub mod skin;
 pub mod triangulate;
@@ -12,7 +12,7 @@ pub use context::{AdapterRequest, GpuContext};
 
 use super::{Backend, SkinOutput, Skinned};
 use crate::error::Result;
-use crate::fit::{FitEngine, FitProblem, FitState};
+use crate::fit::{FitBatch, FitJob};
 use crate::model::{Motion, SmplhModel};
 use crate::progress::Progress;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
@@ -23,6 +23,7 @@ pub struct GpuBackend {
     /// The device.
     pub ctx: Arc<GpuContext>,
     model: Mutex<Option<Arc<skin::GpuModel>>>,
+    budget: std::sync::atomic::AtomicU64,
 }
 
 impl GpuBackend {
@@ -31,7 +32,29 @@ impl GpuBackend {
         Ok(GpuBackend {
             ctx: Arc::new(GpuContext::new(req)?),
             model: Mutex::new(None),
+            budget: std::sync::atomic::AtomicU64::new(fit::DEFAULT_BUDGET),
         })
+    }
+
+    /// Sets the device memory one fit batch may take (bytes; default [`fit::DEFAULT_BUDGET`]).
+    pub fn set_memory_budget(&self, bytes: u64) {
+        self.budget
+            .store(bytes.max(1), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The device memory one fit batch may take, bytes.
+    pub fn memory_budget(&self) -> u64 {
+        self.budget.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Compiles every fit kernel (a batch compiles them on first use otherwise).
+    pub fn prepare_fit(&self) -> Result<()> {
+        for (shader, entries) in fit::KERNELS {
+            for e in *entries {
+                self.ctx.kernel(shader, e)?;
+            }
+        }
+        Ok(())
     }
 
     /// The uploaded copy of `model` (uploaded on first use; the last model is kept).
@@ -70,11 +93,15 @@ impl Backend for GpuBackend {
         triangulate::run(&self.ctx, input, opts, progress)
     }
 
-    fn fit_engine<'a>(
-        &'a self,
-        problem: &'a FitProblem,
-        start: FitState,
-    ) -> Result<Box<dyn FitEngine + 'a>> {
-        Ok(Box::new(fit::GpuEngine::new(&self.ctx, problem, &start)?))
+    fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
+        fit::fit_batch(&self.ctx, jobs, self.memory_budget(), progress)
+    }
+
+    fn set_memory_budget(&self, bytes: u64) {
+        GpuBackend::set_memory_budget(self, bytes)
+    }
+
+    fn prepare_fit(&self) -> Result<()> {
+        GpuBackend::prepare_fit(self)
     }
 }

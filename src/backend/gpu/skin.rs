@@ -5,7 +5,6 @@ use super::context::GpuContext;
 use crate::backend::{SkinOutput, Skinned};
 use crate::error::Result;
 use crate::model::{Motion, SmplhModel, NUM_BETAS, NUM_JOINTS, NUM_MODEL_JOINTS, NUM_POSE_DIRS};
-use bytemuck::{Pod, Zeroable};
 use ndarray::Array3;
 
 /// Blend coefficients per frame: pose feature then betas.
@@ -15,20 +14,38 @@ pub const FRAME_STRIDE: usize = 156 + 3 + NUM_BETAS;
 /// Upper bound on the device memory one chunk's per-frame buffers take.
 const CHUNK_BYTES: u64 = 768 << 20;
 
-/// Uniform parameters of the skinning kernels (mirrors `SkinParams` in skin/params.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct SkinParams {
-    /// Frames in the chunk.
-    pub frames: u32,
-    /// Model vertices.
-    pub vertices: u32,
-    /// Blend matrix columns (vertices * 3).
-    pub cols: u32,
-    /// Blend matrix rows (NUM_BLEND).
-    pub k: u32,
-    /// Padding to 32 bytes.
-    pub _pad: [u32; 4],
+crate::shared_struct! {
+    /// Uniform parameters of the skinning kernels (`SkinParams` in the generated gen/skin.wgsl).
+    pub struct SkinParams {
+        /// Frames in the chunk.
+        pub frames: u32,
+        /// Model vertices.
+        pub vertices: u32,
+        /// Blend matrix columns (vertices * 3).
+        pub cols: u32,
+        /// Blend matrix rows (NUM_BLEND).
+        pub k: u32,
+        /// Padding to 32 bytes (scalars: uniform arrays need a 16-byte stride).
+        pub _pad0: u32,
+        /// Padding.
+        pub _pad1: u32,
+        /// Padding.
+        pub _pad2: u32,
+        /// Padding.
+        pub _pad3: u32,
+    }
+}
+
+/// The generated WGSL of the skinning kernels: their parameters and per-frame layout.
+pub fn wgsl() -> String {
+    let mut c = super::shared::Consts::default();
+    c.comment("Generated from backend/gpu/skin.rs.")
+        .structure::<SkinParams>()
+        .comment("Blend-shape coefficients per frame: the pose feature, then the betas.")
+        .u("NUM_BLEND", NUM_BLEND)
+        .comment("Per-frame input: full pose (156), translation (3), betas (16).")
+        .u("FRAME_STRIDE", FRAME_STRIDE);
+    c.text().to_string()
 }
 
 /// An SMPL-H model resident on the GPU, in f32.
@@ -168,7 +185,7 @@ pub fn skin(
                 vertices: nv as u32,
                 cols: cols as u32,
                 k: NUM_BLEND as u32,
-                _pad: [0; 4],
+                ..Default::default()
             },
         );
         let mut enc = ctx.encoder();

@@ -7,23 +7,52 @@ use crate::error::Result;
 use crate::model::NUM_KEYPOINTS;
 use crate::progress::Progress;
 use crate::triangulate::{RansacScope, Status, TriInput, TriOptions, TriOutput};
-use bytemuck::{Pod, Zeroable};
 
-/// Uniform parameters (mirrors `TriParams` in tri/params.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-struct TriParams {
-    frames: u32,
-    views: u32,
-    per_frame: u32,
-    pairs: u32,
-    min_conf: f32,
-    min_cos: f32,
-    refine_iters: u32,
-    huber_px: f32,
-    ransac: u32,
-    threshold_px: f32,
-    _pad: [u32; 2],
+crate::shared_struct! {
+    /// Uniform parameters (`TriParams` in the generated gen/tri.wgsl).
+    pub struct TriParams {
+        /// Frames in this chunk.
+        pub frames: u32,
+        /// Views.
+        pub views: u32,
+        /// Whether cameras are per (view, frame).
+        pub per_frame: u32,
+        /// View pairs.
+        pub pairs: u32,
+        /// Confidence threshold.
+        pub min_conf: f32,
+        /// Cosine of the smallest allowed parallax angle.
+        pub min_cos: f32,
+        /// Gauss-Newton iterations.
+        pub refine_iters: u32,
+        /// Huber scale in pixels at 3840 px width; <= 0 for none.
+        pub huber_px: f32,
+        /// 0: RANSAC for all keypoints, 1: wrists and hands, 2: none.
+        pub ransac: u32,
+        /// Inlier threshold in pixels at 3840 px width.
+        pub threshold_px: f32,
+        /// Padding to 48 bytes.
+        pub _pad0: u32,
+        /// Padding.
+        pub _pad1: u32,
+    }
+}
+
+/// The generated WGSL of the triangulation kernels.
+pub fn wgsl() -> String {
+    let mut c = super::shared::Consts::default();
+    c.comment("Generated from backend/gpu/triangulate.rs.")
+        .structure::<TriParams>()
+        .comment("Floats per prepared observation: uv (2), normalised (2), weight, squared threshold, state, pad.")
+        .u("OBS_STRIDE", OBS_STRIDE)
+        .u("RESULT_STRIDE", RESULT_STRIDE)
+        .u("NUM_KP", NUM_KEYPOINTS)
+        .u("MAX_VIEWS", crate::triangulate::MAX_VIEWS)
+        .comment("Point status codes (triangulate::Status).");
+    for s in Status::ALL {
+        c.u(&s.name().to_ascii_uppercase(), s as usize);
+    }
+    c.text().to_string()
 }
 
 const OBS_STRIDE: usize = 8;
@@ -106,7 +135,7 @@ pub fn run(
                     RansacScope::Off => 2,
                 },
                 threshold_px: opts.threshold_px as f32,
-                _pad: [0; 2],
+                ..Default::default()
             },
         );
         let mut enc = ctx.encoder();

@@ -1,0 +1,314 @@
+//! The exact solve of the damped normal equations (CPU reference, f64; the GPU kernels in
+//! `shaders/fit/solve_*.wgsl` do the same steps in f32).
+//!
+//! (H + lambda diag(H) + 1e-9 I) x = -g over the active unknowns: every active diagonal entry d is
+//! damped to d (1 + lambda) + 1e-9; inactive unknowns stay 0. The frames form a block-tridiagonal
+//! system (the smoothness couples neighbours through 3 x 3 blocks) with the 16 betas as a border.
+//! It is eliminated from both ends of the take at once, meeting in the middle frame
+//! m = T / 2 (frames 0..m top-down, frames T-1..m+1 bottom-up):
+//! - frame t's damped block D_t absorbs its eliminated neighbour p: D_t -= E^T F_p E and
+//!   R_t -= E^T Z_p, with E = H_{p,t} (block-diagonal), F_p = D_p^-1 and R the right-hand sides
+//!   [B_t | -g_t] (the 16 border columns, then the gradient);
+//! - D_t is factored (Cholesky), inverted, F_t = D_t^-1, and Z_t = F_t R_t;
+//! - the middle frame absorbs both neighbours; then back-substitution outwards,
+//!   X_t = Z_t - F_t (H_{t,q} X_q) with q the neighbour towards the middle;
+//! - the betas: S = H_bb + damping - sum_t B_t^T X_t[:, ..16], db = S^-1 (-g_b - sum_t B_t^T
+//!   X_t[:, 16]), and the frames x_t = X_t[:, 16] - X_t[:, ..16] db.
+//!
+//! Everything is solved in scaled unknowns: each unknown is divided by the square root of its
+//! damped diagonal (frame t's s_t, the betas' s_b), so every frame block has a unit diagonal,
+//! which keeps the GPU's f32 accurate on blocks that mix metres and finger rotations; the step is
+//! unscaled at the end. F_t is kept packed (lower triangle, [`packed`]) and Z_t, X_t row-major
+//! n x 17, as on the GPU. A block that is not positive definite ends the solve with `None`:
+//! Levenberg-Marquardt treats that as a rejected step and raises the damping.
+
+use super::layout::{packed, Active, BETA_DIM, FRAME_DIM, RHS_COLS};
+use super::system::System;
+use nalgebra::{DMatrix, DVector, Matrix3};
+
+/// Damping of a diagonal entry.
+pub fn damp(d: f64, lambda: f64) -> f64 {
+    d * (1.0 + lambda) + 1e-9
+}
+
+/// One eliminated frame: F_t = D_t^-1 packed, and Z_t = F_t R_t (n x 17, row-major).
+struct Eliminated {
+    inv: Vec<f64>,
+    z: Vec<f64>,
+}
+
+/// The damped active system of `sys` for the solve, with its scales.
+struct Damped<'a> {
+    sys: &'a System,
+    active: Active,
+    /// Per frame, the scales of its active unknowns.
+    scale: Vec<Vec<f64>>,
+    /// The betas' scales.
+    beta_scale: Vec<f64>,
+}
+
+impl Damped<'_> {
+    fn n(&self) -> usize {
+        self.active.n()
+    }
+
+    /// The scaled damped frame block D_t (packed n, unit diagonal) and its scaled right-hand
+    /// sides R_t (n x 17).
+    fn frame(&self, t: usize) -> (Vec<f64>, Vec<f64>) {
+        let n = self.n();
+        let fb = &self.sys.frames[t];
+        let pat = &self.sys.pattern;
+        let s = &self.scale[t];
+        let mut d = vec![0.0; packed(n, 0)];
+        for (p, &(bi, bj)) in pat.pairs[..pat.pairs_below(self.active.blocks)]
+            .iter()
+            .enumerate()
+        {
+            let (bi, bj) = (bi as usize, bj as usize);
+            let blk = &fb.h[9 * p..9 * p + 9];
+            // Rows of block bj (the larger index), columns of bi: the lower triangle.
+            for r in 0..3 {
+                for c in 0..3 {
+                    let (i, j) = (3 * bj + c, 3 * bi + r);
+                    if j < i {
+                        d[packed(i, j)] = blk[3 * r + c] / (s[i] * s[j]);
+                    }
+                }
+            }
+        }
+        for i in 0..n {
+            d[packed(i, i)] = 1.0;
+        }
+        let nb = self.active.nb();
+        let mut rhs = vec![0.0; n * RHS_COLS];
+        for i in 0..n {
+            for a in 0..nb {
+                rhs[i * RHS_COLS + a] = fb.hb[i * BETA_DIM + a] / (s[i] * self.beta_scale[a]);
+            }
+            rhs[i * RHS_COLS + BETA_DIM] = -fb.g[i] / s[i];
+        }
+        (d, rhs)
+    }
+
+    /// Block b of the scaled H_{a,c} for neighbouring frames a and c.
+    fn coupling(&self, a: usize, c: usize, b: usize) -> Matrix3<f64> {
+        let m = self.sys.coupling(a, c, b);
+        let (sa, sc) = (&self.scale[a], &self.scale[c]);
+        Matrix3::from_fn(|r, q| m[(r, q)] / (sa[3 * b + r] * sc[3 * b + q]))
+    }
+
+    /// Frame t absorbs its eliminated neighbour p: D_t -= E^T F_p E, R_t -= E^T Z_p, E = H_{p,t}.
+    fn absorb(&self, t: usize, p: usize, e: &Eliminated, d: &mut [f64], rhs: &mut [f64]) {
+        let blocks = self.active.blocks;
+        let es: Vec<Matrix3<f64>> = (0..blocks).map(|b| self.coupling(p, t, b)).collect();
+        for bi in 0..blocks {
+            for bj in 0..=bi {
+                let f = Matrix3::from_fn(|r, c| sym(&e.inv, 3 * bi + r, 3 * bj + c));
+                let s = es[bi].transpose() * f * es[bj];
+                for r in 0..3 {
+                    for c in 0..3 {
+                        let (i, j) = (3 * bi + r, 3 * bj + c);
+                        if j <= i {
+                            d[packed(i, j)] -= s[(r, c)];
+                        }
+                    }
+                }
+            }
+        }
+        for (b, eb) in es.iter().enumerate() {
+            for col in 0..RHS_COLS {
+                let zb = nalgebra::Vector3::from_fn(|r, _| e.z[(3 * b + r) * RHS_COLS + col]);
+                let v = eb.transpose() * zb;
+                for r in 0..3 {
+                    rhs[(3 * b + r) * RHS_COLS + col] -= v[r];
+                }
+            }
+        }
+    }
+
+    /// Factors and inverts a damped, absorbed block; `None` if it is not positive definite.
+    fn eliminate(&self, d: &[f64], rhs: Vec<f64>) -> Option<Eliminated> {
+        use faer::linalg::solvers::DenseSolveCore;
+        let n = self.n();
+        let dense = faer::Mat::<f64>::from_fn(n, n, |i, j| sym(d, i, j));
+        let inverse = dense.llt(faer::Side::Lower).ok()?.inverse();
+        let mut inv = vec![0.0; packed(n, 0)];
+        for i in 0..n {
+            for j in 0..=i {
+                inv[packed(i, j)] = 0.5 * (inverse[(i, j)] + inverse[(j, i)]);
+            }
+        }
+        let z = sym_mul(&inv, n, &rhs);
+        if !z.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        Some(Eliminated { inv, z })
+    }
+
+    /// Eliminates frames in `order`, each absorbing the one before it.
+    fn sweep(&self, order: &[usize]) -> Option<Vec<Eliminated>> {
+        let mut out: Vec<Eliminated> = Vec::with_capacity(order.len());
+        for (i, &t) in order.iter().enumerate() {
+            let (mut d, mut rhs) = self.frame(t);
+            if i > 0 {
+                self.absorb(t, order[i - 1], &out[i - 1], &mut d, &mut rhs);
+            }
+            out.push(self.eliminate(&d, rhs)?);
+        }
+        Some(out)
+    }
+
+    /// Back-substitution along a sweep, outwards from the solved `x_next` of frame `next`.
+    fn back(&self, order: &[usize], elim: &[Eliminated], next: usize, x_next: &[f64]) -> Vec<Vec<f64>> {
+        let n = self.n();
+        let mut xs: Vec<Vec<f64>> = vec![Vec::new(); order.len()];
+        let mut q = next;
+        let mut xq = x_next.to_vec();
+        for i in (0..order.len()).rev() {
+            let t = order[i];
+            let mut y = vec![0.0; n * RHS_COLS];
+            for b in 0..self.active.blocks {
+                let eb = self.coupling(t, q, b);
+                for col in 0..RHS_COLS {
+                    let v = eb * nalgebra::Vector3::from_fn(|r, _| xq[(3 * b + r) * RHS_COLS + col]);
+                    for r in 0..3 {
+                        y[(3 * b + r) * RHS_COLS + col] = v[r];
+                    }
+                }
+            }
+            let fy = sym_mul(&elim[i].inv, n, &y);
+            let xt: Vec<f64> = elim[i].z.iter().zip(&fy).map(|(z, f)| z - f).collect();
+            q = t;
+            xq = xt.clone();
+            xs[i] = xt;
+        }
+        xs
+    }
+}
+
+/// Entry (i, j) of a packed symmetric matrix.
+#[inline]
+pub fn sym(a: &[f64], i: usize, j: usize) -> f64 {
+    if j <= i {
+        a[packed(i, j)]
+    } else {
+        a[packed(j, i)]
+    }
+}
+
+/// A x for a packed symmetric n x n matrix A and an n x 17 row-major x.
+fn sym_mul(a: &[f64], n: usize, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; n * RHS_COLS];
+    for i in 0..n {
+        let row = &a[packed(i, 0)..packed(i, 0) + i + 1];
+        let (xi, yi) = (i * RHS_COLS, i * RHS_COLS);
+        for (j, &aij) in row.iter().enumerate() {
+            let xj = j * RHS_COLS;
+            for c in 0..RHS_COLS {
+                y[yi + c] += aij * x[xj + c];
+            }
+            if j < i {
+                for c in 0..RHS_COLS {
+                    y[xj + c] += aij * x[xi + c];
+                }
+            }
+        }
+    }
+    y
+}
+
+/// Solves the damped system of `sys` (see the module docs); returns the full step (per frame
+/// 159, then 16 betas; inactive entries zero), or `None` when a block is not positive definite.
+pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
+    // Frame blocks are small: faer's own threading only adds overhead here.
+    faer::set_global_parallelism(faer::Par::Seq);
+    let active = sys.active;
+    let (n, nb) = (active.n(), active.nb());
+    let diag_pairs: Vec<usize> = (0..active.blocks)
+        .map(|b| sys.pattern.pair(b, b).expect("diagonal blocks are stored"))
+        .collect();
+    let scale = sys
+        .frames
+        .iter()
+        .map(|fb| {
+            (0..n)
+                .map(|i| damp(fb.h[9 * diag_pairs[i / 3] + 4 * (i % 3)], lambda).sqrt())
+                .collect()
+        })
+        .collect();
+    let beta_scale = (0..nb).map(|a| damp(sys.hbb[(a, a)], lambda).sqrt()).collect();
+    let dmp = Damped {
+        sys,
+        active,
+        scale,
+        beta_scale,
+    };
+    let t_n = sys.frames.len();
+    let m = t_n / 2;
+    let top: Vec<usize> = (0..m).collect();
+    let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
+    let (up, down) = rayon::join(|| dmp.sweep(&top), || dmp.sweep(&bottom));
+    let (up, down) = (up?, down?);
+    let (mut d, mut rhs) = dmp.frame(m);
+    if let (Some(&p), Some(e)) = (top.last(), up.last()) {
+        dmp.absorb(m, p, e, &mut d, &mut rhs);
+    }
+    if let (Some(&p), Some(e)) = (bottom.last(), down.last()) {
+        dmp.absorb(m, p, e, &mut d, &mut rhs);
+    }
+    let mid = dmp.eliminate(&d, rhs)?;
+    let (xt, xb) = rayon::join(
+        || dmp.back(&top, &up, m, &mid.z),
+        || dmp.back(&bottom, &down, m, &mid.z),
+    );
+    let mut x: Vec<Vec<f64>> = vec![Vec::new(); t_n];
+    for (t, xx) in top.iter().zip(xt).chain(bottom.iter().zip(xb)) {
+        x[*t] = xx;
+    }
+    x[m] = mid.z;
+    // Border (scaled): (H_bb + damp - B^T X) db = -g_b - B^T x_g; then frames x = x_g - X db.
+    let bs = &dmp.beta_scale;
+    let mut db = DVector::zeros(nb);
+    if nb > 0 {
+        let mut s = DMatrix::from_fn(nb, nb, |a, c| {
+            if a == c {
+                1.0
+            } else {
+                sys.hbb[(a, c)] / (bs[a] * bs[c])
+            }
+        });
+        let mut rb = DVector::from_fn(nb, |a, _| -sys.gb[a] / bs[a]);
+        for (t, xt) in x.iter().enumerate() {
+            let fb = &sys.frames[t];
+            let st = &dmp.scale[t];
+            for r in 0..n {
+                let brow = &fb.hb[r * BETA_DIM..(r + 1) * BETA_DIM];
+                let xr = &xt[r * RHS_COLS..(r + 1) * RHS_COLS];
+                for a in 0..nb {
+                    let b = brow[a] / (st[r] * bs[a]);
+                    rb[a] -= b * xr[BETA_DIM];
+                    for c in 0..nb {
+                        s[(a, c)] -= b * xr[c];
+                    }
+                }
+            }
+        }
+        let s = DMatrix::from_fn(nb, nb, |a, c| 0.5 * (s[(a, c)] + s[(c, a)]));
+        db = s.cholesky()?.solve(&rb);
+    }
+    let mut step = vec![0.0; t_n * FRAME_DIM + BETA_DIM];
+    for (t, xt) in x.iter().enumerate() {
+        for i in 0..n {
+            let xr = &xt[i * RHS_COLS..(i + 1) * RHS_COLS];
+            let mut v = xr[BETA_DIM];
+            for l in 0..nb {
+                v -= xr[l] * db[l];
+            }
+            step[t * FRAME_DIM + i] = v / dmp.scale[t][i];
+        }
+    }
+    for l in 0..nb {
+        step[t_n * FRAME_DIM + l] = db[l] / bs[l];
+    }
+    step.iter().all(|v| v.is_finite()).then_some(step)
+}
