@@ -2,6 +2,7 @@
 
 mod common;
 
+use common::Need;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -42,7 +43,28 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-#[test]
+fn main() {
+    let mut trials = vec![
+        common::trial("synth_model_and_mesh_outputs", &[], synth_model_and_mesh_outputs),
+        common::trial("info_lists_adapters", &[], info_lists_adapters),
+    ];
+    // The main commands with each backend, as a user runs them.
+    for backend in ["cpu", "gpu"] {
+        let needs: &[Need] = if backend == "gpu" { &[Need::Gpu] } else { &[] };
+        trials.push(common::trial(
+            format!("synth_triangulate_fit_eval [{backend}]"),
+            needs,
+            move || synth_triangulate_fit_eval(backend),
+        ));
+        trials.push(common::trial(
+            format!("demo_runs_end_to_end [{backend}]"),
+            needs,
+            move || demo_runs_end_to_end(backend),
+        ));
+    }
+    common::run(trials)
+}
+
 fn synth_model_and_mesh_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("model.npz");
@@ -146,7 +168,6 @@ fn synth_model_and_mesh_outputs() {
     );
 }
 
-#[test]
 fn info_lists_adapters() {
     let text = ok(&["info"]);
     assert!(
@@ -158,8 +179,7 @@ fn info_lists_adapters() {
     }
 }
 
-#[test]
-fn synth_triangulate_fit_eval_on_the_cpu() {
+fn synth_triangulate_fit_eval(backend: &str) {
     let dir = tempfile::tempdir().unwrap();
     let take = dir.path().join("take");
     ok(&[
@@ -181,7 +201,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
         "--out",
         s(&tri),
         "--backend",
-        "cpu",
+        backend,
         "--compare",
     ]);
     assert!(
@@ -198,7 +218,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
         "--out",
         s(&fit),
         "--backend",
-        "cpu",
+        backend,
     ]);
     assert!(
         text.contains("synthetic SMPL-H model") && text.contains("quality"),
@@ -247,7 +267,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
         "--out",
         s(&dir.path().join("fit2.npz")),
         "--backend",
-        "cpu",
+        backend,
         "--w-smooth",
         "2",
     ]);
@@ -270,7 +290,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
         "--out",
         s(&tri),
         "--backend",
-        "cpu",
+        backend,
     ]);
     assert!(
         e.contains("000007_keypoints.json") && e.contains("pose_keypoints_2d"),
@@ -278,8 +298,7 @@ fn synth_triangulate_fit_eval_on_the_cpu() {
     );
 }
 
-#[test]
-fn demo_runs_end_to_end() {
+fn demo_runs_end_to_end(backend: &str) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
     let args = [
@@ -291,7 +310,7 @@ fn demo_runs_end_to_end() {
         "--views",
         "3",
         "--backend",
-        "cpu",
+        backend,
     ];
     let text = ok(&args);
     assert!(

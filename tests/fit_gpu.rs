@@ -1,11 +1,13 @@
 //! The GPU fitting engine against the CPU reference: the normal equations of one linearisation,
-//! the exact solve's candidate, converged fits with the same accept/reject decisions, and a
-//! batch of takes giving the same fits as single takes, bit for bit.
+//! the exact solve's candidate, the dense kernels, the rule's twin on the device, batches that give
+//! the same fits as single takes bit for bit, and the engine's counters.
 
 mod common;
 
+use common::Need;
+
 use ehm_gpu::backend::gpu::fit::Engine;
-use ehm_gpu::fit::layout::{Active, FRAME_DIM};
+use ehm_gpu::fit::layout::FRAME_DIM;
 use ehm_gpu::fit::system::{self, System};
 use ehm_gpu::fit::{
     solve, FitData, FitJob, FitOptions, FitProblem, FitState, PointSet, Stage, StageScope, Terms,
@@ -112,11 +114,184 @@ fn compare_systems(cpu: &System, gpu: &System) {
     assert!((gpu.cost - cpu.cost).abs() < 1e-4 * cpu.cost);
 }
 
-#[test]
-fn one_round_matches_the_cpu_system_and_step() {
-    let Some(gpu) = common::gpu_backend() else {
+
+fn main() {
+    let gpu = |name: &str, f: fn()| common::trial(name, &[Need::Gpu], f);
+    common::run(vec![
+        gpu("one_round_matches_the_cpu_system_and_step", one_round_matches_the_cpu_system_and_step),
+        gpu("dense_inverse_matches_the_cpu", dense_inverse_matches_the_cpu),
+        gpu("device_rule_is_the_cpu_rule", device_rule_is_the_cpu_rule),
+        gpu("batch_fits_equal_single_fits_bit_for_bit", batch_fits_equal_single_fits_bit_for_bit),
+        gpu("counters_meet_the_targets", counters_meet_the_targets),
+        gpu("a_take_past_the_binding_limit_fails_alone", a_take_past_the_binding_limit_fails_alone),
+    ])
+}
+
+/// The rule on the device (fit/rule.wgsl through fit/lm_check.wgsl) against fit::lm::Lm::decide
+/// on states and candidates around every boundary: accept, stall, reject, failed solves, the
+/// last proposal, the last iteration, the last stage.
+fn device_rule_is_the_cpu_rule() {
+    use ehm_gpu::backend::gpu::fit::pack::{LmState, StageInfo};
+    use ehm_gpu::fit::lm::{Lm, StageRule, LAMBDA_START, MAX_PROPOSALS};
+    let gpu = common::gpu().unwrap();
+    let ctx = &gpu.ctx;
+    let rules = [
+        StageRule { max_iters: 3, tol: 1e-3 },
+        StageRule { max_iters: 20, tol: 1e-5 },
+    ];
+    let stages: Vec<StageInfo> = rules
+        .iter()
+        .map(|r| StageInfo { max_iters: r.max_iters, tol: r.tol as f32, ..Default::default() })
+        .collect();
+    // Exactly representable costs, so both sides see the same numbers.
+    let cost = 1024.0f64;
+    let cands = [
+        cost * 0.5,
+        cost * (1.0 - 0.002),
+        cost * (1.0 - 0.0005),
+        cost,
+        cost * (1.0 + 1.0 / 1024.0 / 1024.0 / 4.0),
+        cost * 1.01,
+        f64::INFINITY,
+        f64::NAN,
+    ];
+    let mut cases = Vec::new();
+    for stage in 0..2u32 {
+        for iteration in [0u32, rules[stage as usize].max_iters - 1] {
+            for proposals in [0u32, MAX_PROPOSALS - 1] {
+                for &c in &cands {
+                    cases.push((stage, iteration, proposals, c));
+                }
+            }
+        }
+    }
+    let states: Vec<LmState> = cases
+        .iter()
+        .map(|&(stage, iteration, proposals, c)| {
+            let mut s = LmState::start();
+            s.stage = stage;
+            s.iteration = iteration;
+            s.proposals = proposals;
+            s.flags = 0;
+            s.lambda = (LAMBDA_START * 3.0) as f32;
+            s.cost = cost as f32;
+            s.candidate = c as f32;
+            s.history_len = 0;
+            s
+        })
+        .collect();
+    let b_states = ctx.upload("rule states", &states);
+    let b_stages = ctx.upload("rule stages", &stages);
+    let b_n = ctx.upload("rule counts", &[states.len() as u32, stages.len() as u32]);
+    let k = ctx.kernel("fit/lm_check.wgsl", "main").unwrap();
+    let mut enc = ctx.encoder();
+    ctx.dispatch(&mut enc, &k, &[&b_states, &b_stages, &b_n], 1);
+    ctx.submit_wait(enc).unwrap();
+    let out: Vec<LmState> = ctx.read(&b_states, 0, states.len() as u64).unwrap();
+    for (i, &(stage, iteration, proposals, c)) in cases.iter().enumerate() {
+        let mut s = Lm::new();
+        s.stage = stage;
+        s.iteration = iteration;
+        s.proposals = proposals;
+        s.flags = 0;
+        s.lambda = (LAMBDA_START * 3.0) as f32 as f64;
+        s.cost = cost;
+        s.stages = vec![(0, cost, cost); stage as usize + 1];
+        // The device sees the candidate in f32.
+        s.decide(c as f32 as f64, &rules);
+        let g = out[i].to_lm(rules.len());
+        let what = format!("stage {stage} iteration {iteration} proposals {proposals} candidate {c}");
+        assert_eq!(g.history, s.history, "{what}");
+        assert_eq!((g.stage, g.iteration, g.proposals, g.flags), (s.stage, s.iteration, s.proposals, s.flags), "{what}");
+        assert!((g.lambda - s.lambda).abs() <= 1e-6 * s.lambda, "{what}: lambda {} vs {}", g.lambda, s.lambda);
+        if s.cost.is_finite() {
+            assert_eq!(g.cost, s.cost, "{what}");
+        }
+    }
+}
+
+/// A batch of takes of different lengths, views and frame rates is fitted exactly like each take on
+/// its own: the same states bit for bit, the same decisions and costs (every reduction is per take,
+/// in a fixed order).
+fn batch_fits_equal_single_fits_bit_for_bit() {
+    let gpu = common::gpu().unwrap();
+    let opts = FitOptions::default();
+    let probs: Vec<(FitProblem, FitState)> =
+        [(7usize, 4usize, 1u64), (4, 3, 2), (9, 4, 3)].iter().map(|&(f, v, s)| problem(f, v, s, &opts)).collect();
+    let jobs: Vec<FitJob> = probs.iter().map(|(p, s)| FitJob { problem: p, start: s.clone() }).collect();
+    let batch = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    assert_eq!(batch.counters.setup_buffers > 0, true);
+    for (i, job) in jobs.iter().enumerate() {
+        let single = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), std::slice::from_ref(job), &Progress::hidden())
+            .unwrap()
+            .fits
+            .pop()
+            .unwrap()
+            .unwrap();
+        let b = batch.fits[i].as_ref().unwrap();
+        println!("take {i}: {} / {}", b.lm.history_text(), single.lm.history_text());
+        assert_eq!(b.lm.history, single.lm.history, "take {i}: decisions");
+        assert_eq!(b.stages, single.stages, "take {i}: stage costs");
+        assert!(b.state == single.state, "take {i}: states differ");
+    }
+    // A budget too small for two takes splits the batch: the same fits again.
+    gpu.set_memory_budget(1);
+    let split = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    gpu.set_memory_budget(ehm_gpu::backend::gpu::fit::DEFAULT_BUDGET);
+    for (i, f) in split.fits.iter().enumerate() {
+        assert!(f.as_ref().unwrap().state == batch.fits[i].as_ref().unwrap().state, "take {i} (split)");
+    }
+}
+
+/// The counters on takes of two lengths: at most one blocking wait per LM iteration, nothing created
+/// after the first iteration, and the bytes read back per wait independent of the take's length.
+fn counters_meet_the_targets() {
+    use ehm_gpu::backend::gpu::fit::pack::LmState;
+    // Its own device, so that no other trial's work is counted.
+    let req = ehm_gpu::backend::gpu::AdapterRequest::from_env(true).unwrap();
+    let gpu = ehm_gpu::backend::GpuBackend::new(&req).unwrap();
+    let opts = FitOptions::default();
+    let mut per_wait = Vec::new();
+    for frames in [6usize, 12] {
+        let (p, s) = problem(frames, 4, 4, &opts);
+        let job = FitJob { problem: &p, start: s };
+        let c = ehm_gpu::backend::Backend::fit_batch(&gpu, &[job], &Progress::hidden()).unwrap().counters;
+        println!("{frames} frames: {c:?}");
+        assert!(c.host_waits <= c.lm_iterations, "{} waits for {} iterations", c.host_waits, c.lm_iterations);
+        assert_eq!((c.buffers_created, c.bind_groups_created), (0, 0));
+        // Every wait reads the rule states back, plus the final state once.
+        let state_bytes = ((frames * FRAME_DIM + 16) * 4) as u64;
+        assert_eq!((c.bytes_read_back - state_bytes) % (c.host_waits - 1), 0);
+        per_wait.push((c.bytes_read_back - state_bytes) / (c.host_waits - 1));
+        assert!(c.device_bytes / frames as u64 <= 200 * 1024, "{} bytes per frame", c.device_bytes / frames as u64);
+    }
+    assert_eq!(per_wait[0], per_wait[1]);
+    assert_eq!(per_wait[0], std::mem::size_of::<LmState>() as u64);
+}
+
+/// A take longer than the device's binding limit fails with a clear error and the other takes
+/// of the batch are fitted.
+fn a_take_past_the_binding_limit_fails_alone() {
+    let gpu = common::gpu().unwrap();
+    let limit = gpu.ctx.max_binding();
+    let per_frame = (ehm_gpu::fit::layout::PACKED_DIM * 4) as u64;
+    let frames = (limit / per_frame) as usize + 1;
+    if frames > 40_000 {
+        println!("the binding limit ({limit} bytes) allows {frames} frames: not worth building the take");
         return;
-    };
+    }
+    let opts = FitOptions::default();
+    let (small, s0) = problem(3, 3, 5, &opts);
+    let (big, s1) = problem(frames, 2, 5, &opts);
+    let jobs = [FitJob { problem: &small, start: s0 }, FitJob { problem: &big, start: s1 }];
+    let out = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    assert!(out.fits[0].is_ok());
+    let e = out.fits[1].as_ref().unwrap_err().to_string();
+    assert!(e.contains("binding") && e.contains("--backend cpu"), "{e}");
+}
+
+fn one_round_matches_the_cpu_system_and_step() {
+    let gpu = common::gpu().unwrap();
     for (scope, frames) in [
         (StageScope::All, 5),
         (StageScope::All, 1),
@@ -181,227 +356,12 @@ fn one_round_matches_the_cpu_system_and_step() {
     }
 }
 
-#[test]
-fn debug_solve() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
-    let opts = one_stage(StageScope::All);
-    let (p, start) = problem(3, 4, 1, &opts);
-    let job = FitJob { problem: &p, start: start.clone() };
-    let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
-    engine.round().unwrap();
-    let inv = engine.download_raw("inv").unwrap();
-    let z = engine.download_raw("z").unwrap();
-    let fail = engine.download_raw("fail").unwrap();
-    println!("fail {:?}", fail.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
-    for t in 0..3 {
-        let fi = &inv[t * 12720..(t + 1) * 12720];
-        let zi = &z[t * 2703..(t + 1) * 2703];
-        let nan_i = fi.iter().filter(|x| !x.is_finite()).count();
-        let nan_z = zi.iter().filter(|x| !x.is_finite()).count();
-        println!("frame {t}: inv nonfinite {nan_i}, z nonfinite {nan_z}, inv[0..5] {:?}, z[16] {:?}", &fi[..5], zi[16]);
-    }
-}
-
-#[test]
-fn debug_step() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
-    let opts = one_stage(StageScope::All);
-    let n = 5;
-    let (p, start) = problem(n, 4, 1, &opts);
-    let job = FitJob { problem: &p, start: start.clone() };
-    let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
-    let lm = engine.round().unwrap();
-    println!("history {:?}", lm[0].history);
-    let z = engine.download_raw("z").unwrap();
-    let inv = engine.download_raw("inv").unwrap();
-    for t in 0..n {
-        println!("frame {t}: z nonfinite {}, inv nonfinite {}", z[t*2703..(t+1)*2703].iter().filter(|x| !x.is_finite()).count(), inv[t*12720..(t+1)*12720].iter().filter(|x| !x.is_finite()).count());
-    }
-    let ts = engine.download_raw("takesum").unwrap();
-    println!("db {:?}", &ts[272..288]);
-    println!("lin cost {} cand {}", ts[288], ts[289]);
-    let c = engine.download_state(0, true).unwrap();
-    let bad: Vec<(usize, usize)> = (0..n).flat_map(|t| (0..159).map(move |i| (t, i))).filter(|&(t, i)| !c.frames[[t, i]].is_finite()).take(10).collect();
-    println!("bad frames {bad:?} betas {:?}", c.betas);
-    let sys = system::build(&p, &start, &StageScope::All.active(), Terms::full());
-    let step = solve::solve(&sys, 1e-4).unwrap();
-    println!("cpu db {:?}", &step[n * 159..]);
-}
-
-#[test]
-fn debug_inverse() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
-    let opts = one_stage(StageScope::All);
-    let n = 5;
-    let (p, start) = problem(n, 4, 1, &opts);
-    let job = FitJob { problem: &p, start: start.clone() };
-    let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
-    engine.round().unwrap();
-    let inv = engine.download_raw("inv").unwrap();
-    let sys = system::build(&p, &start, &StageScope::All.active(), Terms::full());
-    let lam = 1e-4;
-    let dense = |t: usize| nalgebra::DMatrix::from_fn(159, 159, |i, j| {
-        let v = sys.h(t, i, j);
-        if i == j { v * (1.0 + lam) + 1e-9 } else { v }
-    });
-    let f_of = |t: usize| nalgebra::DMatrix::from_fn(159, 159, |i, j| {
-        let (a, b) = if j <= i { (i, j) } else { (j, i) };
-        inv[t * 12720 + a * (a + 1) / 2 + b] as f64
-    });
-    let e_of = |a: usize, c: usize| {
-        let mut e = nalgebra::DMatrix::zeros(159, 159);
-        for b in 0..53 {
-            let m = sys.coupling(a, c, b);
-            for r in 0..3 { for q in 0..3 { e[(3*b+r, 3*b+q)] = m[(r, q)]; } }
-        }
-        e
-    };
-    let d0 = dense(0);
-    let f0 = f_of(0);
-    let err0 = (&d0 * &f0 - nalgebra::DMatrix::identity(159, 159)).amax();
-    let cpu_f0 = d0.clone().try_inverse().unwrap();
-    println!("frame 0: |D F - I| {err0:.2e}; |F - F_cpu| / |F_cpu| {:.2e}", (&f0 - &cpu_f0).amax() / cpu_f0.amax());
-    let e = e_of(0, 1);
-    let d1 = dense(1) - e.transpose() * &cpu_f0 * &e;
-    let f1 = f_of(1);
-    let cpu_f1 = d1.clone().try_inverse().unwrap();
-    println!("frame 1: |D F - I| {:.2e}; rel {:.2e}", (&d1 * &f1 - nalgebra::DMatrix::identity(159, 159)).amax(), (&f1 - &cpu_f1).amax() / cpu_f1.amax());
-    let plain = dense(1).try_inverse().unwrap();
-    println!("frame 1 vs unabsorbed inverse {:.2e}", (&f1 - &plain).amax() / plain.amax());
-    let ef = e.transpose() * &f0 * &e;
-    let d1g = dense(1) - &ef;
-    println!("frame 1 vs D1 with gpu F0 {:.2e}", (&f1 - d1g.clone().try_inverse().unwrap()).amax() / cpu_f1.amax());
-    let f1inv = f1.clone().try_inverse().unwrap();
-    let diff = &f1inv - &dense(1);
-    println!("F1^-1 - D1 (should be -E^T F0 E): max {:.3e}, vs ef max {:.3e}, diff+ef max {:.3e}", diff.amax(), ef.amax(), (&diff + &ef).amax());
-    let mut worst = (0.0, 0, 0);
-    for i in 0..159 { for j in 0..159 { let d = (diff[(i,j)] + ef[(i,j)]).abs(); if d > worst.0 { worst = (d, i, j); } } }
-    println!("worst at {:?}: diff {} ef {}", worst, diff[(worst.1, worst.2)], ef[(worst.1, worst.2)]);
-    for (name, cand) in [
-        ("plus", dense(1) + &ef),
-        ("twice", dense(1) - &ef * 2.0),
-        ("with L0", {
-            let l0 = d0.clone().cholesky().unwrap().l();
-            let l0s = nalgebra::DMatrix::from_fn(159, 159, |i, j| if j <= i { l0[(i, j)] } else { l0[(j, i)] });
-            dense(1) - e.transpose() * l0s * &e
-        }),
-        ("with D0", dense(1) - e.transpose() * &d0 * &e),
-        ("lower only", {
-            let mut m = dense(1) - &ef;
-            for i in 0..159 { for j in 0..i { m[(j, i)] = m[(i, j)]; } }
-            m
-        }),
-    ] {
-        let inv_c = cand.try_inverse().unwrap();
-        println!("hypothesis {name}: {:.2e}", (&f1 - &inv_c).amax() / inv_c.amax());
-    }
-    println!("F1(0,0) gpu {} cpu {}; F1(5,3) gpu {} cpu {}", f1[(0,0)], cpu_f1[(0,0)], f1[(5,3)], cpu_f1[(5,3)]);
-    let mut worst = Vec::new();
-    for i in 0..159 { for j in 0..=i { let d = (f1[(i,j)] - cpu_f1[(i,j)]).abs(); if d > 1e-3 * cpu_f1.amax() { worst.push((i, j, f1[(i,j)], cpu_f1[(i,j)])); } } }
-    println!("{} F1 entries off", worst.len());
-    let mut rows: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-    for &(i, j, _, _) in &worst { rows.entry(i).or_default().push(j); }
-    for (i, js) in rows.iter().take(4) { println!("row {i}: cols {:?} gpu {:?} cpu {:?} f0 {:?}", js, js.iter().map(|&j| f1[(*i,j)]).collect::<Vec<_>>(), js.iter().map(|&j| cpu_f1[(*i,j)]).collect::<Vec<_>>(), js.iter().map(|&j| f0[(*i,j)]).collect::<Vec<_>>()); }
-    let mut bad = Vec::new();
-    for i in 0..159 { for j in 0..=i { let d = (diff[(i,j)] + ef[(i,j)]).abs(); if d > 1e-2 * (1.0 + ef[(i,j)].abs()) { bad.push((i, j, diff[(i,j)], -ef[(i,j)], dense(1)[(i,j)])); } } }
-    println!("{} bad entries; first {:?}", bad.len(), &bad[..bad.len().min(12)]);
-    let e = e_of(4, 3);
-    let cpu_f4 = dense(4).try_inverse().unwrap();
-    let d3 = dense(3) - e.transpose() * &cpu_f4 * &e;
-    let cpu_f3 = d3.clone().try_inverse().unwrap();
-    println!("frame 4 rel {:.2e}, frame 3 rel {:.2e}", (&f_of(4) - &cpu_f4).amax() / cpu_f4.amax(), (&f_of(3) - &cpu_f3).amax() / cpu_f3.amax());
-    let e1 = e_of(1, 2);
-    let e3 = e_of(3, 2);
-    let d2 = dense(2) - e1.transpose() * &cpu_f1 * &e1 - e3.transpose() * &cpu_f3 * &e3;
-    let ev = d2.clone().symmetric_eigen().eigenvalues;
-    println!("frame 2 eig min {:.3e} max {:.3e}", ev.min(), ev.max());
-}
-
-#[test]
-fn debug_frames() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
-    let opts = one_stage(StageScope::All);
-    for n in [1usize, 2, 3, 4] {
-        let (p, start) = problem(n, 4, 1, &opts);
-        let job = FitJob { problem: &p, start: start.clone() };
-        let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
-        engine.round().unwrap();
-        let inv = engine.download_raw("inv").unwrap();
-        let sys = system::build(&p, &start, &StageScope::All.active(), Terms::full());
-        let lam = 1e-4;
-        let dense = |t: usize| nalgebra::DMatrix::from_fn(159, 159, |i, j| {
-            let v = sys.h(t, i, j);
-            if i == j { v * (1.0 + lam) + 1e-9 } else { v }
-        });
-        let f_of = |t: usize| nalgebra::DMatrix::from_fn(159, 159, |i, j| {
-            let (a, b) = if j <= i { (i, j) } else { (j, i) };
-            inv[t * 12720 + a * (a + 1) / 2 + b] as f64
-        });
-        let e_of = |a: usize, c: usize| {
-            let mut e = nalgebra::DMatrix::zeros(159, 159);
-            for b in 0..53 {
-                let m = sys.coupling(a, c, b);
-                for r in 0..3 { for q in 0..3 { e[(3*b+r, 3*b+q)] = m[(r, q)]; } }
-            }
-            e
-        };
-        // CPU Thomas with the same order.
-        let m = n / 2;
-        let mut fs: Vec<Option<nalgebra::DMatrix<f64>>> = vec![None; n];
-        for t in 0..m {
-            let mut d = dense(t);
-            if t > 0 { let e = e_of(t - 1, t); d -= e.transpose() * fs[t - 1].as_ref().unwrap() * &e; }
-            fs[t] = Some(d.try_inverse().unwrap());
-        }
-        for t in (m + 1..n).rev() {
-            let mut d = dense(t);
-            if t + 1 < n { let e = e_of(t + 1, t); d -= e.transpose() * fs[t + 1].as_ref().unwrap() * &e; }
-            fs[t] = Some(d.try_inverse().unwrap());
-        }
-        let mut d = dense(m);
-        if m > 0 { let e = e_of(m - 1, m); d -= e.transpose() * fs[m - 1].as_ref().unwrap() * &e; }
-        if m + 1 < n { let e = e_of(m + 1, m); d -= e.transpose() * fs[m + 1].as_ref().unwrap() * &e; }
-        fs[m] = Some(d.try_inverse().unwrap());
-        for t in 0..n {
-            let c = fs[t].as_ref().unwrap();
-            println!("frames {n}: frame {t} rel {:.2e}", (&f_of(t) - c).amax() / c.amax());
-        }
-    }
-}
-
-#[test]
-#[ignore = "profiling"]
-fn profile_full_stage() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
-    let mut opts = one_stage(StageScope::All);
-    opts.stages[0].max_iters = 1;
-    let (p, start) = problem(10, 4, 1, &opts);
-    let job = FitJob { problem: &p, start: start.clone() };
-    gpu.prepare_fit().unwrap();
-    let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
-    std::env::set_var("EHM_FIT_PROFILE", "1");
-    let _ = engine.run(&Progress::hidden()).unwrap();
-}
-
 /// The packed Cholesky factorisation and inverse of fit/dense.wgsl against nalgebra, on random
 /// symmetric positive definite matrices of every stage size, and a matrix that is not positive
 /// definite.
-#[test]
 fn dense_inverse_matches_the_cpu() {
     use rand::{RngExt, SeedableRng};
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
+    let gpu = common::gpu().unwrap();
     let ctx = &gpu.ctx;
     let sizes = [6usize, 69, 159, 158, 3];
     let pd = ehm_gpu::fit::layout::PACKED_DIM;

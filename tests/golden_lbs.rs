@@ -2,14 +2,20 @@
 
 mod common;
 
+use common::Need;
 use ehm_gpu::io::npz::NpzIn;
 use ehm_gpu::model::{lbs, Motion, SmplhModel};
 
-#[test]
+fn main() {
+    common::run(vec![common::trial(
+        "cpu_skinning_matches_smplx_golden",
+        &[Need::Shared("golden/lbs")],
+        cpu_skinning_matches_smplx_golden,
+    )])
+}
+
 fn cpu_skinning_matches_smplx_golden() {
-    let Some(dir) = common::shared_path("golden/lbs") else {
-        return;
-    };
+    let dir = common::shared_path("golden/lbs");
     let model = SmplhModel::load(dir.join("model.npz")).unwrap();
     let motion = Motion::load(dir.join("motion.npz")).unwrap();
     let mut exp = NpzIn::open(dir.join("expected.npz")).unwrap();

@@ -2,6 +2,8 @@
 
 mod common;
 
+use common::Need;
+
 use ehm_gpu::backend::{Backend, SkinOutput};
 use ehm_gpu::model::{lbs, synth, Motion, SmplhModel};
 
@@ -45,38 +47,45 @@ fn check_skin(backend: &dyn Backend, model: &SmplhModel, motion: &Motion, tol: f
 /// agrees to ~1e-7, from its f32 output rounding).
 const TOL: f64 = 1e-4;
 
-#[test]
-fn random_poses_and_shapes_on_every_backend() {
-    let model = synth::model(3);
-    let motion = common::random_motion(203, 11, 3.1);
-    for b in common::backends() {
-        check_skin(b.as_ref(), &model, &motion, TOL);
-    }
+fn main() {
+    let mut trials = common::on_backends("random_poses_and_shapes", &[], random_poses_and_shapes);
+    trials.extend(common::on_backends(
+        "golden_model",
+        &[Need::Shared("golden/lbs")],
+        golden_model,
+    ));
+    trials.push(common::trial(
+        "dispatches_past_65535_workgroups_use_a_2d_grid",
+        &[Need::Gpu],
+        dispatches_past_65535_workgroups_use_a_2d_grid,
+    ));
+    common::run(trials)
 }
 
-#[test]
-fn golden_model_on_every_backend() {
-    let Some(dir) = common::shared_path("golden/lbs") else {
-        return;
-    };
+fn random_poses_and_shapes(b: &dyn Backend) {
+    let model = synth::model(3);
+    let motion = common::random_motion(203, 11, 3.1);
+    check_skin(b, &model, &motion, TOL);
+}
+
+fn golden_model(b: &dyn Backend) {
+    let dir = common::shared_path("golden/lbs");
     let model = SmplhModel::load(dir.join("model.npz")).unwrap();
     let motion = Motion::load(dir.join("motion.npz")).unwrap();
     let mut exp = ehm_gpu::io::npz::NpzIn::open(dir.join("expected.npz")).unwrap();
     let ev = exp
         .float("vertices", &[Some(8), Some(6890), Some(3)])
         .unwrap();
-    for b in common::backends() {
-        let out = b.skin(&model, &motion, SkinOutput::Vertices).unwrap();
-        let d = out
-            .vertices
-            .unwrap()
-            .iter()
-            .zip(ev.iter())
-            .map(|(x, y)| (*x as f64 - y).abs())
-            .fold(0.0, f64::max);
-        println!("{}: max |vertex - smplx| = {d:.2e} m", b.name());
-        assert!(d < 1e-5, "{}: {d}", b.name());
-    }
+    let out = b.skin(&model, &motion, SkinOutput::Vertices).unwrap();
+    let d = out
+        .vertices
+        .unwrap()
+        .iter()
+        .zip(ev.iter())
+        .map(|(x, y)| (*x as f64 - y).abs())
+        .fold(0.0, f64::max);
+    println!("{}: max |vertex - smplx| = {d:.2e} m", b.name());
+    assert!(d < 1e-5, "{}: {d}", b.name());
 }
 
 #[allow(clippy::assertions_on_constants)] // a compile-time check of the comment below
@@ -84,11 +93,8 @@ const _: () = assert!(650 * 6890 / 64 > 65535);
 
 /// 650 frames make the per-vertex skinning dispatch 650 * 6890 / 64 = 70k workgroups, past the
 /// 65535 per dimension: the context splits it into a 2-D grid, and every vertex is still skinned.
-#[test]
 fn dispatches_past_65535_workgroups_use_a_2d_grid() {
-    let Some(gpu) = common::gpu_backend() else {
-        return;
-    };
+    let gpu = common::gpu().unwrap();
     let model = synth::model(1);
     let motion = Motion::random(650, 5, 1.0);
     let reference = lbs::skin(&model, &motion, true);

@@ -2,6 +2,7 @@
 
 mod common;
 
+use common::Need;
 use ehm_gpu::backend::Backend;
 use ehm_gpu::progress::Progress;
 use ehm_gpu::triangulate::{self, baselines, Status, TriInput, TriOptions, TriOutput};
@@ -34,7 +35,28 @@ fn check_accuracy(b: &dyn Backend) -> TriOutput {
     out
 }
 
-#[test]
+fn main() {
+    let mut trials = vec![
+        common::trial(
+            "accuracy_and_parity_across_backends",
+            &[Need::Gpu],
+            accuracy_and_parity_across_backends,
+        ),
+        common::trial(
+            "ransac_beats_plain_dlt_and_the_released_method",
+            &[],
+            ransac_beats_plain_dlt_and_the_released_method,
+        ),
+    ];
+    trials.extend(common::on_backends("degenerate_input", &[], check_degenerate));
+    trials.extend(common::on_backends(
+        "cameras_at_one_place_are_degenerate",
+        &[],
+        cameras_at_one_place_are_degenerate,
+    ));
+    common::run(trials)
+}
+
 fn accuracy_and_parity_across_backends() {
     let outs: Vec<(String, TriOutput)> = common::backends()
         .iter()
@@ -72,7 +94,6 @@ fn accuracy_and_parity_across_backends() {
     }
 }
 
-#[test]
 fn ransac_beats_plain_dlt_and_the_released_method() {
     let (cams, kp, gt) = common::tri_scene(40, 4, 4.0, 0.1, 9);
     let input = TriInput {
@@ -157,23 +178,13 @@ fn check_degenerate(b: &dyn Backend) {
     }
 }
 
-#[test]
-fn degenerate_input_on_every_backend() {
-    for b in common::backends() {
-        check_degenerate(b.as_ref());
-    }
-}
-
-#[test]
-fn cameras_at_one_place_are_degenerate() {
+fn cameras_at_one_place_are_degenerate(b: &dyn Backend) {
     let (mut cams, kp, _) = common::tri_scene(2, 3, 1.0, 0.0, 6);
     let first = cams.cams[0].pose;
     for c in cams.cams.iter_mut() {
         c.pose = first;
     }
-    for b in common::backends() {
-        let out = run(b.as_ref(), &cams, &kp, &TriOptions::default());
-        assert!(out.status.iter().all(|&s| s != 0), "{}", b.name());
-        assert!(out.points.iter().all(|x| x.is_nan()));
-    }
+    let out = run(b, &cams, &kp, &TriOptions::default());
+    assert!(out.status.iter().all(|&s| s != 0), "{}", b.name());
+    assert!(out.points.iter().all(|x| x.is_nan()));
 }

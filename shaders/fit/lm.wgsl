@@ -5,6 +5,7 @@
 // round's solve) and those of them that linearise next, with their frame prefix sums and the
 // indirect dispatch arguments, so that takes that are done cost no work.
 // #include fit/frame.wgsl
+// #include fit/rule.wgsl
 
 @group(0) @binding(0) var<uniform> params: FitParams;
 @group(0) @binding(1) var<storage, read> takes: array<TakeInfo>;
@@ -15,59 +16,10 @@
 
 const WG_L: u32 = 256u;
 
-fn is_finite(x: f32) -> bool {
-    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
-}
-
 // Take k decides on its candidate (lm[k].candidate).
-fn decide(k: u32) {
-    var s = lm[k];
-    let rule = stages[s.stage];
-    let c = s.candidate;
-    s.solves += 1u;
-    s.flags &= ~ACCEPTED;
-    let accept = is_finite(c) && c < s.cost;
-    if (s.history_len < HISTORY_BITS) {
-        if (accept) {
-            s.history[s.history_len / 32u] |= 1u << (s.history_len % 32u);
-        }
-        s.history_len += 1u;
-    }
-    var end = false;
-    if (accept) {
-        let rel = (s.cost - c) / max(s.cost, 1e-30);
-        s.flags |= ACCEPTED;
-        s.lambda = max(s.lambda / LAMBDA_DOWN, LAMBDA_MIN);
-        s.cost = c;
-        s.iteration += 1u;
-        s.proposals = 0u;
-        s.stage_iters[s.stage] += 1u;
-        s.stage_cost_end[s.stage] = c;
-        if (rel < rule.tol || s.iteration >= rule.max_iters) {
-            end = true;
-        } else {
-            s.flags |= NEED_LIN;
-        }
-    } else {
-        s.lambda *= LAMBDA_UP;
-        s.proposals += 1u;
-        if (s.proposals >= MAX_PROPOSALS) {
-            s.iteration += 1u;
-            end = true;
-        }
-    }
-    if (end) {
-        s.stage += 1u;
-        s.iteration = 0u;
-        s.proposals = 0u;
-        s.lambda = LAMBDA_START;
-        if (s.stage >= params.stages) {
-            s.flags |= DONE;
-        } else {
-            s.flags |= NEED_LIN | STAGE_START;
-        }
-    }
-    lm[k] = s;
+fn decide_take(k: u32) {
+    let s = lm[k];
+    lm[k] = decide(s, stages[s.stage], params.stages);
 }
 
 // Indirect arguments for `groups` workgroups, split over x and y within the device's limit.
@@ -99,7 +51,7 @@ fn push(l: u32, k: u32) {
 fn main(@builtin(local_invocation_index) lid: u32) {
     for (var k = lid; k < params.takes; k += WG_L) {
         if ((lm[k].flags & DONE) == 0u) {
-            decide(k);
+            decide_take(k);
         }
     }
     storageBarrier();

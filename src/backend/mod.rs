@@ -63,6 +63,36 @@ pub trait Backend: Send + Sync {
     }
 }
 
+/// A shared backend is a backend (one device shared by threads, tests or a batch's workers).
+impl<B: Backend + ?Sized> Backend for std::sync::Arc<B> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn is_gpu(&self) -> bool {
+        (**self).is_gpu()
+    }
+    fn skin(&self, model: &SmplhModel, motion: &Motion, output: SkinOutput) -> Result<Skinned> {
+        (**self).skin(model, motion, output)
+    }
+    fn triangulate(
+        &self,
+        input: &TriInput,
+        opts: &TriOptions,
+        progress: &Progress,
+    ) -> Result<TriOutput> {
+        (**self).triangulate(input, opts, progress)
+    }
+    fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
+        (**self).fit_batch(jobs, progress)
+    }
+    fn set_memory_budget(&self, bytes: u64) {
+        (**self).set_memory_budget(bytes)
+    }
+    fn prepare_fit(&self) -> Result<()> {
+        (**self).prepare_fit()
+    }
+}
+
 /// The `--backend` choice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum BackendChoice {

@@ -7,11 +7,18 @@
 //! state under the stage's terms (at a stage start, that linearisation's cost becomes the stage's
 //! cost); solve the damped system with the current lambda; evaluate the candidate's cost; then
 //! [`Lm::decide`]:
-//! - a finite candidate cost below the current one is accepted ([`ACCEPTED`]: the candidate becomes
-//!   the state), lambda = max(lambda / 3, 1e-9); the stage ends when the relative decrease is
-//!   below its tolerance or after its `max_iters` linearisations, else the next round linearises;
-//! - otherwise the step is rejected, lambda *= 10, and the next round solves again at the same
-//!   linearisation; after 8 rejections in a row the stage ends.
+//! with rel = (cost - candidate) / cost the candidate's relative decrease:
+//! - rel > the stage's tolerance: the step is accepted ([`ACCEPTED`]: the candidate becomes the
+//!   state), lambda = max(lambda / 3, 1e-9), and the next round linearises, unless the stage has
+//!   had its `max_iters` linearisations, which ends it;
+//! - -1e-6 < rel <= tolerance (a stall: the cost no longer moves): the stage ends, keeping the
+//!   candidate when it is lower;
+//! - otherwise (an increase, or a failed solve) the step is rejected, lambda *= 10, and the next
+//!   round solves again at the same linearisation; after 8 rejections in a row the stage ends.
+//!
+//! The stall band makes the decisions the same in f32 (GPU) and f64 (CPU): a decision only
+//! depends on which side of the tolerance or of -1e-6 a relative decrease falls, never on the sign
+//! of a difference within rounding noise.
 //!
 //! A stage end moves to the next stage (lambda back to 1e-4, linearise, new cost) or, after the
 //! last, to [`DONE`].
@@ -20,8 +27,8 @@ use super::options::Stage;
 
 /// Largest number of stages a fit may have.
 pub const MAX_STAGES: usize = 8;
-/// Decisions kept in the history (bits).
-pub const HISTORY_BITS: usize = 256;
+/// Decisions kept in the history (2 bits each on the GPU).
+pub const HISTORY_LEN: usize = 128;
 /// Damping at the start of every stage.
 pub const LAMBDA_START: f64 = 1e-4;
 /// Smallest damping.
@@ -32,6 +39,48 @@ pub const LAMBDA_DOWN: f64 = 3.0;
 pub const LAMBDA_UP: f64 = 10.0;
 /// Rejected steps in a row that end a stage.
 pub const MAX_PROPOSALS: u32 = 8;
+/// Relative cost increases below this count as a stall, not a rejection.
+pub const STALL: f64 = 1e-6;
+
+/// A decision of the rule, as the history records it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Decision {
+    /// Accepted; the stage goes on.
+    Accept,
+    /// The cost no longer moves: the stage ends (the candidate kept when lower).
+    Stall,
+    /// Rejected; lambda rises.
+    Reject,
+}
+
+impl Decision {
+    /// Its code in the GPU's history (2 bits).
+    pub fn code(self) -> u32 {
+        match self {
+            Decision::Reject => 0,
+            Decision::Accept => 1,
+            Decision::Stall => 2,
+        }
+    }
+
+    /// From a history code.
+    pub fn from_code(c: u32) -> Self {
+        match c {
+            1 => Decision::Accept,
+            2 => Decision::Stall,
+            _ => Decision::Reject,
+        }
+    }
+
+    /// One character: `+` accept, `=` stall, `-` reject.
+    pub fn symbol(self) -> char {
+        match self {
+            Decision::Accept => '+',
+            Decision::Stall => '=',
+            Decision::Reject => '-',
+        }
+    }
+}
 
 /// Flag: the next round linearises.
 pub const NEED_LIN: u32 = 1;
@@ -81,8 +130,8 @@ pub struct Lm {
     pub solves: u32,
     /// Per stage: accepted steps, cost at the start and at the end.
     pub stages: Vec<(u32, f64, f64)>,
-    /// The decisions in order, 1 accepted and 0 rejected (the first [`HISTORY_BITS`]).
-    pub history: Vec<bool>,
+    /// The decisions in order (the first [`HISTORY_LEN`]).
+    pub history: Vec<Decision>,
 }
 
 impl Lm {
@@ -123,35 +172,48 @@ impl Lm {
         let rule = stages[self.stage as usize];
         self.solves += 1;
         self.flags &= !ACCEPTED;
-        let accept = candidate.is_finite() && candidate < self.cost;
-        if self.history.len() < HISTORY_BITS {
-            self.history.push(accept);
+        let rel = if candidate.is_finite() {
+            (self.cost - candidate) / self.cost.max(1e-30)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let decision = if rel > rule.tol {
+            Decision::Accept
+        } else if rel > -STALL {
+            Decision::Stall
+        } else {
+            Decision::Reject
+        };
+        if self.history.len() < HISTORY_LEN {
+            self.history.push(decision);
         }
-        let mut end = false;
-        if accept {
-            let rel = (self.cost - candidate) / self.cost.max(1e-30);
+        let keep = decision == Decision::Accept || (decision == Decision::Stall && rel > 0.0);
+        if keep {
             self.flags |= ACCEPTED;
-            self.lambda = (self.lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
             self.cost = candidate;
-            self.iteration += 1;
-            self.proposals = 0;
             if let Some(s) = self.stages.last_mut() {
                 s.0 += 1;
                 s.2 = candidate;
             }
-            if rel < rule.tol || self.iteration >= rule.max_iters {
-                end = true;
-            } else {
-                self.flags |= NEED_LIN;
-            }
-        } else {
-            self.lambda *= LAMBDA_UP;
-            self.proposals += 1;
-            if self.proposals >= MAX_PROPOSALS {
-                self.iteration += 1;
-                end = true;
-            }
         }
+        let end = match decision {
+            Decision::Accept => {
+                self.lambda = (self.lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
+                self.iteration += 1;
+                self.proposals = 0;
+                let end = self.iteration >= rule.max_iters;
+                if !end {
+                    self.flags |= NEED_LIN;
+                }
+                end
+            }
+            Decision::Stall => true,
+            Decision::Reject => {
+                self.lambda *= LAMBDA_UP;
+                self.proposals += 1;
+                self.proposals >= MAX_PROPOSALS
+            }
+        };
         if end {
             self.stage += 1;
             self.iteration = 0;
@@ -163,6 +225,11 @@ impl Lm {
                 self.flags |= NEED_LIN | STAGE_START;
             }
         }
+    }
+
+    /// The history as a string of [`Decision::symbol`]s.
+    pub fn history_text(&self) -> String {
+        self.history.iter().map(|d| d.symbol()).collect()
     }
 }
 
@@ -208,8 +275,17 @@ mod tests {
         }
         assert!(s.done());
         assert_eq!(s.stages, vec![(2, 100.0, 80.0), (0, 85.0, 85.0)]);
-        assert_eq!(s.history[..3], [true, false, true]);
+        assert_eq!(s.history_text(), "+-+--------");
         assert_eq!(s.linearizations, 3);
         assert_eq!(s.solves, 3 + MAX_PROPOSALS);
+        // A stall (a change within the band) ends the stage, keeping a lower candidate.
+        let mut s = Lm::new();
+        s.linearized(100.0);
+        s.decide(100.0 - 1e-5, &stages);
+        assert_eq!((s.stage, s.flags & ACCEPTED), (1, ACCEPTED));
+        s.linearized(50.0);
+        s.decide(50.0 * (1.0 + 1e-7), &stages);
+        assert!(s.done() && s.flags & ACCEPTED == 0);
+        assert_eq!(s.history_text(), "==");
     }
 }

@@ -10,56 +10,129 @@ pub fn under_ci() -> bool {
         .unwrap_or(false)
 }
 
-/// `../shared/<rel>` (or `$EHM_SHARED/<rel>`); outside CI a missing file skips the test with a
-/// printed reason, under CI it fails.
-pub fn shared_path(rel: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("EHM_SHARED")
+/// The shared folder (`$EHM_SHARED`, else `../shared` beside the crate).
+pub fn shared_root() -> PathBuf {
+    std::env::var_os("EHM_SHARED")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
-    let p = root.join(rel);
-    if p.exists() {
-        Some(p)
-    } else if under_ci() {
-        panic!(
-            "{} is missing and CI=true: shared test data must be present",
-            p.display()
-        );
-    } else {
-        eprintln!(
-            "SKIPPED: {} not found (set EHM_SHARED to the shared folder)",
-            p.display()
-        );
-        None
-    }
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
+}
+
+/// `../shared/<rel>`, if it exists.
+pub fn shared_file(rel: &str) -> Option<PathBuf> {
+    let p = shared_root().join(rel);
+    p.exists().then_some(p)
 }
 
 use ehm_gpu::backend::gpu::AdapterRequest;
 use ehm_gpu::backend::{Backend, CpuBackend, GpuBackend};
+use libtest_mimic::{Arguments, Failed, Trial};
+use std::sync::{Arc, OnceLock};
 
-/// The GPU backend on any adapter (lavapipe included). Outside CI a missing adapter skips the
-/// test with a printed reason; under CI it fails.
-pub fn gpu_backend() -> Option<GpuBackend> {
-    let req = AdapterRequest::from_env(true).expect("adapter request");
-    match GpuBackend::new(&req) {
-        Ok(b) => {
-            eprintln!("GPU adapter: {}", b.ctx.describe());
-            Some(b)
-        }
-        Err(e) if under_ci() => panic!("CI=true but no GPU adapter could be opened: {e}"),
-        Err(e) => {
-            eprintln!("SKIPPED (GPU half): {e}");
-            None
-        }
-    }
+static GPU: OnceLock<Result<Arc<GpuBackend>, String>> = OnceLock::new();
+
+/// The GPU backend on any adapter (lavapipe included), opened once per test binary and shared by
+/// its trials (so kernels compile once), or why it could not be opened.
+pub fn gpu() -> Result<Arc<GpuBackend>, String> {
+    GPU.get_or_init(|| {
+        let req = AdapterRequest::from_env(true).map_err(|e| e.to_string())?;
+        GpuBackend::new(&req)
+            .map(|b| {
+                eprintln!("GPU adapter: {}", b.ctx.describe());
+                Arc::new(b)
+            })
+            .map_err(|e| e.to_string())
+    })
+    .clone()
 }
 
-/// Both backends, CPU first; the GPU one only where an adapter opens (always under CI).
-pub fn backends() -> Vec<Box<dyn Backend>> {
-    let mut v: Vec<Box<dyn Backend>> = vec![Box::new(CpuBackend::new())];
-    if let Some(g) = gpu_backend() {
-        v.push(Box::new(g));
+/// What a trial needs beyond the CPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Need {
+    /// A GPU adapter.
+    Gpu,
+    /// `../shared/<path>`.
+    Shared(&'static str),
+}
+
+/// Why a trial cannot run here, if it cannot.
+fn missing(needs: &[Need]) -> Option<String> {
+    for n in needs {
+        match n {
+            Need::Gpu => {
+                if let Err(e) = gpu() {
+                    return Some(format!("no GPU adapter ({e})"));
+                }
+            }
+            Need::Shared(rel) => {
+                if shared_file(rel).is_none() {
+                    return Some(format!(
+                        "{} not found (set EHM_SHARED to the shared folder)",
+                        shared_root().join(rel).display()
+                    ));
+                }
+            }
+        }
     }
-    v
+    None
+}
+
+/// A trial running `f`: outside CI it is ignored (reported as such, with the reason on stderr)
+/// when something in `needs` is missing; under CI it runs and fails with the reason instead.
+pub fn trial(
+    name: impl Into<String>,
+    needs: &[Need],
+    f: impl FnOnce() + Send + 'static,
+) -> Trial {
+    let name = name.into();
+    let why = missing(needs);
+    let ignored = why.is_some() && !under_ci();
+    if let (true, Some(w)) = (ignored, &why) {
+        eprintln!("ignored {name}: {w}");
+    }
+    Trial::test(name, move || {
+        if let Some(w) = why {
+            return Err(Failed::from(format!("CI=true but {w}")));
+        }
+        f();
+        Ok(())
+    })
+    .with_ignored_flag(ignored)
+}
+
+/// A trial of `f` on the CPU backend and one on the GPU backend: `name [cpu]`, `name [gpu]`.
+pub fn on_backends(
+    name: &str,
+    needs: &[Need],
+    f: impl Fn(&dyn Backend) + Send + Sync + 'static,
+) -> Vec<Trial> {
+    let f = Arc::new(f);
+    let g = f.clone();
+    let mut gneeds = needs.to_vec();
+    gneeds.push(Need::Gpu);
+    vec![
+        trial(format!("{name} [cpu]"), needs, move || f(&CpuBackend::new())),
+        trial(format!("{name} [gpu]"), &gneeds, move || {
+            g(gpu().expect("checked").as_ref())
+        }),
+    ]
+}
+
+/// Runs `trials` like the built-in harness (filters, --ignored, --include-ignored, ...).
+pub fn run(trials: Vec<Trial>) -> ! {
+    libtest_mimic::run(&Arguments::from_args(), trials).exit()
+}
+
+/// `../shared/<rel>` for a trial that declared `Need::Shared(rel)`.
+pub fn shared_path(rel: &str) -> PathBuf {
+    shared_file(rel).unwrap_or_else(|| panic!("{rel} is missing from the shared folder"))
+}
+
+/// Both backends, CPU first (a trial that uses it declares `Need::Gpu`).
+pub fn backends() -> Vec<Box<dyn Backend>> {
+    vec![
+        Box::new(CpuBackend::new()),
+        Box::new(gpu().expect("a GPU trial declares Need::Gpu")),
+    ]
 }
 
 /// A seeded random motion: poses with angles up to `max_angle` per joint, shapes up to 2.

@@ -44,7 +44,9 @@ shader_files!(
     "fit/dense.wgsl",
     "fit/dense_check.wgsl",
     "fit/step.wgsl",
+    "fit/rule.wgsl",
     "fit/lm.wgsl",
+    "fit/lm_check.wgsl",
 );
 
 /// The kernels: the files with a compute entry point.

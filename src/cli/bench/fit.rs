@@ -165,6 +165,12 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
         let (mut body, mut hands) = (0.0, 0.0);
         for (i, fit) in batch.fits.into_iter().enumerate() {
             let fit = fit?;
+            if std::env::var_os("EHM_FIT_TRACE").is_some() {
+                for s in &fit.stages {
+                    eprintln!("  take {i} stage {:<5} {:>3} iterations, cost {:.6e} -> {:.6e}", s.scope, s.iterations, s.cost_start, s.cost_end);
+                }
+                eprintln!("  take {i} decisions {}", fit.lm.history_text());
+            }
             let kp = pipeline::model_keypoints(&cpu, &model, &fit.state.to_motion(), false)?;
             let r = ehm_gpu::eval::evaluate_keypoints(kp.view(), gts[i].view())?;
             body += r.body.and_then(|p| p.mpjpe.mean_mm).unwrap_or(f64::NAN);

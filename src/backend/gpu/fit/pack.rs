@@ -222,7 +222,8 @@ crate::shared_struct! {
         pub history_len: u32,
         /// Padding.
         pub _pad: [u32; 2],
-        /// Decisions, bit i of word i / 32 (1 accepted).
+        /// Decisions, 2 bits each (fit::lm::Decision::code), decision i at bits 2 (i % 16) of
+        /// word i / 16.
         pub history: [u32; 8],
         /// Per stage: accepted steps.
         pub stage_iters: [u32; 8],
@@ -266,8 +267,8 @@ impl LmState {
                     )
                 })
                 .collect(),
-            history: (0..(self.history_len as usize).min(lm::HISTORY_BITS))
-                .map(|i| self.history[i / 32] & (1 << (i % 32)) != 0)
+            history: (0..(self.history_len as usize).min(lm::HISTORY_LEN))
+                .map(|i| lm::Decision::from_code((self.history[i / 16] >> (2 * (i % 16))) & 3))
                 .collect(),
         }
     }
@@ -402,7 +403,11 @@ pub fn wgsl() -> String {
         .f("LAMBDA_DOWN", lm::LAMBDA_DOWN)
         .f("LAMBDA_UP", lm::LAMBDA_UP)
         .u("MAX_PROPOSALS", lm::MAX_PROPOSALS as usize)
-        .u("HISTORY_BITS", lm::HISTORY_BITS)
+        .f("STALL", lm::STALL)
+        .u("HISTORY_LEN", lm::HISTORY_LEN)
+        .u("DECIDE_REJECT", lm::Decision::Reject.code() as usize)
+        .u("DECIDE_ACCEPT", lm::Decision::Accept.code() as usize)
+        .u("DECIDE_STALL", lm::Decision::Stall.code() as usize)
         .u("NEED_LIN", lm::NEED_LIN as usize)
         .u("STAGE_START", lm::STAGE_START as usize)
         .u("ACCEPTED", lm::ACCEPTED as usize)

@@ -1,0 +1,88 @@
+//! The fit through the path users call (`pipeline::fit_take` on a take folder written in the real
+//! formats and read back) with default options, on every backend: the same generic body checks
+//! each backend's accuracy against the ground truth; the GPU trial also compares its fit with the
+//! CPU's (costs, accuracy, quality filter and the rule's decisions).
+
+mod common;
+
+use common::Need;
+use ehm_gpu::backend::{Backend, CpuBackend};
+use ehm_gpu::fit::{FitOptions, FitRun};
+use ehm_gpu::model::synth;
+use ehm_gpu::pipeline;
+use ehm_gpu::progress::Progress;
+use ehm_gpu::quality::QualityOptions;
+use ehm_gpu::take::Take;
+use ehm_gpu::triangulate::TriOptions;
+
+fn main() {
+    let mut trials = common::on_backends("fit_take_is_accurate", &[], |b| {
+        fit_and_check(b);
+    });
+    trials.push(common::trial(
+        "gpu_fit_agrees_with_the_cpu",
+        &[Need::Gpu],
+        gpu_fit_agrees_with_the_cpu,
+    ));
+    common::run(trials)
+}
+
+/// Writes a synthetic 24-frame, 4-view take with the default corruption, reads it back, and fits it
+/// on `b`: the fit and the take's MPJPE (body, hands) against its ground truth.
+fn fit_take(b: &dyn Backend) -> (FitRun, f64, f64) {
+    let model = synth::model(0);
+    let dir = tempfile::tempdir().unwrap();
+    let st = ehm_gpu::synth::generate(
+        &model,
+        &ehm_gpu::synth::SynthOptions {
+            frames: 24,
+            views: 4,
+            seed: 7,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let path = dir.path().join("take");
+    ehm_gpu::synth::write::write_take(&path, &st, &Default::default()).unwrap();
+    let take = Take::open(&path).unwrap();
+    let cams = pipeline::camera_table(&take);
+    let hidden = Progress::hidden();
+    let tri = pipeline::triangulate_take(b, &take, &cams, &TriOptions::default(), &hidden).unwrap();
+    let run = pipeline::fit_take(
+        b,
+        &model,
+        &take,
+        &cams,
+        &tri,
+        &FitOptions::default(),
+        None,
+        &QualityOptions::default(),
+        &hidden,
+    )
+    .unwrap();
+    let report =
+        ehm_gpu::eval::evaluate_take(&take, run.keypoints.view(), &Default::default()).unwrap();
+    let body = report.body.unwrap().mpjpe.mean_mm.unwrap();
+    let hands = report.hands.unwrap().mpjpe.mean_mm.unwrap();
+    (run, body, hands)
+}
+
+fn fit_and_check(b: &dyn Backend) -> (FitRun, f64, f64) {
+    let (run, body, hands) = fit_take(b);
+    println!("{}: body {body:.2} mm, hands {hands:.2} mm; {:?}", b.name(), run.stages);
+    assert!(body < 8.0 && hands < 8.0, "{}: body {body} hands {hands}", b.name());
+    assert!(run.quality.passed, "{}: {}", b.name(), run.quality.text());
+    (run, body, hands)
+}
+
+fn gpu_fit_agrees_with_the_cpu() {
+    let gpu = common::gpu().unwrap();
+    let (c, cb, ch) = fit_take(&CpuBackend::new());
+    let (g, gb, gh) = fit_and_check(gpu.as_ref());
+    println!("cpu {cb:.3}/{ch:.3} mm, gpu {gb:.3}/{gh:.3} mm");
+    assert!((cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1, "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}");
+    assert_eq!(c.quality.passed, g.quality.passed);
+    assert_eq!(c.stages.len(), g.stages.len());
+    let (cc, gc) = (c.stages.last().unwrap().cost_end, g.stages.last().unwrap().cost_end);
+    assert!((cc - gc).abs() < 1e-3 * cc, "final cost cpu {cc} gpu {gc}");
+}
