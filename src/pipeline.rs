@@ -169,6 +169,7 @@ pub fn fit_take(
     Ok(FitRun {
         motion,
         stages: res.stages,
+        lm: res.lm,
         keypoints,
         quality,
         valid,

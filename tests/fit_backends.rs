@@ -1,7 +1,7 @@
 //! The fit through the path users call (`pipeline::fit_take` on a take folder written in the real
 //! formats and read back) with default options, on every backend: the same generic body checks
 //! each backend's accuracy against the ground truth; the GPU trial also compares its fit with the
-//! CPU's (costs, accuracy, quality filter and the rule's decisions).
+//! CPU's (costs, accuracy, quality filter, and the rule's decisions, which are the same).
 
 mod common;
 
@@ -80,6 +80,10 @@ fn gpu_fit_agrees_with_the_cpu() {
     let (c, cb, ch) = fit_take(&CpuBackend::new());
     let (g, gb, gh) = fit_and_check(gpu.as_ref());
     println!("cpu {cb:.3}/{ch:.3} mm, gpu {gb:.3}/{gh:.3} mm");
+    println!("decisions cpu {}\n          gpu {}", c.lm.history_text(), g.lm.history_text());
+    // The same rule, applied on both: the same accept / stall / reject sequence on this take (on
+    // others an f32 step can fall on the other side of a stage's tolerance; the README says so).
+    assert_eq!(c.lm.history_text(), g.lm.history_text());
     assert!((cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1, "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}");
     assert_eq!(c.quality.passed, g.quality.passed);
     assert_eq!(c.stages.len(), g.stages.len());

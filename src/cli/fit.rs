@@ -86,6 +86,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         "seconds": { "triangulate": t_tri, "fit": t_fit },
         "triangulation": { "coverage": tri.coverage(), "point_coverage": tri.point_coverage(), "counts": tri.counts },
         "stages": run.stages,
+        "lm": { "linearizations": run.lm.linearizations, "solves": run.lm.solves, "decisions": run.lm.history_text() },
         "quality": run.quality,
         "options": opts,
     });

@@ -37,6 +37,8 @@ pub struct FitRun {
     pub motion: Motion,
     /// Per stage: iterations and costs.
     pub stages: Vec<StageLog>,
+    /// The rule's decisions in order (`+` accepted, `=` stalled, `-` rejected) and counts.
+    pub lm: lm::Lm,
     /// The model's 67 keypoints (T, 67, 3).
     pub keypoints: Array3<f64>,
     /// The paper's quality filter.

@@ -158,31 +158,38 @@ impl Damped<'_> {
         Some(out)
     }
 
-    /// Back-substitution along a sweep, outwards from the solved `x_next` of frame `next`.
-    fn back(&self, order: &[usize], elim: &[Eliminated], next: usize, x_next: &[f64]) -> Vec<Vec<f64>> {
+    /// Back-substitution along a sweep, outwards from the solved `x_next` of frame `next`:
+    /// X_t = Z_t - F_t (H_{t,q} X_q), written over Z_t.
+    fn back(&self, order: &[usize], elim: &mut [Eliminated], next: usize, x_next: &[f64]) {
         let n = self.n();
-        let mut xs: Vec<Vec<f64>> = vec![Vec::new(); order.len()];
         let mut q = next;
-        let mut xq = x_next.to_vec();
+        let mut y = vec![0.0; n * RHS_COLS];
         for i in (0..order.len()).rev() {
             let t = order[i];
-            let mut y = vec![0.0; n * RHS_COLS];
-            for b in 0..self.active.blocks {
-                let eb = self.coupling(t, q, b);
-                for col in 0..RHS_COLS {
-                    let v = eb * nalgebra::Vector3::from_fn(|r, _| xq[(3 * b + r) * RHS_COLS + col]);
-                    for r in 0..3 {
-                        y[(3 * b + r) * RHS_COLS + col] = v[r];
+            {
+                let xq: &[f64] = if i + 1 < order.len() {
+                    &elim[i + 1].z
+                } else {
+                    x_next
+                };
+                for b in 0..self.active.blocks {
+                    let eb = self.coupling(t, q, b);
+                    for col in 0..RHS_COLS {
+                        let v = eb
+                            * nalgebra::Vector3::from_fn(|r, _| xq[(3 * b + r) * RHS_COLS + col]);
+                        for r in 0..3 {
+                            y[(3 * b + r) * RHS_COLS + col] = v[r];
+                        }
                     }
                 }
             }
-            let fy = sym_mul(&elim[i].inv, n, &y);
-            let xt: Vec<f64> = elim[i].z.iter().zip(&fy).map(|(z, f)| z - f).collect();
+            let e = &mut elim[i];
+            let fy = sym_mul(&e.inv, n, &y);
+            for (z, f) in e.z.iter_mut().zip(&fy) {
+                *z -= f;
+            }
             q = t;
-            xq = xt.clone();
-            xs[i] = xt;
         }
-        xs
     }
 }
 
@@ -257,13 +264,15 @@ pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
         dmp.absorb(m, p, e, &mut d, &mut rhs);
     }
     let mid = dmp.eliminate(&d, rhs)?;
-    let (xt, xb) = rayon::join(
-        || dmp.back(&top, &up, m, &mid.z),
-        || dmp.back(&bottom, &down, m, &mid.z),
+    let (mut up, mut down) = (up, down);
+    rayon::join(
+        || dmp.back(&top, &mut up, m, &mid.z),
+        || dmp.back(&bottom, &mut down, m, &mid.z),
     );
+    // X_t per frame, over the eliminated frames' Z_t.
     let mut x: Vec<Vec<f64>> = vec![Vec::new(); t_n];
-    for (t, xx) in top.iter().zip(xt).chain(bottom.iter().zip(xb)) {
-        x[*t] = xx;
+    for (t, e) in top.iter().zip(up).chain(bottom.iter().zip(down)) {
+        x[*t] = e.z;
     }
     x[m] = mid.z;
     // Border (scaled): (H_bb + damp - B^T X) db = -g_b - B^T x_g; then frames x = x_g - X db.
