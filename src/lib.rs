@@ -11,6 +11,7 @@ pub mod model;
 pub mod pipeline;
 pub mod progress;
 pub mod quality;
+pub mod select;
 pub mod synth;
 pub mod take;
 pub mod triangulate;

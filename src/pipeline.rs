@@ -12,6 +12,24 @@ use crate::take::Take;
 use crate::triangulate::{TriInput, TriOptions, TriOutput};
 use ndarray::Array3;
 
+/// Reads a take folder and picks the wearer in every view and frame ([`crate::select`]).
+pub fn open_take(dir: impl AsRef<std::path::Path>) -> Result<Take> {
+    let mut take = Take::open(dir)?;
+    crate::select::select_people(&mut take)?;
+    Ok(take)
+}
+
+/// Reads a take of an Ego-Exo4D release ([`Take::open_egoexo`]) and picks the wearer.
+pub fn open_egoexo_take(
+    root: impl AsRef<std::path::Path>,
+    take: &str,
+    keypoints_dir: impl AsRef<std::path::Path>,
+) -> Result<Take> {
+    let mut t = Take::open_egoexo(root, take, keypoints_dir)?;
+    crate::select::select_people(&mut t)?;
+    Ok(t)
+}
+
 /// The observation cameras of every view and frame of `take`.
 pub fn camera_table(take: &Take) -> CameraTable {
     let per_frame = take.views.iter().any(|v| v.per_frame.is_some());

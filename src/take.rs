@@ -21,8 +21,10 @@
 //! A keypoint folder with no calibrated camera but an entry in camera_pose.json becomes a view
 //! with that pinhole K (and distortion) and its extrinsics.
 //!
-//! Person selection (take.json `person`): highest mean confidence by default; `"head"` keeps per
-//! view and frame the person nearest the projected head track (the wearer test of the paper).
+//! Every person of every keypoint file is kept ([`Take::people`]); which one is the wearer is
+//! decided by the [`crate::select`] stage (take.json `person`: highest mean confidence by
+//! default; `"head"`: the person nearest the projected head track, the wearer test of the paper),
+//! which fills [`Take::keypoints`]. [`crate::pipeline::open_take`] does both.
 //!
 //! Head track: per frame the Aria device translation at the frame's device time, from
 //! take.json `head_timestamps_ns`, or its `timesync` mapping, or else by fps from the first
@@ -40,11 +42,8 @@ use crate::io::openpose::{self, Keypoints67, PersonSelect};
 use crate::io::takes_json::{find_take, read_takes};
 use crate::io::timesync::Timesync;
 use crate::io::trajectory::Trajectory;
-use crate::io::wearer::{self, HeadHint};
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use crate::model::Motion;
-use crate::triangulate::wearer as wearer_check;
-use crate::triangulate::TriOptions;
 use nalgebra::Vector2;
 use ndarray::Array4;
 use std::collections::BTreeMap;
@@ -119,8 +118,15 @@ pub struct Take {
     pub frames: usize,
     /// Camera views, in keypoint order.
     pub views: Vec<View>,
-    /// (V, T, 67, 3): x, y, confidence; missing observations are (0, 0, 0).
+    /// (V, T, 67, 3): x, y, confidence of the selected person; missing observations are
+    /// (0, 0, 0). Empty (all zero) until [`crate::select::select_people`] has run.
     pub keypoints: Array4<f32>,
+    /// Every person detected, per view and frame, as read (confidences sanitised).
+    pub people: Vec<Vec<Vec<Keypoints67>>>,
+    /// How the wearer is chosen among them (take.json `person`).
+    pub person: PersonSelect,
+    /// Whether `person: "head"` picks are checked across views (take.json `wearer_check`).
+    pub wearer_check: bool,
     /// Per frame the wearer's head position in world, when a trajectory is present.
     pub head: Option<Vec<Option<[f64; 3]>>>,
     /// Annotated 3D body (17) and hand (42) joints.
@@ -714,43 +720,13 @@ impl Take {
                 "a head track (trajectory/closed_loop_trajectory.csv) for the \"head\" selection",
             ));
         }
-        let mut keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
+        let keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
         let mut views = Vec::with_capacity(names.len());
-        // With the head test: every view-frame's ranked candidates, and whether some view sees
-        // more than one person somewhere, for the cross-view check.
-        let mut ranked: Vec<Vec<wearer_check::Ranked>> = vec![];
-        let mut crowded = false;
-        for (vi, n) in names.iter().enumerate() {
+        let mut people = Vec::with_capacity(names.len());
+        for n in &names {
             let view = p.view(n, frames, pose_only.contains(n))?;
-            let hints = match person {
-                PersonSelect::Head => head_hints(&view, head.as_deref(), frames),
-                _ => vec![],
-            };
-            let mut view_ranked = vec![vec![]; frames];
-            let seq =
-                openpose::read_dir_with(p.keypoints_dir.join(n), Some(frames), |t, people| {
-                    match person {
-                        PersonSelect::Head => {
-                            crowded |= people.len() > 1;
-                            let r: Vec<Keypoints67> = wearer::rank_hint(people, hints[t])
-                                .into_iter()
-                                .map(|i| people[i])
-                                .collect();
-                            let first = r.first().copied();
-                            view_ranked[t] = r;
-                            first
-                        }
-                        _ => openpose::select(people, person).copied(),
-                    }
-                })?;
-            ranked.push(view_ranked);
+            let seq = openpose::read_dir(p.keypoints_dir.join(n), Some(frames))?;
             views.push(view);
-            let unknown = hints.iter().filter(|h| **h == HeadHint::Unknown).count();
-            if unknown > 0 {
-                p.warnings.push(format!(
-                    "{n}: no head position in {unknown} frames; the person with the highest confidence was kept there"
-                ));
-            }
             if seq.sanitized > 0 {
                 p.warnings.push(format!(
                     "{n}: {} keypoint confidences were NaN or outside [0, 1]; set to 0 or clamped",
@@ -763,35 +739,7 @@ impl Take {
                     seq.beyond
                 ));
             }
-            for (t, k) in seq.frames.iter().enumerate() {
-                set_keypoints(&mut keypoints, vi, t, k);
-            }
-        }
-        let check = person == PersonSelect::Head && p.manifest.wearer_check.unwrap_or(true);
-        // A take with other people in it is checked at every frame: a lone bystander in one view
-        // (the wearer hidden behind it) is one person in that file.
-        if check && crowded {
-            let head = head.as_deref().unwrap_or(&[]);
-            let camera = |v: usize, t: usize| views[v].camera(t);
-            let all = vec![true; frames];
-            let (picks, report) =
-                wearer_check::check(&ranked, &camera, head, &all, &TriOptions::default());
-            for (v, view_picks) in picks.iter().enumerate() {
-                for (t, pick) in view_picks.iter().enumerate() {
-                    if *pick == ranked[v][t].first().map(|_| 0) {
-                        continue;
-                    }
-                    let k = pick.map_or(openpose::EMPTY, |i| ranked[v][t][i]);
-                    set_keypoints(&mut keypoints, v, t, &k);
-                }
-            }
-            if report.switched + report.dropped > 0 {
-                p.warnings.push(format!(
-                    "wearer check across views ({} frames): {} view-frames switched to the person \
-                     the other views see, {} dropped as nobody there agrees",
-                    report.frames, report.switched, report.dropped
-                ));
-            }
+            people.push(seq.people);
         }
         if let Some(gt) = &p.ground_truth {
             let past = gt.frames().iter().filter(|&&f| f >= frames).count();
@@ -807,11 +755,23 @@ impl Take {
             frames,
             views,
             keypoints,
+            people,
+            person,
+            wearer_check: p.manifest.wearer_check.unwrap_or(true),
             head,
             ground_truth: p.ground_truth,
             gt_motion: p.gt_motion,
             warnings: p.warnings,
         })
+    }
+
+    /// Sets the selected person of `view` at `frame` (all confidences 0 for nobody).
+    pub fn set_person(&mut self, view: usize, frame: usize, k: &Keypoints67) {
+        for (j, pt) in k.iter().enumerate() {
+            for (c, x) in pt.iter().enumerate() {
+                self.keypoints[[view, frame, j, c]] = *x as f32;
+            }
+        }
     }
 
     /// The observation camera of `view` at `frame` (see [`View::camera`]). Panics if `view` is
@@ -929,25 +889,6 @@ fn model_name(d: &Distortion) -> &'static str {
 }
 
 /// Stores one view-frame's keypoints into the take's (V, T, 67, 3) array.
-fn set_keypoints(keypoints: &mut Array4<f32>, view: usize, frame: usize, k: &Keypoints67) {
-    for (j, pt) in k.iter().enumerate() {
-        for (c, x) in pt.iter().enumerate() {
-            keypoints[[view, frame, j, c]] = *x as f32;
-        }
-    }
-}
-
-/// Per frame, where the head appears in `view`'s keypoint image (all unknown without a track).
-fn head_hints(view: &View, head: Option<&[Option<[f64; 3]>]>, frames: usize) -> Vec<HeadHint> {
-    (0..frames)
-        .map(|t| {
-            HeadHint::project(
-                &view.camera(t),
-                head.and_then(|h| h.get(t).copied().flatten()),
-            )
-        })
-        .collect()
-}
 
 /// The head position per frame from the trajectory and the frames' device times.
 fn head_track(

@@ -12,7 +12,6 @@ use ehm_gpu::model::synth;
 use ehm_gpu::pipeline;
 use ehm_gpu::progress::Progress;
 use ehm_gpu::quality::QualityOptions;
-use ehm_gpu::take::Take;
 use ehm_gpu::triangulate::TriOptions;
 
 fn main() {
@@ -44,7 +43,7 @@ fn fit_take(b: &dyn Backend) -> (FitRun, f64, f64) {
     .unwrap();
     let path = dir.path().join("take");
     ehm_gpu::synth::write::write_take(&path, &st, &Default::default()).unwrap();
-    let take = Take::open(&path).unwrap();
+    let take = ehm_gpu::pipeline::open_take(&path).unwrap();
     let cams = pipeline::camera_table(&take);
     let hidden = Progress::hidden();
     let tri = pipeline::triangulate_take(b, &take, &cams, &TriOptions::default(), &hidden).unwrap();

@@ -678,9 +678,9 @@ fn openpose_layouts_round_trip() {
     for layout in [Layout::Standard, Layout::Hm67] {
         let p = d.path().join("f.json");
         openpose::write_frame(&p, &[k], layout).unwrap();
-        let f = openpose::read_frame(&p, PersonSelect::default()).unwrap();
-        assert_eq!(f.keypoints, k);
-        assert_eq!((f.people, f.sanitized), (1, 0));
+        let (people, sanitized) = openpose::read_people(&p).unwrap();
+        assert_eq!(people, vec![k]);
+        assert_eq!(sanitized, 0);
     }
     // Standard layout, hands absent, face and version ignored.
     let text = format!(
@@ -709,12 +709,9 @@ fn openpose_layouts_round_trip() {
     assert_eq!(f[0][46 + 20], [20.0, 1.0, 0.8]);
     let (p, _) = openpose::parse_people(r#"{"people": []}"#, "e.json").unwrap();
     assert!(p.is_empty());
-    let e = openpose::read_frame(
-        write(d.path(), "e.json", r#"{"people": []}"#),
-        PersonSelect::default(),
-    )
-    .unwrap();
-    assert_eq!(e.keypoints, EMPTY);
+    let (e, _) = openpose::read_people(write(d.path(), "e.json", r#"{"people": []}"#)).unwrap();
+    assert!(e.is_empty());
+    assert_eq!(ehm_gpu::select::pick(&e, PersonSelect::default()), None);
 }
 
 #[test]
@@ -723,20 +720,20 @@ fn openpose_person_selection() {
     let b = person(1000.0, 0.9);
     let people = [a, b];
     assert_eq!(
-        openpose::select(&people, PersonSelect::HighestConfidence),
+        ehm_gpu::select::pick(&people, PersonSelect::HighestConfidence),
         Some(&b)
     );
-    assert_eq!(openpose::select(&people, PersonSelect::Index(0)), Some(&a));
-    assert_eq!(openpose::select(&people, PersonSelect::Index(2)), None);
+    assert_eq!(ehm_gpu::select::pick(&people, PersonSelect::Index(0)), Some(&a));
+    assert_eq!(ehm_gpu::select::pick(&people, PersonSelect::Index(2)), None);
     assert_eq!(
-        openpose::select(&people, PersonSelect::Nearest([10.0, -10.0])),
+        ehm_gpu::select::pick(&people, PersonSelect::Nearest([10.0, -10.0])),
         Some(&a)
     );
     assert_eq!(
-        openpose::select(&people, PersonSelect::Nearest([1100.0, -1000.0])),
+        ehm_gpu::select::pick(&people, PersonSelect::Nearest([1100.0, -1000.0])),
         Some(&b)
     );
-    assert_eq!(openpose::select(&[], PersonSelect::default()), None);
+    assert_eq!(ehm_gpu::select::pick(&[], PersonSelect::default()), None);
 }
 
 #[test]
@@ -817,16 +814,17 @@ fn openpose_folder_with_gaps() {
     std::fs::remove_file(d.path().join("000001_keypoints.json")).unwrap();
     write(d.path(), "000005_keypoints.json", r#"{"people": []}"#);
     write(d.path(), "notes.txt", "ignored");
-    let s = openpose::read_dir(d.path(), PersonSelect::default(), None).unwrap();
-    assert_eq!(s.frames.len(), 6);
+    let s = openpose::read_dir(d.path(), None).unwrap();
+    assert_eq!(s.people.len(), 6);
     assert_eq!(s.missing, 3);
-    assert_eq!(s.frames[0], frames[0]);
-    assert_eq!(s.frames[2], frames[2]);
-    let s = openpose::read_dir(d.path(), PersonSelect::default(), Some(2)).unwrap();
-    assert_eq!((s.frames.len(), s.beyond), (2, 2));
+    assert_eq!(s.people[0], vec![frames[0]]);
+    assert_eq!(s.people[2], vec![frames[2]]);
+    assert!(s.people[5].is_empty());
+    let s = openpose::read_dir(d.path(), Some(2)).unwrap();
+    assert_eq!((s.people.len(), s.beyond), (2, 2));
     write(d.path(), "000004_keypoints.json", "{");
     assert_err(
-        openpose::read_dir(d.path(), PersonSelect::default(), None),
+        openpose::read_dir(d.path(), None),
         &["000004_keypoints.json", "valid JSON"],
     );
 }

@@ -78,7 +78,7 @@ fn written_take_round_trips() {
     let (dir, w) = write(&s, &WriteOptions::default());
     assert_eq!((w.views, w.frames, w.keypoint_files), (4, 60, 240));
     assert_eq!(w.files.len(), 8 + 240);
-    let take = Take::open(dir.path()).expect("open");
+    let take = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
     assert!(take.warnings.is_empty(), "{:?}", take.warnings);
     assert_eq!(
         (take.name.as_str(), take.frames, take.fps),
@@ -145,7 +145,7 @@ fn ground_truth_reprojects_in_both_spaces() {
             ..WriteOptions::default()
         };
         let (dir, w) = write(&s, &opts);
-        let take = Take::open(dir.path()).expect("open");
+        let take = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
         let body = Annotation::read(w.path("annotations/body.json"), Part::Body).expect("body");
         let idx = Part::Body.keypoint_indices();
         let mut compared = 0;
@@ -212,7 +212,7 @@ fn head_selection_picks_the_wearer() {
     for seed in [3, 4] {
         let s = generate(seed, 4);
         let (dir, _) = write(&s, &WriteOptions::default());
-        let take = Take::open(dir.path()).expect("open");
+        let take = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
         let d = &s.detections;
         for v in 0..4 {
             for t in 0..60 {
@@ -235,7 +235,7 @@ fn head_selection_picks_the_wearer() {
         assert_eq!(m.person, Some(PersonSelect::Head));
         m.person = None;
         m.write(&m_path).expect("rewrite take.json");
-        let plain = Take::open(dir.path()).expect("open");
+        let plain = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
         for v in 0..4 {
             for t in 0..60 {
                 let got = read_keypoints(&plain, v, t);
@@ -421,7 +421,7 @@ fn wearer_check_across_views_corrects_the_head_test() {
     };
     let s = synth::generate(model(), &o).expect("synthetic take");
     let (dir, _) = write(&s, &WriteOptions::default());
-    let checked = Take::open(dir.path()).expect("open");
+    let checked = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
     assert!(
         checked.warnings.iter().any(|w| w.contains("wearer check")),
         "{:?}",
@@ -431,7 +431,7 @@ fn wearer_check_across_views_corrects_the_head_test() {
     let mut m = TakeManifest::read(&m_path).expect("take.json");
     m.wearer_check = Some(false);
     m.write(&m_path).expect("rewrite take.json");
-    let plain = Take::open(dir.path()).expect("open");
+    let plain = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
     assert!(!plain.warnings.iter().any(|w| w.contains("wearer check")));
     let wrong = |take: &Take| {
         let mut n = 0;

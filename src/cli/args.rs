@@ -32,9 +32,9 @@ impl TakeArgs {
                 let kp = self.keypoints.as_ref().ok_or_else(|| {
                     Error::usage("--egoexo needs --keypoints DIR with the take's 2D keypoints")
                 })?;
-                Take::open_egoexo(root, &self.take, kp)?
+                ehm_gpu::pipeline::open_egoexo_take(root, &self.take, kp)?
             }
-            None => Take::open(&self.take)?,
+            None => ehm_gpu::pipeline::open_take(&self.take)?,
         };
         for w in &take.warnings {
             eprintln!("warning: {w}");

@@ -9,7 +9,6 @@ use ehm_gpu::pipeline;
 use ehm_gpu::progress::Progress;
 use ehm_gpu::quality::QualityOptions;
 use ehm_gpu::synth::{self, write::WriteOptions, SynthOptions};
-use ehm_gpu::take::Take;
 use ehm_gpu::triangulate::TriOptions;
 use ehm_gpu::{Error, Result};
 use std::path::PathBuf;
@@ -75,7 +74,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     synth::write::write_take(&take_dir, &st, &WriteOptions::default())?;
     tick("synthesise", &mut times);
 
-    let take = Take::open(&take_dir)?;
+    let take = pipeline::open_take(&take_dir)?;
     let cams = pipeline::camera_table(&take);
     tick("read take", &mut times);
     let tri = pipeline::triangulate_take(

@@ -2,7 +2,6 @@
 
 use ehm_gpu::backend::gpu::{self, context, AdapterRequest, GpuContext};
 use ehm_gpu::model::SmplhModel;
-use ehm_gpu::take::Take;
 use ehm_gpu::Result;
 use std::path::PathBuf;
 
@@ -25,7 +24,7 @@ pub fn run(a: &InfoArgs) -> Result<()> {
         return Ok(());
     }
     if let Some(t) = &a.take {
-        print!("{}", Take::open(t)?.summary());
+        print!("{}", ehm_gpu::pipeline::open_take(t)?.summary());
         return Ok(());
     }
     adapters()

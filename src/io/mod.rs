@@ -21,4 +21,3 @@ pub mod takes_json;
 pub mod timesync;
 pub mod trajectory;
 pub mod tri_npz;
-pub mod wearer;

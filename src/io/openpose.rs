@@ -9,7 +9,7 @@
 //!   mapped into BODY_25, with the hand arrays as in the standard layout.
 //!
 //! Confidence policy: a confidence that is NaN, null or infinite becomes 0; one outside [0, 1] is
-//! clamped into it; both are counted in [`FrameKeypoints::sanitized`]. A point whose final
+//! clamped into it; both are counted (see [`read_people`]). A point whose final
 //! confidence is 0 is stored as (0, 0, 0). Coordinates must be finite where the confidence is
 //! positive (an error otherwise); negative coordinates are legal.
 
@@ -44,8 +44,8 @@ pub enum PersonSelect {
     /// nearest this pixel; people without confident body keypoints come last.
     Nearest([f64; 2]),
     /// The camera wearer: per view and frame, the person whose head is nearest the Aria head
-    /// projected into the view (the paper's wearer test, made robust: [`crate::io::wearer`]).
-    /// Needs a head track; see [`crate::io::wearer::HeadHint`] for frames without one.
+    /// projected into the view (the paper's wearer test, made robust: [`crate::select::head`]).
+    /// Needs a head track; see [`crate::select::head::HeadHint`] for frames without one.
     Head,
 }
 
@@ -56,17 +56,6 @@ pub enum Layout {
     Standard,
     /// All 67 points in `pose_keypoints_2d`.
     Hm67,
-}
-
-/// One frame's keypoints as read.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FrameKeypoints {
-    /// The selected person (all confidence 0 when nobody is there).
-    pub keypoints: Keypoints67,
-    /// Number of people in the file.
-    pub people: usize,
-    /// Number of confidences that were NaN or outside [0, 1] and were fixed.
-    pub sanitized: usize,
 }
 
 /// Reads `len`/3 points from `key` of person `p` into `out`; empty or missing arrays leave zeros.
@@ -161,47 +150,6 @@ fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
     Ok(k)
 }
 
-fn mean_conf(k: &Keypoints67) -> f64 {
-    k.iter().map(|p| p[2]).sum::<f64>() / NUM_KEYPOINTS as f64
-}
-
-fn body_centroid(k: &Keypoints67) -> Option<[f64; 2]> {
-    let w: f64 = k[..25].iter().map(|p| p[2]).sum();
-    (w > 0.0).then(|| {
-        let x = k[..25].iter().map(|p| p[0] * p[2]).sum::<f64>() / w;
-        let y = k[..25].iter().map(|p| p[1] * p[2]).sum::<f64>() / w;
-        [x, y]
-    })
-}
-
-/// Picks one person; `None` if there is nobody (or no person at the index).
-/// [`PersonSelect::Head`] needs the head track ([`crate::io::wearer::select_hint`]); without it,
-/// here, it falls back to the highest confidence.
-pub fn select(people: &[Keypoints67], how: PersonSelect) -> Option<&Keypoints67> {
-    match how {
-        PersonSelect::Index(i) => people.get(i),
-        PersonSelect::HighestConfidence | PersonSelect::Head => people
-            .iter()
-            .enumerate()
-            .max_by(|a, b| {
-                mean_conf(a.1)
-                    .total_cmp(&mean_conf(b.1))
-                    .then(b.0.cmp(&a.0))
-            })
-            .map(|(_, p)| p),
-        PersonSelect::Nearest(q) => {
-            let dist = |p: &Keypoints67| {
-                body_centroid(p).map_or(f64::INFINITY, |c| (c[0] - q[0]).hypot(c[1] - q[1]))
-            };
-            people
-                .iter()
-                .enumerate()
-                .min_by(|a, b| dist(a.1).total_cmp(&dist(b.1)).then(a.0.cmp(&b.0)))
-                .map(|(_, p)| p)
-        }
-    }
-}
-
 /// Parses every person of an OpenPose JSON text; `file` names it in errors.
 pub fn parse_people(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
     let v = parse_json(text, file)?;
@@ -224,16 +172,6 @@ pub fn read_people(path: impl AsRef<Path>) -> Result<(Vec<Keypoints67>, usize)> 
     parse_people(&text, &path.display().to_string())
 }
 
-/// Reads one frame file and selects a person.
-pub fn read_frame(path: impl AsRef<Path>, how: PersonSelect) -> Result<FrameKeypoints> {
-    let (people, sanitized) = read_people(path)?;
-    Ok(FrameKeypoints {
-        keypoints: select(&people, how).copied().unwrap_or(EMPTY),
-        people: people.len(),
-        sanitized,
-    })
-}
-
 /// The file name of frame `frame` (0-based): `%06d_keypoints.json`.
 pub fn frame_file_name(frame: usize) -> String {
     format!("{frame:06}_keypoints.json")
@@ -251,8 +189,8 @@ pub fn parse_frame_file_name(name: &str) -> Option<usize> {
 /// A view's keypoint sequence read from a folder.
 #[derive(Clone, Debug, PartialEq)]
 pub struct KeypointSequence {
-    /// Per frame, the selected person (all confidence 0 for missing files).
-    pub frames: Vec<Keypoints67>,
+    /// Per frame, every person in its file (none for a missing file).
+    pub people: Vec<Vec<Keypoints67>>,
     /// Frames without a file.
     pub missing: usize,
     /// Frames whose file had more than one person.
@@ -278,27 +216,14 @@ pub fn list_frames(dir: impl AsRef<Path>) -> Result<Vec<usize>> {
     Ok(out)
 }
 
-/// Reads `dir/%06d_keypoints.json` for frames 0.. (`frames`, default 1 + the largest index
-/// present); a missing file is a missing frame.
-pub fn read_dir(
-    dir: impl AsRef<Path>,
-    how: PersonSelect,
-    frames: Option<usize>,
-) -> Result<KeypointSequence> {
-    read_dir_with(dir, frames, |_, people| select(people, how).copied())
-}
-
-/// [`read_dir`] with a per-frame choice: `pick(frame, people)` returns the person to keep.
-pub fn read_dir_with(
-    dir: impl AsRef<Path>,
-    frames: Option<usize>,
-    mut pick: impl FnMut(usize, &[Keypoints67]) -> Option<Keypoints67>,
-) -> Result<KeypointSequence> {
+/// Every person of every frame file of `dir`, frames `0..frames` (default: up to the largest
+/// file index); a missing file is a frame with nobody.
+pub fn read_dir(dir: impl AsRef<Path>, frames: Option<usize>) -> Result<KeypointSequence> {
     let dir = dir.as_ref();
     let present = list_frames(dir)?;
     let n = frames.unwrap_or_else(|| present.last().map_or(0, |&i| i + 1));
     let mut seq = KeypointSequence {
-        frames: vec![EMPTY; n],
+        people: vec![Vec::new(); n],
         missing: n,
         multi_person: 0,
         sanitized: 0,
@@ -310,10 +235,10 @@ pub fn read_dir_with(
             continue;
         }
         let (people, sanitized) = read_people(dir.join(frame_file_name(i)))?;
-        seq.frames[i] = pick(i, &people).unwrap_or(EMPTY);
-        seq.missing -= 1;
         seq.multi_person += usize::from(people.len() > 1);
         seq.sanitized += sanitized;
+        seq.missing -= 1;
+        seq.people[i] = people;
     }
     Ok(seq)
 }

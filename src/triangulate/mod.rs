@@ -12,7 +12,6 @@
 
 pub mod baselines;
 pub mod cpu;
-pub mod wearer;
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::CameraTable;

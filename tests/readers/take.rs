@@ -138,7 +138,7 @@ fn raw_fisheye_take_folder() {
         .save(dir.join("annotations/smplh_gt.npz"))
         .unwrap();
 
-    let take = Take::open(dir).unwrap();
+    let take = ehm_gpu::pipeline::open_take(dir).unwrap();
     assert_eq!((take.frames, take.fps), (frames, 30.0));
     let names: Vec<&str> = take.views.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["cam01", "cam02", "cam03"]);
@@ -248,7 +248,7 @@ fn undistorted_take_folder_with_manifest() {
         .write(dir.join("trajectory/closed_loop_trajectory.csv"))
         .unwrap();
 
-    let take = Take::open(dir).unwrap();
+    let take = ehm_gpu::pipeline::open_take(dir).unwrap();
     assert_eq!(
         (take.name.as_str(), take.frames, take.fps),
         ("demo", frames, 25.0)
@@ -311,7 +311,7 @@ fn cameras_npz_take_with_per_frame_extrinsics() {
     for (n, cams) in names.iter().zip(&moving) {
         write_view(&dir.join("keypoints2d"), n, frames - 2, |t| cams[t]);
     }
-    let take = Take::open(dir).unwrap();
+    let take = ehm_gpu::pipeline::open_take(dir).unwrap();
     assert_eq!(take.frames, frames); // from cameras.npz, not from the keypoint files
     assert_eq!(take.views[2].per_frame.as_ref().unwrap().len(), frames);
     assert_eq!(take.camera(1, 3).pose, moving[1][3].pose);
@@ -325,9 +325,9 @@ fn cameras_npz_take_with_per_frame_extrinsics() {
 fn take_folder_errors_name_the_view() {
     let d = tempfile::tempdir().unwrap();
     let dir = d.path();
-    assert_err(Take::open(dir.join("nope")), &["nope"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir.join("nope")), &["nope"]);
     assert_err(
-        Take::open(dir),
+        ehm_gpu::pipeline::open_take(dir),
         &["cameras", "gopro_calibs.csv or cameras.npz"],
     );
     let cams = rig();
@@ -337,42 +337,42 @@ fn take_folder_errors_name_the_view() {
     write_view(&kp, "cam02", 2, |_| cams[1]);
     // cam03 is calibrated but has no keypoints.
     assert_err(
-        Take::open(dir),
+        ehm_gpu::pipeline::open_take(dir),
         &["keypoints2d", "cam03", "keypoint folder"],
     );
     // take.json restricts the views: fine.
     write(dir, "take.json", r#"{"views": ["cam02"]}"#);
-    let t = Take::open(dir).unwrap();
+    let t = ehm_gpu::pipeline::open_take(dir).unwrap();
     assert_eq!((t.views.len(), t.frames), (1, 2));
     write(dir, "take.json", r#"{"views": ["cam03"]}"#);
-    assert_err(Take::open(dir), &["cam03", "keypoint folder"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["cam03", "keypoint folder"]);
     write(dir, "take.json", r#"{"views": ["cam01", "cam01"]}"#);
-    assert_err(Take::open(dir), &["take.json", "views", "twice"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "views", "twice"]);
     write(dir, "take.json", r#"{"view": ["cam01"]}"#);
-    assert_err(Take::open(dir), &["take.json", "view", "one of the keys"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "view", "one of the keys"]);
     write(
         dir,
         "take.json",
         r#"{"keypoint_space": {"undistorted": {"balance": 2}}}"#,
     );
-    assert_err(Take::open(dir), &["take.json", "keypoint_space", "balance"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "keypoint_space", "balance"]);
     write(dir, "take.json", r#"{"keypoint_space": "fisheye"}"#);
     assert_err(
-        Take::open(dir),
+        ehm_gpu::pipeline::open_take(dir),
         &["take.json", "keypoint_space", "unknown variant"],
     );
     write(dir, "take.json", r#"{"fps": -1}"#);
-    assert_err(Take::open(dir), &["take.json", "fps", "positive"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "fps", "positive"]);
     std::fs::remove_file(dir.join("take.json")).unwrap();
     write_view(&kp, "cam03", 2, |_| cams[2]);
-    Take::open(dir).unwrap();
+    ehm_gpu::pipeline::open_take(dir).unwrap();
     // A keypoint folder whose camera was skipped for quality, and one without any camera.
     write_view(&kp, "cam09", 2, |_| cams[2]);
-    assert_err(Take::open(dir), &["cam09", "quality"]);
+    assert_err(ehm_gpu::pipeline::open_take(dir), &["cam09", "quality"]);
     std::fs::remove_dir_all(kp.join("cam09")).unwrap();
     write_view(&kp, "cam07", 2, |_| cams[2]);
     assert_err(
-        Take::open(dir),
+        ehm_gpu::pipeline::open_take(dir),
         &["keypoints2d", "cam07", "no calibrated camera"],
     );
     std::fs::remove_dir_all(kp.join("cam07")).unwrap();
@@ -383,7 +383,7 @@ fn take_folder_errors_name_the_view() {
         r#"{"people": [{"pose_keypoints_2d": [1, 2]}]}"#,
     );
     assert_err(
-        Take::open(dir),
+        ehm_gpu::pipeline::open_take(dir),
         &["cam02", "000001_keypoints.json", "pose_keypoints_2d"],
     );
 }
@@ -479,7 +479,7 @@ fn egoexo_release_layout() {
         pose: if t < 3 { p0 } else { p3 },
     });
 
-    let take = Take::open_egoexo(root, uid, &kp).unwrap();
+    let take = ehm_gpu::pipeline::open_egoexo_take(root, uid, &kp).unwrap();
     assert_eq!((take.name.as_str(), take.frames), (name, frames));
     let names: Vec<&str> = take.views.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["cam01", "cam02", "aria01"]);
@@ -506,9 +506,9 @@ fn egoexo_release_layout() {
     }
     assert_eq!(take.ground_truth.as_ref().unwrap().frames(), vec![1]);
     // By name too; an unknown take names takes.json.
-    assert_eq!(Take::open_egoexo(root, name, &kp).unwrap().frames, frames);
+    assert_eq!(ehm_gpu::pipeline::open_egoexo_take(root, name, &kp).unwrap().frames, frames);
     assert_err(
-        Take::open_egoexo(root, "missing", &kp),
+        ehm_gpu::pipeline::open_egoexo_take(root, "missing", &kp),
         &["takes.json", "missing"],
     );
 }

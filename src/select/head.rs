@@ -9,7 +9,7 @@
 //!
 //! Limitation: a bystander seen within about 6 degrees of the wearer's line of sight, with both
 //! fully detected (which real occlusion prevents), can be taken for a wearer whose head is
-//! occluded in that frame; [`crate::triangulate::wearer`] checks the picks across views.
+//! occluded in that frame; [`crate::select::check`] checks the picks across views.
 //!
 //! Detections carry gross outliers (a keypoint far from its person, with a fair confidence), so
 //! the box and the head estimate come from a person's inlier keypoints: the BODY_25 keypoints
@@ -18,7 +18,7 @@
 //! keypoints among them, only the largest group lying within a head's span counts.
 
 use crate::geometry::camera::Camera;
-use crate::io::openpose::{self, Keypoints67, PersonSelect};
+use crate::io::openpose::{Keypoints67, PersonSelect};
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use nalgebra::Vector3;
 
@@ -245,7 +245,7 @@ pub fn rank_hint(people: &[Keypoints67], hint: HeadHint) -> Vec<usize> {
     match hint {
         HeadHint::At { uv, px_per_m } => rank_near_head(people, uv, px_per_m),
         HeadHint::NotInView => vec![],
-        HeadHint::Unknown => openpose::select(people, PersonSelect::HighestConfidence)
+        HeadHint::Unknown => super::pick(people, PersonSelect::HighestConfidence)
             .and_then(|k| people.iter().position(|p| std::ptr::eq(p, k)))
             .into_iter()
             .collect(),

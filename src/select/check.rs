@@ -1,4 +1,4 @@
-//! The wearer selection checked across views. The 2D head test ([`crate::io::wearer`]) ranks, in
+//! The wearer selection checked across views. The 2D head test ([`crate::select::head`]) ranks, in
 //! each view and frame, the people near the projected Aria head; it can take a bystander for the
 //! wearer when the wearer's head is occluded in that view or the wearer is not detected at all,
 //! and the bystander stands near the line of sight. Here each view's pick is tested against the
@@ -9,8 +9,8 @@
 //! agree among themselves, and nearly all the points must lie within reach of the Aria head, an
 //! upper-body one among them; frames without a head position keep the 2D test's pick.
 
-use super::cpu::{self, Prepared};
-use super::{Status, TriOptions};
+use crate::triangulate::cpu::{self, Prepared};
+use crate::triangulate::{Status, TriOptions};
 use crate::geometry::camera::Camera;
 use crate::io::openpose::Keypoints67;
 use crate::model::skeleton::{is_hand_keypoint, kp};
