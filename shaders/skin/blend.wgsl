@@ -1,7 +1,9 @@
-// Blend shapes of a chunk of frames as one tiled matrix product:
+// Blend shapes of a chunk of frames as one matrix product:
 // out (frames x cols) = coeffs (frames x k) * dirs (k x cols), where dirs stacks the pose directions
-// and the shape directions. 64 x 64 output tiles, 16-deep k steps, 4 x 4 outputs per thread
-// (strided by 16 so that loads, shared-memory reads and stores are coalesced).
+// and the shape directions. A workgroup of 64 threads forms ROWS frames by 64 * CPT columns; each
+// thread a ROWS x CPT block held in registers (columns strided by 64, so reads of `dirs` are
+// contiguous across threads), walking k: per step ROWS + CPT loads feed ROWS * CPT FMAs. No
+// workgroup memory, no barriers.
 // #include skin/params.wgsl
 
 @group(0) @binding(0) var<uniform> params: SkinParams;
@@ -9,73 +11,47 @@
 @group(0) @binding(2) var<storage, read> dirs: array<f32>;
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
-const TILE: u32 = 64u;
-const DEPTH: u32 = 16u;
-var<workgroup> a_tile: array<f32, 1024>; // [k][row]
-var<workgroup> b_tile: array<f32, 1024>; // [k][col]
+// Frames per workgroup, and columns per thread (a workgroup covers 64 * CPT columns).
+const ROWS: u32 = 8u;
+const CPT: u32 = 8u;
 
-@compute @workgroup_size(16, 16)
-fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
-        @builtin(local_invocation_index) li: u32) {
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let m = params.frames;
     let n = params.cols;
     let kdim = params.k;
-    let row0 = wg.y * TILE;
-    let col0 = wg.x * TILE;
-    var acc: array<f32, 16>;
-    for (var i = 0u; i < 16u; i++) {
-        acc[i] = 0.0;
+    let c0 = wg.x * 64u * CPT + li;
+    let r0 = wg.y * ROWS;
+    // Columns past the end read the last one (no divergent loads) and write nothing; rows past
+    // the chunk likewise.
+    var cols: array<u32, 8>;
+    for (var j = 0u; j < CPT; j++) {
+        cols[j] = min(c0 + 64u * j, n - 1u);
     }
-    for (var k0 = 0u; k0 < kdim; k0 += DEPTH) {
-        for (var i = 0u; i < 4u; i++) {
-            let e = li + i * 256u;
-            let r = e / DEPTH;
-            let kk = e % DEPTH;
-            let gr = row0 + r;
-            let gk = k0 + kk;
-            var v = 0.0;
-            if (gr < m && gk < kdim) {
-                v = coeffs[gr * kdim + gk];
-            }
-            a_tile[kk * TILE + r] = v;
-        }
-        for (var i = 0u; i < 4u; i++) {
-            let e = li + i * 256u;
-            let kk = e / TILE;
-            let c = e % TILE;
-            let gk = k0 + kk;
-            let gc = col0 + c;
-            var v = 0.0;
-            if (gk < kdim && gc < n) {
-                v = dirs[gk * n + gc];
-            }
-            b_tile[kk * TILE + c] = v;
-        }
-        workgroupBarrier();
-        for (var kk = 0u; kk < DEPTH; kk++) {
-            var a: array<f32, 4>;
-            var b: array<f32, 4>;
-            for (var i = 0u; i < 4u; i++) {
-                a[i] = a_tile[kk * TILE + lid.y + 16u * i];
-                b[i] = b_tile[kk * TILE + lid.x + 16u * i];
-            }
-            for (var i = 0u; i < 4u; i++) {
-                for (var j = 0u; j < 4u; j++) {
-                    acc[i * 4u + j] = fma(a[i], b[j], acc[i * 4u + j]);
-                }
-            }
-        }
-        workgroupBarrier();
+    var rows: array<u32, 8>;
+    for (var r = 0u; r < ROWS; r++) {
+        rows[r] = min(r0 + r, m - 1u) * kdim;
     }
-    for (var i = 0u; i < 4u; i++) {
-        let r = row0 + lid.y + 16u * i;
-        if (r >= m) {
+    var acc: array<vec4<f32>, 32>;
+    for (var k = 0u; k < kdim; k++) {
+        let base = k * n;
+        let b0 = vec4<f32>(dirs[base + cols[0]], dirs[base + cols[1]], dirs[base + cols[2]], dirs[base + cols[3]]);
+        let b1 = vec4<f32>(dirs[base + cols[4]], dirs[base + cols[5]], dirs[base + cols[6]], dirs[base + cols[7]]);
+        for (var r = 0u; r < ROWS; r++) {
+            let a = vec4<f32>(coeffs[rows[r] + k]);
+            acc[2u * r] = fma(a, b0, acc[2u * r]);
+            acc[2u * r + 1u] = fma(a, b1, acc[2u * r + 1u]);
+        }
+    }
+    for (var r = 0u; r < ROWS; r++) {
+        let row = r0 + r;
+        if (row >= m) {
             continue;
         }
-        for (var j = 0u; j < 4u; j++) {
-            let c = col0 + lid.x + 16u * j;
-            if (c < n) {
-                out[r * n + c] = acc[i * 4u + j];
+        for (var j = 0u; j < CPT; j++) {
+            let col = c0 + 64u * j;
+            if (col < n) {
+                out[row * n + col] = acc[2u * r + j / 4u][j % 4u];
             }
         }
     }

@@ -207,8 +207,8 @@ pub fn skin(
                 &mut enc,
                 &k_blend,
                 &[&params, &coeff_buf, &gm.dirs, &blend_buf],
-                cols.div_ceil(64) as u32,
-                n.div_ceil(64) as u32,
+                cols.div_ceil(64 * 8) as u32,
+                n.div_ceil(8) as u32,
             );
             ctx.dispatch(
                 &mut enc,
