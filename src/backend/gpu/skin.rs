@@ -208,7 +208,7 @@ pub fn skin(
                 &k_blend,
                 &[&params, &coeff_buf, &gm.dirs, &blend_buf],
                 cols.div_ceil(64 * 8) as u32,
-                n.div_ceil(8) as u32,
+                n.div_ceil(16) as u32,
             );
             ctx.dispatch(
                 &mut enc,
