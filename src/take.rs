@@ -888,8 +888,6 @@ fn model_name(d: &Distortion) -> &'static str {
     }
 }
 
-/// Stores one view-frame's keypoints into the take's (V, T, 67, 3) array.
-
 /// The head position per frame from the trajectory and the frames' device times.
 fn head_track(
     traj: &Trajectory,

@@ -80,9 +80,22 @@ fn gpu_fit_agrees_with_the_cpu() {
     let (g, gb, gh) = fit_and_check(gpu.as_ref());
     println!("cpu {cb:.3}/{ch:.3} mm, gpu {gb:.3}/{gh:.3} mm");
     println!("decisions cpu {}\n          gpu {}", c.lm.history_text(), g.lm.history_text());
-    // The same rule, applied on both: the same accept / stall / reject sequence on this take (on
-    // others an f32 step can fall on the other side of a stage's tolerance; the README says so).
-    assert_eq!(c.lm.history_text(), g.lm.history_text());
+    // The same rule, applied on both: the same accept / stall / reject sequence, up to a
+    // decision that the CPU made on a value within 5% of one of the rule's thresholds (there an
+    // f32 cost or step can fall on the other side, and the two fits go on differently; the
+    // README says so). A divergence anywhere else is an engine error.
+    let (ct, gt) = (c.lm.history_text(), g.lm.history_text());
+    if let Some(i) = ct.chars().zip(gt.chars()).position(|(a, b)| a != b) {
+        println!("first difference at decision {i}: cpu {:?}", c.lm.margins[i]);
+        assert!(
+            c.lm.near_threshold(i, 0.05),
+            "decision {i} differs (cpu {ct}, gpu {gt}) on values far from the thresholds: {:?}",
+            c.lm.margins[i]
+        );
+        assert!(i >= 8, "the sequences differ as early as decision {i}");
+    } else {
+        assert_eq!(ct, gt, "one sequence is a prefix of the other");
+    }
     assert!((cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1, "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}");
     assert_eq!(c.quality.passed, g.quality.passed);
     assert_eq!(c.stages.len(), g.stages.len());

@@ -155,19 +155,23 @@ fn device_rule_is_the_cpu_rule() {
         f64::INFINITY,
         f64::NAN,
     ];
+    // Promised decreases: none, and more than any stage's tolerance.
+    let promises = [0.0, cost / 64.0];
     let mut cases = Vec::new();
     for stage in 0..2u32 {
         for iteration in [0u32, rules[stage as usize].max_iters - 1] {
             for proposals in [0u32, MAX_PROPOSALS - 1] {
                 for &c in &cands {
-                    cases.push((stage, iteration, proposals, c));
+                    for &p in &promises {
+                        cases.push((stage, iteration, proposals, c, p));
+                    }
                 }
             }
         }
     }
     let states: Vec<LmState> = cases
         .iter()
-        .map(|&(stage, iteration, proposals, c)| {
+        .map(|&(stage, iteration, proposals, c, p)| {
             let mut s = LmState::start();
             s.stage = stage;
             s.iteration = iteration;
@@ -176,6 +180,7 @@ fn device_rule_is_the_cpu_rule() {
             s.lambda = (LAMBDA_START * 3.0) as f32;
             s.cost = cost as f32;
             s.candidate = c as f32;
+            s.predicted = p as f32;
             s.history_len = 0;
             s
         })
@@ -188,7 +193,7 @@ fn device_rule_is_the_cpu_rule() {
     ctx.dispatch(&mut enc, &k, &[&b_states, &b_stages, &b_n], 1);
     ctx.submit_wait(enc).unwrap();
     let out: Vec<LmState> = ctx.read(&b_states, 0, states.len() as u64).unwrap();
-    for (i, &(stage, iteration, proposals, c)) in cases.iter().enumerate() {
+    for (i, &(stage, iteration, proposals, c, p)) in cases.iter().enumerate() {
         let mut s = Lm::new();
         s.stage = stage;
         s.iteration = iteration;
@@ -198,9 +203,9 @@ fn device_rule_is_the_cpu_rule() {
         s.cost = cost;
         s.stages = vec![(0, cost, cost); stage as usize + 1];
         // The device sees the candidate in f32.
-        s.decide(c as f32 as f64, &rules);
+        s.decide(c as f32 as f64, p, &rules);
         let g = out[i].to_lm(rules.len());
-        let what = format!("stage {stage} iteration {iteration} proposals {proposals} candidate {c}");
+        let what = format!("stage {stage} iteration {iteration} proposals {proposals} candidate {c} promised {p}");
         assert_eq!(g.history, s.history, "{what}");
         assert_eq!((g.stage, g.iteration, g.proposals, g.flags), (s.stage, s.iteration, s.proposals, s.flags), "{what}");
         assert!((g.lambda - s.lambda).abs() <= 1e-6 * s.lambda, "{what}: lambda {} vs {}", g.lambda, s.lambda);
@@ -220,7 +225,7 @@ fn batch_fits_equal_single_fits_bit_for_bit() {
         [(7usize, 4usize, 1u64), (4, 3, 2), (9, 4, 3)].iter().map(|&(f, v, s)| problem(f, v, s, &opts)).collect();
     let jobs: Vec<FitJob> = probs.iter().map(|(p, s)| FitJob { problem: p, start: s.clone() }).collect();
     let batch = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
-    assert_eq!(batch.counters.setup_buffers > 0, true);
+    assert!(batch.counters.setup_buffers > 0);
     for (i, job) in jobs.iter().enumerate() {
         let single = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), std::slice::from_ref(job), &Progress::hidden())
             .unwrap()

@@ -55,6 +55,17 @@ fn take_slot(l: u32, g: u32) -> vec2<u32> {
     return vec2<u32>(list_take(l, g), 1u);
 }
 
+// The scale of an unknown whose diagonal entry is h, at damping lambda: the square root of its
+// damped diagonal (fit::solve::damp).
+fn damped_scale(h: f32, lambda: f32) -> f32 {
+    return sqrt(h * (1.0 + lambda) + DAMP_EPS);
+}
+
+// The damping added to that unknown's diagonal (damp(h) - h), from its scale s.
+fn damping_of(s: f32, lambda: f32) -> f32 {
+    return (lambda * s * s + DAMP_EPS) / (1.0 + lambda);
+}
+
 // The state offset of take k's betas.
 fn betas_base(k: u32) -> u32 {
     return params.frames * FRAME_DIM + k * BETA_DIM;

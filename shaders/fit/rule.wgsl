@@ -5,8 +5,8 @@ fn is_finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
 }
 
-// The rule's decision on the state's candidate (`s.candidate`) in stage `rule` of a fit with
-// `n_stages` stages.
+// The rule's decision on the state's candidate (`s.candidate`, whose step promised
+// `s.predicted`) in stage `rule` of a fit with `n_stages` stages.
 fn decide(state: LmState, rule: StageInfo, n_stages: u32) -> LmState {
     var s = state;
     let c = s.candidate;
@@ -16,9 +16,10 @@ fn decide(state: LmState, rule: StageInfo, n_stages: u32) -> LmState {
     var rel = -1.0;
     if (is_finite(c)) {
         rel = (s.cost - c) / max(s.cost, 1e-30);
+        let promised = s.predicted / max(s.cost, 1e-30);
         if (rel > rule.tol) {
             decision = DECIDE_ACCEPT;
-        } else if (rel > -STALL) {
+        } else if (rel > -STALL && promised <= rule.tol) {
             decision = DECIDE_STALL;
         }
     }

@@ -1,14 +1,14 @@
 // The exact solve of the damped normal equations (twin of fit/solve.rs): per take, the frames are
 // eliminated from both ends at once (`sweep`, one dispatch per step, one workgroup per take and
 // direction: frames 0..m top-down, frames T-1..m+1 bottom-up, m = T / 2), the middle frame
-// absorbs both (`middle`), then back-substitution outwards (`back`, one dispatch per step); the betas' border through its 16 x 16 Schur complement
-// (`border_share` per frame, `border` per take). Frame t's elimination: D_t = damped H_tt (from
-// the sparse pattern blocks) - E^T F_p E for the eliminated neighbour p (E = H_{p,t}), R_t =
-// [B_t | -g_t] - E^T Z_p, then D_t is factored and inverted in place (F_t, packed in `inv`) and
-// Z_t = F_t R_t goes to `z` (n x 17, row-major). Back-substitution overwrites Z_t with
-// X_t = Z_t - F_t (H_{t,q} X_q). Each elimination is two dispatches, the factorisation and the
-// inverse. A block that is not positive definite marks the take's `fail` slot, which makes the
-// round's candidate cost infinite (a rejected step).
+// absorbs both (`middle`), then back-substitution outwards (`back`, one dispatch per step); the
+// betas' border through its 16 x 16 Schur complement (`border_share` per frame, `border` per
+// take). Frame t's elimination (one dispatch): D_t = damped H_tt (from the sparse pattern
+// blocks) - E^T F_p E for the eliminated neighbour p (E = H_{p,t}), R_t = [B_t | -g_t] - E^T Z_p,
+// then D_t is factored and inverted in place (F_t, packed in `inv`) and Z_t = F_t R_t goes to `z`
+// (n x 17, row-major). Back-substitution overwrites Z_t with X_t = Z_t - F_t (H_{t,q} X_q). A
+// block that is not positive definite marks the take's `fail` slot, which makes the round's
+// candidate cost infinite (a rejected step).
 // #include fit/frame.wgsl
 // #include fit/dense.wgsl
 
@@ -40,6 +40,8 @@
 // The right-hand sides of the frame being eliminated (n x 17), or H_{t,q} X_q in `back`.
 var<workgroup> wg_rhs: array<f32, RHS_FLOATS>;
 var<workgroup> wg_take: vec4<u32>;
+// The frame's scales while its block is assembled.
+var<workgroup> wg_col: array<f32, FRAME_DIM>;
 
 fn z_index(f: u32, i: u32, c: u32) -> u32 {
     return f * RHS_FLOATS + i * RHS_COLS + c;
@@ -77,8 +79,7 @@ fn coupling(f0: u32, a: u32, c: u32, b: u32) -> mat3x3<f32> {
 
 // The scale of beta a of take k at damping lambda (square root of its damped diagonal).
 fn beta_scale(k: u32, a: u32, lambda: f32) -> f32 {
-    let h = takesum[k * TAKESUM_STRIDE + a * BETA_DIM + a];
-    return sqrt(h * (1.0 + lambda) + DAMP_EPS);
+    return damped_scale(takesum[k * TAKESUM_STRIDE + a * BETA_DIM + a], lambda);
 }
 
 // D_t -= E^T F_p E and R_t -= E^T Z_p for the eliminated neighbour p of frame t (E = H_{p,t}).
@@ -120,11 +121,11 @@ fn absorb(f0: u32, t: u32, p: u32, n: u32, blocks: u32, base: u32, lid: u32) {
 
 const NO_FRAME: u32 = 0xffffffffu;
 
-// Factors frame t of take k (first global frame f0) after its eliminated neighbours pa and pb
-// (NO_FRAME for none); `st` = (blocks, betas, pairs, _): D_t assembled, damped and absorbed, then
-// its Cholesky factor in `inv`; R_t goes to `z` for `invert_frame`. False when D_t is not
-// positive definite.
-fn factor_frame(k: u32, f0: u32, t: u32, st: vec4<u32>, pa: u32, pb: u32, lid: u32) -> bool {
+// Eliminates frame t of take k (first global frame f0) after its eliminated neighbours pa and pb
+// (NO_FRAME for none); `st` = (blocks, betas, pairs, _): D_t assembled, damped and absorbed, its
+// Cholesky factor, then F_t = D_t^-1 in `inv` (scratch slot `unit` of `work`) and Z_t = F_t R_t
+// in `z`. False when D_t is not positive definite (F_t and Z_t are then garbage).
+fn eliminate(k: u32, f0: u32, t: u32, st: vec4<u32>, pa: u32, pb: u32, unit: u32, lid: u32) -> bool {
     let f = f0 + t;
     let n = 3u * st.x;
     let base = f * PACKED_DIM;
@@ -137,7 +138,7 @@ fn factor_frame(k: u32, f0: u32, t: u32, st: vec4<u32>, pa: u32, pb: u32, lid: u
         let b = i / 3u;
         let dp = tables[params.t_diag + b];
         let h = hsp[(f * params.pairs + dp) * 9u + 4u * (i % 3u)];
-        let sc = sqrt(h * (1.0 + lambda) + DAMP_EPS);
+        let sc = damped_scale(h, lambda);
         scale[f * FRAME_DIM + i] = sc;
         wg_col[i] = sc;
     }
@@ -184,33 +185,22 @@ fn factor_frame(k: u32, f0: u32, t: u32, st: vec4<u32>, pa: u32, pb: u32, lid: u
     if (pb != NO_FRAME) {
         absorb(f0, t, pb, n, st.x, base, lid);
     }
-    for (var q = lid; q < n * RHS_COLS; q += WG_D) {
-        z[f * RHS_FLOATS + q] = wg_rhs[q];
-    }
-    return cholesky(lid, n, base);
-}
-
-// F_t = D_t^-1 from the factor (scratch slot `unit` of `work`), and Z_t = F_t R_t over R_t in
-// `z`.
-fn invert_frame(f: u32, st: vec4<u32>, unit: u32, lid: u32) {
-    let n = 3u * st.x;
-    let base = f * PACKED_DIM;
-    for (var q = lid; q < n * RHS_COLS; q += WG_D) {
-        wg_rhs[q] = z[f * RHS_FLOATS + q];
-    }
+    let ok = cholesky(lid, n, base);
     invert(lid, n, base, unit * PACKED_DIM);
-    for (var i = lid; i < n; i += WG_D) {
-        var acc: array<f32, RHS_COLS>;
-        for (var j = 0u; j < n; j++) {
-            let a = sym(base, i, j);
-            for (var c = 0u; c < RHS_COLS; c++) {
-                acc[c] += a * wg_rhs[j * RHS_COLS + c];
+    for (var q = lid; q < rhs_tiles(n); q += WG_D) {
+        let i0 = 4u * (q / RHS_TILE_COLS);
+        let c0 = 4u * (q % RHS_TILE_COLS);
+        let o = sym_times_rhs(base, n, i0, c0);
+        let rows = array<vec4<f32>, 4>(o.r0, o.r1, o.r2, o.r3);
+        for (var e = 0u; e < 4u; e++) {
+            for (var b = 0u; b < 4u; b++) {
+                if (i0 + e < n && c0 + b < RHS_COLS) {
+                    z[z_index(f, i0 + e, c0 + b)] = rows[e][b];
+                }
             }
         }
-        for (var c = 0u; c < RHS_COLS; c++) {
-            z[z_index(f, i, c)] = acc[c];
-        }
     }
+    return ok;
 }
 
 // The frame step `step.step` of unit u (take slot u / 2, direction u % 2) eliminates, and its
@@ -243,12 +233,12 @@ fn sweep_frame(u: u32, lid: u32) -> vec4<u32> {
     return vec4<u32>(k, t, p, 1u);
 }
 
-// Step `step.step` of the sweeps, first half: one workgroup per (take, direction) of the takes
-// being solved (unit u = 2 i + direction) factors frame s (top-down) or T - 1 - s (bottom-up)
-// after its predecessor. One frame per dispatch keeps every workgroup short.
+// Step `step.step` of the sweeps: one workgroup per (take, direction) of the takes being solved
+// (unit u = 2 i + direction) eliminates frame s (top-down) or T - 1 - s (bottom-up) after its
+// predecessor. One frame per dispatch keeps every workgroup short.
 @compute @workgroup_size(WG_D)
-fn sweep_factor(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                @builtin(local_invocation_index) lid: u32) {
+fn sweep(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+         @builtin(local_invocation_index) lid: u32) {
     let u = group_index(wg, nwg);
     let sf = sweep_frame(u, lid);
     if (sf.w == 0u) {
@@ -257,7 +247,7 @@ fn sweep_factor(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
     let k = sf.x;
     let st = uniform_stage(k, lid);
     let tk = uniform_take(k, lid);
-    let ok = factor_frame(k, tk.y, sf.y, st, sf.z, NO_FRAME, lid);
+    let ok = eliminate(k, tk.y, sf.y, st, sf.z, NO_FRAME, u, lid);
     if (lid == 0u) {
         let slot = FAIL_SLOTS * k + u % 2u;
         if (step.step == 0u) {
@@ -267,20 +257,6 @@ fn sweep_factor(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
             fail[slot] = 1u;
         }
     }
-}
-
-// Second half of a sweep step: the frame's inverse and Z_t.
-@compute @workgroup_size(WG_D)
-fn sweep_invert(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                @builtin(local_invocation_index) lid: u32) {
-    let u = group_index(wg, nwg);
-    let sf = sweep_frame(u, lid);
-    if (sf.w == 0u) {
-        return;
-    }
-    let st = uniform_stage(sf.x, lid);
-    let tk = uniform_take(sf.x, lid);
-    invert_frame(tk.y + sf.y, st, u, lid);
 }
 
 // The middle frame m of take slot g and its neighbours: (take, m, m - 1 or NO_FRAME, m + 1 or
@@ -304,10 +280,10 @@ fn middle_frame(g: u32, lid: u32) -> vec4<u32> {
 }
 
 // One workgroup per take being solved, after both sweeps: the middle frame absorbs both and is
-// factored.
+// eliminated (Z_m = X_m, the start of the back-substitution).
 @compute @workgroup_size(WG_D)
-fn middle_factor(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                 @builtin(local_invocation_index) lid: u32) {
+fn middle(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
     let g = group_index(wg, nwg);
     if (uniform_take_slot(LIST_SOLVE, g, lid).y == 0u) {
         return;
@@ -316,24 +292,10 @@ fn middle_factor(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     let k = mf.x;
     let st = uniform_stage(k, lid);
     let tk = uniform_take(k, lid);
-    let ok = factor_frame(k, tk.y, mf.y, st, mf.z, mf.w, lid);
+    let ok = eliminate(k, tk.y, mf.y, st, mf.z, mf.w, 2u * g, lid);
     if (lid == 0u) {
         fail[FAIL_SLOTS * k + FAIL_MIDDLE] = select(1u, 0u, ok);
     }
-}
-
-// The middle frame's inverse and Z_m (= X_m, the start of the back-substitution).
-@compute @workgroup_size(WG_D)
-fn middle_invert(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                 @builtin(local_invocation_index) lid: u32) {
-    let g = group_index(wg, nwg);
-    if (uniform_take_slot(LIST_SOLVE, g, lid).y == 0u) {
-        return;
-    }
-    let mf = middle_frame(g, lid);
-    let st = uniform_stage(mf.x, lid);
-    let tk = uniform_take(mf.x, lid);
-    invert_frame(tk.y + mf.y, st, 2u * g, lid);
 }
 
 // Step `step.step` of the back-substitution, one workgroup per (take, direction): frame
@@ -378,17 +340,18 @@ fn back(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     }
     workgroupBarrier();
     let base = (f0 + t) * PACKED_DIM;
-    for (var i = lid; i < n; i += WG_D) {
-        var acc: array<f32, RHS_COLS>;
-        for (var j = 0u; j < n; j++) {
-            let a = sym(base, i, j);
-            for (var c = 0u; c < RHS_COLS; c++) {
-                acc[c] += a * wg_rhs[j * RHS_COLS + c];
+    for (var q = lid; q < rhs_tiles(n); q += WG_D) {
+        let i0 = 4u * (q / RHS_TILE_COLS);
+        let c0 = 4u * (q % RHS_TILE_COLS);
+        let o = sym_times_rhs(base, n, i0, c0);
+        let rows = array<vec4<f32>, 4>(o.r0, o.r1, o.r2, o.r3);
+        for (var e = 0u; e < 4u; e++) {
+            for (var b = 0u; b < 4u; b++) {
+                if (i0 + e < n && c0 + b < RHS_COLS) {
+                    let zi = z_index(f0 + t, i0 + e, c0 + b);
+                    z[zi] = z[zi] - rows[e][b];
+                }
             }
-        }
-        for (var c = 0u; c < RHS_COLS; c++) {
-            let o = z_index(f0 + t, i, c);
-            z[o] = z[o] - acc[c];
         }
     }
 }
@@ -532,4 +495,58 @@ fn border(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
         takesum[sb + TS_DB + lid] = wg_db[lid];
         ys[bb + lid] = xs[bb + lid] + wg_db[lid] / beta_scale(k, lid, lambda);
     }
+}
+
+// Rows i0..i0 + 4 and columns c0..c0 + 4 of F R, F the packed symmetric n x n matrix at `base`
+// and R the n x RHS_COLS right-hand sides in the including kernel's `wg_rhs` (row-major), one
+// row per vector; rows past n and columns past RHS_COLS are clamped (garbage, not to be stored).
+fn sym_times_rhs(base: u32, n: u32, i0: u32, c0: u32) -> Panel {
+    let l = n - 1u;
+    let rs = row_starts(base, n, i0);
+    let ii = vec4<u32>(min(i0, l), min(i0 + 1u, l), min(i0 + 2u, l), min(i0 + 3u, l));
+    let cs = vec4<u32>(min(c0, RHS_COLS - 1u), min(c0 + 1u, RHS_COLS - 1u), min(c0 + 2u, RHS_COLS - 1u),
+                       min(c0 + 3u, RHS_COLS - 1u));
+    var o0 = vec4<f32>(0.0);
+    var o1 = vec4<f32>(0.0);
+    var o2 = vec4<f32>(0.0);
+    var o3 = vec4<f32>(0.0);
+    // Columns j < i0 of the rows lie in the rows themselves; from i0 on, in the rows of j (the
+    // panel's own columns read entry by entry).
+    for (var j = 0u; j < min(i0, n); j++) {
+        let f = vec4<f32>(inv[rs.x + j], inv[rs.y + j], inv[rs.z + j], inv[rs.w + j]);
+        let o = j * RHS_COLS;
+        let rj = vec4<f32>(wg_rhs[o + cs.x], wg_rhs[o + cs.y], wg_rhs[o + cs.z], wg_rhs[o + cs.w]);
+        o0 = fma(vec4<f32>(f.x), rj, o0);
+        o1 = fma(vec4<f32>(f.y), rj, o1);
+        o2 = fma(vec4<f32>(f.z), rj, o2);
+        o3 = fma(vec4<f32>(f.w), rj, o3);
+    }
+    for (var j = i0; j < min(i0 + 4u, n); j++) {
+        let f = vec4<f32>(sym(base, ii.x, j), sym(base, ii.y, j), sym(base, ii.z, j), sym(base, ii.w, j));
+        let o = j * RHS_COLS;
+        let rj = vec4<f32>(wg_rhs[o + cs.x], wg_rhs[o + cs.y], wg_rhs[o + cs.z], wg_rhs[o + cs.w]);
+        o0 = fma(vec4<f32>(f.x), rj, o0);
+        o1 = fma(vec4<f32>(f.y), rj, o1);
+        o2 = fma(vec4<f32>(f.z), rj, o2);
+        o3 = fma(vec4<f32>(f.w), rj, o3);
+    }
+    for (var j = i0 + 4u; j < n; j++) {
+        let rj0 = base + packed(j, 0u);
+        let f = vec4<f32>(inv[rj0 + ii.x], inv[rj0 + ii.y], inv[rj0 + ii.z], inv[rj0 + ii.w]);
+        let o = j * RHS_COLS;
+        let rj = vec4<f32>(wg_rhs[o + cs.x], wg_rhs[o + cs.y], wg_rhs[o + cs.z], wg_rhs[o + cs.w]);
+        o0 = fma(vec4<f32>(f.x), rj, o0);
+        o1 = fma(vec4<f32>(f.y), rj, o1);
+        o2 = fma(vec4<f32>(f.z), rj, o2);
+        o3 = fma(vec4<f32>(f.w), rj, o3);
+    }
+    return Panel(o0, o1, o2, o3);
+}
+
+// The 4-column groups of the right-hand sides, and the tiles of sym_times_rhs for an
+// n x RHS_COLS product (row groups times column groups).
+const RHS_TILE_COLS: u32 = (RHS_COLS + 3u) / 4u;
+
+fn rhs_tiles(n: u32) -> u32 {
+    return (n + 3u) / 4u * RHS_TILE_COLS;
 }

@@ -3,7 +3,8 @@
 // - `linearized` (takes being linearised): H_bb and g_b with the shape prior, and the cost at the
 //   linearisation point; then the rule's bookkeeping of a linearisation (fit::lm::Lm::linearized);
 // - `candidate` (takes being solved): the candidate's cost with the shape prior, infinite when
-//   the solve failed.
+//   the solve failed, and the model decrease its step promised (the frames' shares and the
+//   betas').
 // #include fit/frame.wgsl
 
 @group(0) @binding(0) var<uniform> params: FitParams;
@@ -106,6 +107,17 @@ fn candidate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
     if (failed) {
         c = bitcast<f32>(0x7f800000u);
     }
+    var pred = frame_sum(tk.frame0, tk.frames, PARTIAL_PRED);
+    if (stage_of(k).betas != 0u) {
+        let lambda = lm[k].lambda;
+        let sb = k * TAKESUM_STRIDE;
+        for (var a = 0u; a < BETA_DIM; a++) {
+            let s = damped_scale(takesum[sb + a * BETA_DIM + a], lambda);
+            let x = takesum[sb + TS_DB + a] / s;
+            pred += -takesum[sb + TS_GB + a] * x + damping_of(s, lambda) * x * x;
+        }
+    }
     lm[k].candidate = c;
+    lm[k].predicted = 0.5 * pred;
     takesum[k * TAKESUM_STRIDE + TS_CAND_COST] = c;
 }

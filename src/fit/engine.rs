@@ -132,15 +132,19 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
             sys = Some(s);
         }
         let s = sys.as_ref().expect("linearised before the first solve");
-        let cand = solve::solve(s, lm.lambda).map(|step| state.apply(&step));
+        let step = solve::solve(s, lm.lambda);
+        let predicted = step
+            .as_ref()
+            .map_or(f64::NAN, |x| s.model_decrease(x, lm.lambda));
+        let cand = step.map(|x| state.apply(&x));
         let c = cand
             .as_ref()
             .map_or(f64::INFINITY, |c| system::cost(problem, c, terms));
         let before = lm.cost;
-        lm.decide(c, &rules);
+        lm.decide(c, predicted, &rules);
         if trace {
             eprintln!(
-                "{:?} cost {before:.6e} candidate {c:.6e} -> lambda {:.1e}",
+                "{:?} cost {before:.6e} candidate {c:.6e} predicted {predicted:.3e} -> lambda {:.1e}",
                 stage.scope, lm.lambda
             );
         }

@@ -7,18 +7,22 @@
 //! state under the stage's terms (at a stage start, that linearisation's cost becomes the stage's
 //! cost); solve the damped system with the current lambda; evaluate the candidate's cost; then
 //! [`Lm::decide`]:
-//! with rel = (cost - candidate) / cost the candidate's relative decrease:
+//! with rel = (cost - candidate) / cost the candidate's relative decrease and pred = predicted /
+//! cost the decrease the damped model promised for the step (System::model_decrease):
 //! - rel > the stage's tolerance: the step is accepted ([`ACCEPTED`]: the candidate becomes the
 //!   state), lambda = max(lambda / 3, 1e-9), and the next round linearises, unless the stage has
 //!   had its `max_iters` linearisations, which ends it;
-//! - -1e-6 < rel <= tolerance (a stall: the cost no longer moves): the stage ends, keeping the
-//!   candidate when it is lower;
-//! - otherwise (an increase, or a failed solve) the step is rejected, lambda *= 10, and the next
-//!   round solves again at the same linearisation; after 8 rejections in a row the stage ends.
+//! - -1e-6 < rel <= tolerance and pred <= tolerance (a stall: the cost no longer moves and the
+//!   model promises no more): the stage ends, keeping the candidate when it is lower;
+//! - otherwise (an increase, a step that fell short of a larger promise, or a failed solve) the
+//!   step is rejected, lambda *= 10, and the next round solves again at the same linearisation;
+//!   after 8 rejections in a row the stage ends.
 //!
 //! The stall band makes the decisions the same in f32 (GPU) and f64 (CPU): a decision only
 //! depends on which side of the tolerance or of -1e-6 a relative decrease falls, never on the sign
-//! of a difference within rounding noise.
+//! of a difference within rounding noise. The promise keeps a step that merely missed (the cost
+//! unmoved while the model promised a real decrease: too little damping) from ending a stage that
+//! still has progress to make.
 //!
 //! A stage end moves to the next stage (lambda back to 1e-4, linearise, new cost) or, after the
 //! last, to [`DONE`].
@@ -132,6 +136,9 @@ pub struct Lm {
     pub stages: Vec<(u32, f64, f64)>,
     /// The decisions in order (the first [`HISTORY_LEN`]).
     pub history: Vec<Decision>,
+    /// Per recorded decision, what it was made on: (relative decrease, relative promise, the
+    /// stage's tolerance). Kept by the CPU engine; empty for a fit read back from the GPU.
+    pub margins: Vec<(f64, f64, f64)>,
 }
 
 impl Lm {
@@ -148,6 +155,7 @@ impl Lm {
             solves: 0,
             stages: Vec::new(),
             history: Vec::new(),
+            margins: Vec::new(),
         }
     }
 
@@ -166,9 +174,9 @@ impl Lm {
         self.flags &= !(NEED_LIN | STAGE_START);
     }
 
-    /// Applies the rule to a candidate of cost `candidate` (+inf when the solve failed) in a fit
-    /// with `stages`.
-    pub fn decide(&mut self, candidate: f64, stages: &[StageRule]) {
+    /// Applies the rule to a candidate of cost `candidate` (+inf when the solve failed) whose step
+    /// the damped model promised to lower the cost by `predicted`, in a fit with `stages`.
+    pub fn decide(&mut self, candidate: f64, predicted: f64, stages: &[StageRule]) {
         let rule = stages[self.stage as usize];
         self.solves += 1;
         self.flags &= !ACCEPTED;
@@ -177,15 +185,17 @@ impl Lm {
         } else {
             f64::NEG_INFINITY
         };
+        let promised = predicted / self.cost.max(1e-30);
         let decision = if rel > rule.tol {
             Decision::Accept
-        } else if rel > -STALL {
+        } else if rel > -STALL && promised <= rule.tol {
             Decision::Stall
         } else {
             Decision::Reject
         };
         if self.history.len() < HISTORY_LEN {
             self.history.push(decision);
+            self.margins.push((rel, promised, rule.tol));
         }
         let keep = decision == Decision::Accept || (decision == Decision::Stall && rel > 0.0);
         if keep {
@@ -227,6 +237,17 @@ impl Lm {
         }
     }
 
+    /// Whether recorded decision `i` was made on a value within `slack` (relative) of one of the
+    /// rule's thresholds (the tolerance for the decrease and the promise, -1e-6 for the
+    /// decrease): a decision that rounding (f32 against f64) can flip.
+    pub fn near_threshold(&self, i: usize, slack: f64) -> bool {
+        let Some(&(rel, promised, tol)) = self.margins.get(i) else {
+            return false;
+        };
+        let near = |v: f64, t: f64| (v - t).abs() <= slack * t.abs().max(STALL);
+        near(rel, tol) || near(rel, -STALL) || near(promised, tol)
+    }
+
     /// The history as a string of [`Decision::symbol`]s.
     pub fn history_text(&self) -> String {
         self.history.iter().map(|d| d.symbol()).collect()
@@ -258,20 +279,20 @@ mod tests {
         let mut s = Lm::new();
         s.linearized(100.0);
         assert_eq!(s.cost, 100.0);
-        s.decide(90.0, &stages);
+        s.decide(90.0, 10.0, &stages);
         assert!(s.flags & ACCEPTED != 0 && s.flags & NEED_LIN != 0);
         assert!((s.lambda - LAMBDA_START / 3.0).abs() < 1e-18);
         s.linearized(90.0);
-        s.decide(f64::NAN, &stages);
+        s.decide(f64::NAN, f64::NAN, &stages);
         assert_eq!(s.flags & (ACCEPTED | NEED_LIN), 0);
-        s.decide(80.0, &stages);
+        s.decide(80.0, 10.0, &stages);
         // Second linearisation of stage 0: max_iters reached.
         assert_eq!(s.stage, 1);
         assert!(s.flags & STAGE_START != 0 && s.flags & ACCEPTED != 0);
         assert_eq!(s.lambda, LAMBDA_START);
         s.linearized(85.0);
         for _ in 0..MAX_PROPOSALS {
-            s.decide(86.0, &stages);
+            s.decide(86.0, 1.0, &stages);
         }
         assert!(s.done());
         assert_eq!(s.stages, vec![(2, 100.0, 80.0), (0, 85.0, 85.0)]);
@@ -281,11 +302,20 @@ mod tests {
         // A stall (a change within the band) ends the stage, keeping a lower candidate.
         let mut s = Lm::new();
         s.linearized(100.0);
-        s.decide(100.0 - 1e-5, &stages);
+        s.decide(100.0 - 1e-5, 1e-5, &stages);
         assert_eq!((s.stage, s.flags & ACCEPTED), (1, ACCEPTED));
         s.linearized(50.0);
-        s.decide(50.0 * (1.0 + 1e-7), &stages);
+        s.decide(50.0 * (1.0 + 1e-7), 0.0, &stages);
         assert!(s.done() && s.flags & ACCEPTED == 0);
         assert_eq!(s.history_text(), "==");
+        // An unmoved cost where the model promised more is a miss, not a stall: rejected, the
+        // damping rises and the stage goes on.
+        let mut s = Lm::new();
+        s.linearized(100.0);
+        s.decide(100.0 - 1e-5, 1.0, &stages);
+        assert_eq!((s.stage, s.flags & ACCEPTED, s.proposals), (0, 0, 1));
+        assert!((s.lambda - LAMBDA_START * LAMBDA_UP).abs() < 1e-15);
+        s.decide(99.0, 2.0, &stages);
+        assert_eq!(s.history_text(), "-+");
     }
 }

@@ -26,9 +26,13 @@ use super::layout::{packed, Active, BETA_DIM, FRAME_DIM, RHS_COLS};
 use super::system::System;
 use nalgebra::{DMatrix, DVector, Matrix3};
 
+/// Damping added to every diagonal entry besides the relative damping (keeps a zero diagonal
+/// entry, an unknown no term reaches, solvable).
+pub const DAMP_EPS: f64 = 1e-9;
+
 /// Damping of a diagonal entry.
 pub fn damp(d: f64, lambda: f64) -> f64 {
-    d * (1.0 + lambda) + 1e-9
+    d * (1.0 + lambda) + DAMP_EPS
 }
 
 /// One eliminated frame: F_t = D_t^-1 packed, and Z_t = F_t R_t (n x 17, row-major).

@@ -129,6 +129,27 @@ impl System {
         self.predicted_decrease(step) - 0.5 * extra
     }
 
+    /// The model's decrease -g.x - x.H.x / 2 for the solution x of the damped system at
+    /// `lambda` ((H + damping) x = -g), from the gradient and the damping alone:
+    /// (-g.x + x.damping.x) / 2. The rule's convergence test (fit::lm) uses it; the GPU computes
+    /// the same sum (fit/step.wgsl, fit/sums.wgsl).
+    pub fn model_decrease(&self, step: &[f64], lambda: f64) -> f64 {
+        let t_n = self.frames.len();
+        let extra = |d: f64| super::solve::damp(d, lambda) - d;
+        let mut s = 0.0;
+        for (t, fb) in self.frames.iter().enumerate() {
+            for i in 0..self.active.n() {
+                let x = step[t * FRAME_DIM + i];
+                s += -fb.g[i] * x + extra(self.h(t, i, i)) * x * x;
+            }
+        }
+        for a in 0..self.active.nb() {
+            let x = step[t_n * FRAME_DIM + a];
+            s += -self.gb[a] * x + extra(self.hbb[(a, a)]) * x * x;
+        }
+        0.5 * s
+    }
+
     /// -g.x - x.H.x / 2 for a full step (the model's predicted cost decrease; positive is good).
     pub fn predicted_decrease(&self, step: &[f64]) -> f64 {
         let t_n = self.frames.len();

@@ -187,6 +187,9 @@ fn smplh() -> String {
 }
 
 #[cfg(test)]
+pub(crate) use tests::{check_storage, check_uniform};
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -252,5 +255,3 @@ mod tests {
     }
 }
 
-#[cfg(test)]
-pub(crate) use tests::{check_storage, check_uniform};

@@ -55,10 +55,8 @@ pub const KERNELS: &[(&str, &[&str])] = &[
     (
         "fit/solve.wgsl",
         &[
-            "sweep_factor",
-            "sweep_invert",
-            "middle_factor",
-            "middle_invert",
+            "sweep",
+            "middle",
             "back",
             "border_share",
             "border",
@@ -560,19 +558,15 @@ impl<'a> Engine<'a> {
                 with(&head, &[&b_state, &b_partial, &b_takesum, &b_fail]),
                 arg(A_LIN_TAKES),
             ))?,
-            Phase::Steps(vec![
-                stepped("sweep_factor", solve.clone())?,
-                stepped("sweep_invert", solve.clone())?,
-            ]),
-            once(pass("fit/solve.wgsl", "middle_factor", solve.clone(), arg(A_SOLVE_TAKES)))?,
-            once(pass("fit/solve.wgsl", "middle_invert", solve.clone(), arg(A_SOLVE_TAKES)))?,
+            Phase::Steps(vec![stepped("sweep", solve.clone())?]),
+            once(pass("fit/solve.wgsl", "middle", solve.clone(), arg(A_SOLVE_TAKES)))?,
             Phase::Steps(vec![stepped("back", solve.clone())?]),
             once(pass("fit/solve.wgsl", "border_share", solve.clone(), arg(A_SOLVE_FRAMES)))?,
             once(pass("fit/solve.wgsl", "border", solve, arg(A_SOLVE_TAKES)))?,
             once(pass(
                 "fit/step.wgsl",
                 "step",
-                with(&head, &[&b_z, &b_takesum, &b_state, &b_cand, &b_scale]),
+                with(&head, &[&b_z, &b_takesum, &b_state, &b_cand, &b_scale, &b_grad, &b_partial]),
                 arg(A_SOLVE_FRAMES),
             ))?,
             once(pass(

@@ -26,6 +26,9 @@ pub const PARTIAL_STRIDE: usize = 288;
 pub const PARTIAL_GB: usize = 256;
 /// Offset of the cost in a frame's partial sums.
 pub const PARTIAL_COST: usize = 272;
+/// Offset of the frame's share of the step's model decrease (fit::system::System::model_decrease,
+/// twice).
+pub const PARTIAL_PRED: usize = 273;
 /// Per-take sums: H_bb (256), g_b (16), the betas' step (16), the linearisation's cost, the
 /// candidate's cost.
 pub const TAKESUM_STRIDE: usize = 320;
@@ -51,8 +54,7 @@ pub const ARGS: [&str; 6] = [
     "ARG_SOLVE_UNITS",
     "ARG_COPY_FRAMES",
 ];
-/// Damping added to every diagonal entry (fit::solve::damp).
-pub const DAMP_EPS: f64 = 1e-9;
+pub use crate::fit::solve::DAMP_EPS;
 
 crate::shared_struct! {
     /// The batch's uniform parameters (`FitParams` in gen/fit.wgsl).
@@ -214,6 +216,8 @@ crate::shared_struct! {
         pub cost: f32,
         /// Cost of the last candidate.
         pub candidate: f32,
+        /// The model decrease the last candidate's step promised.
+        pub predicted: f32,
         /// Linearisations in all.
         pub linearizations: u32,
         /// Solves in all.
@@ -221,7 +225,7 @@ crate::shared_struct! {
         /// Decisions recorded.
         pub history_len: u32,
         /// Padding.
-        pub _pad: [u32; 2],
+        pub _pad: u32,
         /// Decisions, 2 bits each (fit::lm::Decision::code), decision i at bits 2 (i % 16) of
         /// word i / 16.
         pub history: [u32; 8],
@@ -270,6 +274,7 @@ impl LmState {
             history: (0..(self.history_len as usize).min(lm::HISTORY_LEN))
                 .map(|i| lm::Decision::from_code((self.history[i / 16] >> (2 * (i % 16))) & 3))
                 .collect(),
+            margins: Vec::new(),
         }
     }
 }
@@ -380,6 +385,7 @@ pub fn wgsl() -> String {
         .u("PARTIAL_STRIDE", PARTIAL_STRIDE)
         .u("PARTIAL_GB", PARTIAL_GB)
         .u("PARTIAL_COST", PARTIAL_COST)
+        .u("PARTIAL_PRED", PARTIAL_PRED)
         .u("HBB_TASKS", BETA_DIM * (BETA_DIM + 1) / 2)
         .u("TAKESUM_STRIDE", TAKESUM_STRIDE)
         .u("TS_GB", TS_GB)
