@@ -155,8 +155,9 @@ fn device_rule_is_the_cpu_rule() {
         f64::INFINITY,
         f64::NAN,
     ];
-    // Promised decreases: none, and more than any stage's tolerance.
-    let promises = [0.0, cost / 64.0];
+    // Promised decreases: none, and more than any stage's tolerance (gain ratios from below
+    // 0.25 to above 0.75 with the candidates).
+    let promises = [0.0, cost / 256.0, cost / 64.0];
     let mut cases = Vec::new();
     for stage in 0..2u32 {
         for iteration in [0u32, rules[stage as usize].max_iters - 1] {

@@ -14,9 +14,10 @@ fn decide(state: LmState, rule: StageInfo, n_stages: u32) -> LmState {
     s.flags &= ~ACCEPTED;
     var decision = DECIDE_REJECT;
     var rel = -1.0;
+    var promised = 0.0;
     if (is_finite(c)) {
         rel = (s.cost - c) / max(s.cost, 1e-30);
-        let promised = s.predicted / max(s.cost, 1e-30);
+        promised = s.predicted / max(s.cost, 1e-30);
         if (rel > rule.tol) {
             decision = DECIDE_ACCEPT;
         } else if (rel > -STALL && promised <= rule.tol) {
@@ -35,7 +36,13 @@ fn decide(state: LmState, rule: StageInfo, n_stages: u32) -> LmState {
     }
     var end = false;
     if (decision == DECIDE_ACCEPT) {
-        s.lambda = max(s.lambda / LAMBDA_DOWN, LAMBDA_MIN);
+        // The gain ratio: how much of its promise the step kept.
+        let rho = rel / promised;
+        if (rho > RHO_GOOD) {
+            s.lambda = max(s.lambda / LAMBDA_DOWN, LAMBDA_MIN);
+        } else if (rho < RHO_POOR) {
+            s.lambda *= LAMBDA_POOR;
+        }
         s.iteration += 1u;
         s.proposals = 0u;
         end = s.iteration >= rule.max_iters;

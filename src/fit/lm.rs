@@ -10,8 +10,9 @@
 //! with rel = (cost - candidate) / cost the candidate's relative decrease and pred = predicted /
 //! cost the decrease the damped model promised for the step (System::model_decrease):
 //! - rel > the stage's tolerance: the step is accepted ([`ACCEPTED`]: the candidate becomes the
-//!   state), lambda = max(lambda / 3, 1e-9), and the next round linearises, unless the stage has
-//!   had its `max_iters` linearisations, which ends it;
+//!   state) and the next round linearises, unless the stage has had its `max_iters`
+//!   linearisations, which ends it; the damping follows the gain ratio rel / pred: above 0.75
+//!   lambda = max(lambda / 3, 1e-9), below 0.25 lambda *= 2, else it stays;
 //! - -1e-6 < rel <= tolerance and pred <= tolerance (a stall: the cost no longer moves and the
 //!   model promises no more): the stage ends, keeping the candidate when it is lower;
 //! - otherwise (an increase, a step that fell short of a larger promise, or a failed solve) the
@@ -37,8 +38,15 @@ pub const HISTORY_LEN: usize = 128;
 pub const LAMBDA_START: f64 = 1e-4;
 /// Smallest damping.
 pub const LAMBDA_MIN: f64 = 1e-9;
-/// Damping divisor after an accepted step.
+/// Damping divisor after an accepted step that kept most of its promise (gain ratio above
+/// [`RHO_GOOD`]).
 pub const LAMBDA_DOWN: f64 = 3.0;
+/// Gain ratio (actual over promised decrease) above which an accepted step lowers the damping.
+pub const RHO_GOOD: f64 = 0.75;
+/// Gain ratio below which an accepted step raises the damping (by [`LAMBDA_POOR`]).
+pub const RHO_POOR: f64 = 0.25;
+/// Damping multiplier after an accepted step that kept little of its promise.
+pub const LAMBDA_POOR: f64 = 2.0;
 /// Damping multiplier after a rejected step.
 pub const LAMBDA_UP: f64 = 10.0;
 /// Rejected steps in a row that end a stage.
@@ -208,7 +216,13 @@ impl Lm {
         }
         let end = match decision {
             Decision::Accept => {
-                self.lambda = (self.lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
+                // The gain ratio: how much of its promise the step kept.
+                let rho = rel / promised;
+                if rho > RHO_GOOD {
+                    self.lambda = (self.lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
+                } else if rho < RHO_POOR {
+                    self.lambda *= LAMBDA_POOR;
+                }
                 self.iteration += 1;
                 self.proposals = 0;
                 let end = self.iteration >= rule.max_iters;
@@ -317,5 +331,11 @@ mod tests {
         assert!((s.lambda - LAMBDA_START * LAMBDA_UP).abs() < 1e-15);
         s.decide(99.0, 2.0, &stages);
         assert_eq!(s.history_text(), "-+");
+        // That step kept half its promise: the damping stays; one that keeps a tenth doubles it.
+        assert!((s.lambda - LAMBDA_START * LAMBDA_UP).abs() < 1e-15);
+        let mut s = Lm::new();
+        s.linearized(100.0);
+        s.decide(90.0, 100.0, &stages);
+        assert!((s.lambda - LAMBDA_START * LAMBDA_POOR).abs() < 1e-15);
     }
 }
