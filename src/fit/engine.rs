@@ -122,17 +122,19 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
     let mut lm = Lm::new();
     let mut state = start;
     let mut sys: Option<system::System> = None;
+    let mut buffers = solve::SolveBuffers::new(problem.frames);
     while !lm.done() {
         let stage = &problem.opts.stages[lm.stage as usize];
         let (active, terms) = (stage.scope.active(), stage.terms());
         if lm.flags & NEED_LIN != 0 {
+            drop(sys.take()); // the old system goes before the new one is built
             let s = system::build(problem, &state, &active, terms);
             lm.linearized(s.cost);
             progress.inc(1);
             sys = Some(s);
         }
         let s = sys.as_ref().expect("linearised before the first solve");
-        let step = solve::solve(s, lm.lambda);
+        let step = solve::solve_in(s, lm.lambda, &mut buffers);
         let predicted = step
             .as_ref()
             .map_or(f64::NAN, |x| s.model_decrease(x, lm.lambda));

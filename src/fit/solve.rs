@@ -22,7 +22,7 @@
 //! n x 17, as on the GPU. A block that is not positive definite ends the solve with `None`:
 //! Levenberg-Marquardt treats that as a rejected step and raises the damping.
 
-use super::layout::{packed, Active, BETA_DIM, FRAME_DIM, RHS_COLS};
+use super::layout::{packed, Active, BETA_DIM, FRAME_DIM, PACKED_DIM, RHS_COLS};
 use super::system::System;
 use nalgebra::{DMatrix, DVector, Matrix3};
 
@@ -35,10 +35,43 @@ pub fn damp(d: f64, lambda: f64) -> f64 {
     d * (1.0 + lambda) + DAMP_EPS
 }
 
-/// One eliminated frame: F_t = D_t^-1 packed, and Z_t = F_t R_t (n x 17, row-major).
-struct Eliminated {
+/// Storage of the solve, per frame slot t: F_t = D_t^-1 packed ([`PACKED_DIM`] floats, the active
+/// leading block used) and Z_t = F_t R_t, later X_t (n x 17, row-major). Allocated once per fit
+/// and reused by every proposal, in two contiguous buffers, so the memory of a fit is its frames
+/// times a fixed amount, without per-frame allocations.
+pub struct SolveBuffers {
     inv: Vec<f64>,
     z: Vec<f64>,
+}
+
+const Z_DIM: usize = FRAME_DIM * RHS_COLS;
+
+impl SolveBuffers {
+    /// Buffers for a take of `frames` frames.
+    pub fn new(frames: usize) -> Self {
+        SolveBuffers {
+            inv: vec![0.0; frames * PACKED_DIM],
+            z: vec![0.0; frames * Z_DIM],
+        }
+    }
+
+    fn frames(&self) -> usize {
+        self.z.len() / Z_DIM
+    }
+}
+
+/// One frame slot of [`SolveBuffers`].
+struct Slot<'a> {
+    inv: &'a mut [f64],
+    z: &'a mut [f64],
+}
+
+/// The slots of consecutive frames.
+fn slots<'a>(inv: &'a mut [f64], z: &'a mut [f64]) -> Vec<Slot<'a>> {
+    inv.chunks_exact_mut(PACKED_DIM)
+        .zip(z.chunks_exact_mut(Z_DIM))
+        .map(|(inv, z)| Slot { inv, z })
+        .collect()
 }
 
 /// The damped active system of `sys` for the solve, with its scales.
@@ -102,12 +135,12 @@ impl Damped<'_> {
     }
 
     /// Frame t absorbs its eliminated neighbour p: D_t -= E^T F_p E, R_t -= E^T Z_p, E = H_{p,t}.
-    fn absorb(&self, t: usize, p: usize, e: &Eliminated, d: &mut [f64], rhs: &mut [f64]) {
+    fn absorb(&self, t: usize, p: usize, e: &Slot, d: &mut [f64], rhs: &mut [f64]) {
         let blocks = self.active.blocks;
         let es: Vec<Matrix3<f64>> = (0..blocks).map(|b| self.coupling(p, t, b)).collect();
         for bi in 0..blocks {
             for bj in 0..=bi {
-                let f = Matrix3::from_fn(|r, c| sym(&e.inv, 3 * bi + r, 3 * bj + c));
+                let f = Matrix3::from_fn(|r, c| sym(e.inv, 3 * bi + r, 3 * bj + c));
                 let s = es[bi].transpose() * f * es[bj];
                 for r in 0..3 {
                     for c in 0..3 {
@@ -130,65 +163,63 @@ impl Damped<'_> {
         }
     }
 
-    /// Factors and inverts a damped, absorbed block; `None` if it is not positive definite.
-    fn eliminate(&self, d: &[f64], rhs: Vec<f64>) -> Option<Eliminated> {
+    /// Factors and inverts a damped, absorbed block into `out` (F_t, then Z_t = F_t R_t);
+    /// `None` if it is not positive definite.
+    fn eliminate(&self, d: &[f64], rhs: &[f64], out: &mut Slot) -> Option<()> {
         use faer::linalg::solvers::DenseSolveCore;
         let n = self.n();
         let dense = faer::Mat::<f64>::from_fn(n, n, |i, j| sym(d, i, j));
         let inverse = dense.llt(faer::Side::Lower).ok()?.inverse();
-        let mut inv = vec![0.0; packed(n, 0)];
         for i in 0..n {
             for j in 0..=i {
-                inv[packed(i, j)] = 0.5 * (inverse[(i, j)] + inverse[(j, i)]);
+                out.inv[packed(i, j)] = 0.5 * (inverse[(i, j)] + inverse[(j, i)]);
             }
         }
-        let z = sym_mul(&inv, n, &rhs);
-        if !z.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        Some(Eliminated { inv, z })
+        let z = &mut out.z[..n * RHS_COLS];
+        sym_mul(out.inv, n, rhs, z);
+        z.iter().all(|v| v.is_finite()).then_some(())
     }
 
-    /// Eliminates frames in `order`, each absorbing the one before it.
-    fn sweep(&self, order: &[usize]) -> Option<Vec<Eliminated>> {
-        let mut out: Vec<Eliminated> = Vec::with_capacity(order.len());
+    /// Eliminates frames in `order` into their `slots` (slot i for `order[i]`), each absorbing
+    /// the one before it.
+    fn sweep(&self, order: &[usize], slots: &mut [Slot]) -> Option<()> {
         for (i, &t) in order.iter().enumerate() {
             let (mut d, mut rhs) = self.frame(t);
-            if i > 0 {
-                self.absorb(t, order[i - 1], &out[i - 1], &mut d, &mut rhs);
+            let (done, rest) = slots.split_at_mut(i);
+            if let Some(prev) = done.last() {
+                self.absorb(t, order[i - 1], prev, &mut d, &mut rhs);
             }
-            out.push(self.eliminate(&d, rhs)?);
+            self.eliminate(&d, &rhs, &mut rest[0])?;
         }
-        Some(out)
+        Some(())
     }
 
     /// Back-substitution along a sweep, outwards from the solved `x_next` of frame `next`:
     /// X_t = Z_t - F_t (H_{t,q} X_q), written over Z_t.
-    fn back(&self, order: &[usize], elim: &mut [Eliminated], next: usize, x_next: &[f64]) {
+    fn back(&self, order: &[usize], slots: &mut [Slot], next: usize, x_next: &[f64]) {
         let n = self.n();
         let mut q = next;
         let mut y = vec![0.0; n * RHS_COLS];
+        let mut fy = vec![0.0; n * RHS_COLS];
         for i in (0..order.len()).rev() {
             let t = order[i];
-            {
-                let xq: &[f64] = if i + 1 < order.len() {
-                    &elim[i + 1].z
-                } else {
-                    x_next
-                };
-                for b in 0..self.active.blocks {
-                    let eb = self.coupling(t, q, b);
-                    for col in 0..RHS_COLS {
-                        let v = eb
-                            * nalgebra::Vector3::from_fn(|r, _| xq[(3 * b + r) * RHS_COLS + col]);
-                        for r in 0..3 {
-                            y[(3 * b + r) * RHS_COLS + col] = v[r];
-                        }
+            let (head, tail) = slots.split_at_mut(i + 1);
+            let xq: &[f64] = match tail.first() {
+                Some(s) => s.z,
+                None => x_next,
+            };
+            for b in 0..self.active.blocks {
+                let eb = self.coupling(t, q, b);
+                for col in 0..RHS_COLS {
+                    let v =
+                        eb * nalgebra::Vector3::from_fn(|r, _| xq[(3 * b + r) * RHS_COLS + col]);
+                    for r in 0..3 {
+                        y[(3 * b + r) * RHS_COLS + col] = v[r];
                     }
                 }
             }
-            let e = &mut elim[i];
-            let fy = sym_mul(&e.inv, n, &y);
+            let e = &mut head[i];
+            sym_mul(e.inv, n, &y, &mut fy);
             for (z, f) in e.z.iter_mut().zip(&fy) {
                 *z -= f;
             }
@@ -207,9 +238,9 @@ pub fn sym(a: &[f64], i: usize, j: usize) -> f64 {
     }
 }
 
-/// A x for a packed symmetric n x n matrix A and an n x 17 row-major x.
-fn sym_mul(a: &[f64], n: usize, x: &[f64]) -> Vec<f64> {
-    let mut y = vec![0.0; n * RHS_COLS];
+/// y = A x for a packed symmetric n x n matrix A and n x 17 row-major x and y.
+fn sym_mul(a: &[f64], n: usize, x: &[f64], y: &mut [f64]) {
+    y[..n * RHS_COLS].fill(0.0);
     for i in 0..n {
         let row = &a[packed(i, 0)..packed(i, 0) + i + 1];
         let (xi, yi) = (i * RHS_COLS, i * RHS_COLS);
@@ -225,16 +256,23 @@ fn sym_mul(a: &[f64], n: usize, x: &[f64]) -> Vec<f64> {
             }
         }
     }
-    y
 }
 
-/// Solves the damped system of `sys` (see the module docs); returns the full step (per frame
-/// 159, then 16 betas; inactive entries zero), or `None` when a block is not positive definite.
+/// Solves the damped system of `sys` (see the module docs) with buffers of its own; returns the
+/// full step (per frame 159, then 16 betas; inactive entries zero), or `None` when a block is not
+/// positive definite. A fit solving many times uses [`solve_in`].
 pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
+    solve_in(sys, lambda, &mut SolveBuffers::new(sys.frames.len()))
+}
+
+/// [`solve`] in `buf` (of at least the system's frame count).
+pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec<f64>> {
     // Frame blocks are small: faer's own threading only adds overhead here.
     faer::set_global_parallelism(faer::Par::Seq);
     let active = sys.active;
     let (n, nb) = (active.n(), active.nb());
+    let t_n = sys.frames.len();
+    assert!(buf.frames() >= t_n, "solve buffers for {} frames, system of {t_n}", buf.frames());
     let diag_pairs: Vec<usize> = (0..active.blocks)
         .map(|b| sys.pattern.pair(b, b).expect("diagonal blocks are stored"))
         .collect();
@@ -254,31 +292,37 @@ pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
         scale,
         beta_scale,
     };
-    let t_n = sys.frames.len();
     let m = t_n / 2;
     let top: Vec<usize> = (0..m).collect();
     let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
-    let (up, down) = rayon::join(|| dmp.sweep(&top), || dmp.sweep(&bottom));
-    let (up, down) = (up?, down?);
-    let (mut d, mut rhs) = dmp.frame(m);
-    if let (Some(&p), Some(e)) = (top.last(), up.last()) {
-        dmp.absorb(m, p, e, &mut d, &mut rhs);
-    }
-    if let (Some(&p), Some(e)) = (bottom.last(), down.last()) {
-        dmp.absorb(m, p, e, &mut d, &mut rhs);
-    }
-    let mid = dmp.eliminate(&d, rhs)?;
-    let (mut up, mut down) = (up, down);
-    rayon::join(
-        || dmp.back(&top, &mut up, m, &mid.z),
-        || dmp.back(&bottom, &mut down, m, &mid.z),
+    // Slot t is frame t's; the bottom sweep's slots in its (descending) order.
+    let mut all = slots(&mut buf.inv[..t_n * PACKED_DIM], &mut buf.z[..t_n * Z_DIM]);
+    let mut bottom_slots = all.split_off(m + 1);
+    bottom_slots.reverse();
+    let mut mid = all.pop().expect("a take has a frame");
+    let mut top_slots = all;
+    let (up, down) = rayon::join(
+        || dmp.sweep(&top, &mut top_slots),
+        || dmp.sweep(&bottom, &mut bottom_slots),
     );
-    // X_t per frame, over the eliminated frames' Z_t.
-    let mut x: Vec<Vec<f64>> = vec![Vec::new(); t_n];
-    for (t, e) in top.iter().zip(up).chain(bottom.iter().zip(down)) {
-        x[*t] = e.z;
+    up?;
+    down?;
+    let (mut d, mut rhs) = dmp.frame(m);
+    if let (Some(&p), Some(e)) = (top.last(), top_slots.last()) {
+        dmp.absorb(m, p, e, &mut d, &mut rhs);
     }
-    x[m] = mid.z;
+    if let (Some(&p), Some(e)) = (bottom.last(), bottom_slots.last()) {
+        dmp.absorb(m, p, e, &mut d, &mut rhs);
+    }
+    dmp.eliminate(&d, &rhs, &mut mid)?;
+    let x_mid: &[f64] = mid.z;
+    rayon::join(
+        || dmp.back(&top, &mut top_slots, m, x_mid),
+        || dmp.back(&bottom, &mut bottom_slots, m, x_mid),
+    );
+    drop((top_slots, bottom_slots));
+    // X_t per frame: slot t's Z_t, now solved.
+    let x = |t: usize| &buf.z[t * Z_DIM..t * Z_DIM + n * RHS_COLS];
     // Border (scaled): (H_bb + damp - B^T X) db = -g_b - B^T x_g; then frames x = x_g - X db.
     let bs = &dmp.beta_scale;
     let mut db = DVector::zeros(nb);
@@ -291,8 +335,8 @@ pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
             }
         });
         let mut rb = DVector::from_fn(nb, |a, _| -sys.gb[a] / bs[a]);
-        for (t, xt) in x.iter().enumerate() {
-            let fb = &sys.frames[t];
+        for t in 0..t_n {
+            let (fb, xt) = (&sys.frames[t], x(t));
             let st = &dmp.scale[t];
             for r in 0..n {
                 let brow = &fb.hb[r * BETA_DIM..(r + 1) * BETA_DIM];
@@ -310,7 +354,8 @@ pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
         db = s.cholesky()?.solve(&rb);
     }
     let mut step = vec![0.0; t_n * FRAME_DIM + BETA_DIM];
-    for (t, xt) in x.iter().enumerate() {
+    for t in 0..t_n {
+        let xt = x(t);
         for i in 0..n {
             let xr = &xt[i * RHS_COLS..(i + 1) * RHS_COLS];
             let mut v = xr[BETA_DIM];
