@@ -59,6 +59,10 @@ pub struct Counters {
     pub bytes_uploaded: u64,
     /// Bytes read back from the device.
     pub bytes_read_back: u64,
+    /// Of `bytes_uploaded`, what went up before the first iteration (the takes' data).
+    pub setup_bytes_uploaded: u64,
+    /// Of `bytes_read_back`, the fitted states read at the end.
+    pub result_bytes_read_back: u64,
     /// Buffers created before the first iteration.
     pub setup_buffers: u64,
     /// Buffers created after the first iteration began.
@@ -79,6 +83,8 @@ impl std::ops::AddAssign for Counters {
         self.host_waits += o.host_waits;
         self.bytes_uploaded += o.bytes_uploaded;
         self.bytes_read_back += o.bytes_read_back;
+        self.setup_bytes_uploaded += o.setup_bytes_uploaded;
+        self.result_bytes_read_back += o.result_bytes_read_back;
         self.setup_buffers += o.setup_buffers;
         self.buffers_created += o.buffers_created;
         self.bind_groups_created += o.bind_groups_created;
@@ -127,8 +133,7 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
         let stage = &problem.opts.stages[lm.stage as usize];
         let (active, terms) = (stage.scope.active(), stage.terms());
         if lm.flags & NEED_LIN != 0 {
-            drop(sys.take()); // the old system goes before the new one is built
-            let s = system::build(problem, &state, &active, terms);
+            let s = system::rebuild(problem, &state, &active, terms, sys.take());
             lm.linearized(s.cost);
             progress.inc(1);
             sys = Some(s);

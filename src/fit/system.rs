@@ -35,6 +35,26 @@ pub struct FrameBlocks {
     pub cost: f64,
 }
 
+impl FrameBlocks {
+    /// Zero blocks for `pattern`.
+    fn zeros(pattern: &Pattern) -> Self {
+        FrameBlocks {
+            h: vec![0.0; 9 * pattern.num_pairs()],
+            hb: vec![0.0; FRAME_DIM * BETA_DIM],
+            g: vec![0.0; FRAME_DIM],
+            cost: 0.0,
+        }
+    }
+
+    /// Zeroes the blocks, keeping their storage.
+    fn clear(&mut self) {
+        self.h.fill(0.0);
+        self.hb.fill(0.0);
+        self.g.fill(0.0);
+        self.cost = 0.0;
+    }
+}
+
 /// A frame's blocks as they are assembled, with its shares of H_bb and g_b.
 struct Assembly<'a> {
     pattern: &'a Pattern,
@@ -422,23 +442,20 @@ pub fn smoothness(p: &FitProblem, pa: &[f64], pb: &[f64]) -> Vec<SmoothTerm> {
 
 /// The frame's own terms: data terms of every fit point (each point's Jacobian blocks computed
 /// once), priors, and the diagonal parts of the smoothness with both neighbours. Returns the blocks
-/// and the frame's shares of H_bb and g_b.
+/// and the frame's shares of H_bb and g_b, assembled in `fb`'s storage.
 fn frame_blocks(
     p: &FitProblem,
     state: &FitState,
     t: usize,
     active: &Active,
     terms: Terms,
+    mut fb: FrameBlocks,
 ) -> (FrameBlocks, SMatrix<f64, BETA_DIM, BETA_DIM>, nalgebra::SVector<f64, BETA_DIM>) {
     let pat = &*p.pattern;
+    fb.clear();
     let mut asm = Assembly {
         pattern: pat,
-        fb: FrameBlocks {
-            h: vec![0.0; 9 * pat.num_pairs()],
-            hb: vec![0.0; FRAME_DIM * BETA_DIM],
-            g: vec![0.0; FRAME_DIM],
-            cost: 0.0,
-        },
+        fb,
         hbb: SMatrix::zeros(),
         gb: nalgebra::SVector::zeros(),
     };
@@ -537,9 +554,25 @@ fn shape_cost(p: &FitProblem, betas: &[f64]) -> f64 {
 
 /// Assembles the normal equations at `state` (frame shares summed in frame order).
 pub fn build(p: &FitProblem, state: &FitState, active: &Active, terms: Terms) -> System {
-    let parts: Vec<_> = (0..p.frames)
+    rebuild(p, state, active, terms, None)
+}
+
+/// [`build`] in the storage of `old`, a system of the same problem that is no longer needed (a
+/// fit keeps one system's memory, not two).
+pub fn rebuild(
+    p: &FitProblem,
+    state: &FitState,
+    active: &Active,
+    terms: Terms,
+    old: Option<System>,
+) -> System {
+    let mut spare = old.map(|s| s.frames).unwrap_or_default();
+    spare.truncate(p.frames);
+    spare.resize_with(p.frames, || FrameBlocks::zeros(&p.pattern));
+    let parts: Vec<_> = spare
         .into_par_iter()
-        .map(|t| frame_blocks(p, state, t, active, terms))
+        .enumerate()
+        .map(|(t, fb)| frame_blocks(p, state, t, active, terms, fb))
         .collect();
     let off: Vec<[Matrix3<f64>; BLOCKS]> = (0..p.frames.saturating_sub(1))
         .into_par_iter()

@@ -36,6 +36,10 @@ pub struct Run {
     pub bytes_uploaded: u64,
     /// Bytes read back.
     pub bytes_read_back: u64,
+    /// Of `bytes_uploaded`, what went up before the first iteration (the takes' data).
+    pub setup_bytes_uploaded: u64,
+    /// Of `bytes_read_back`, the fitted states read at the end.
+    pub result_bytes_read_back: u64,
     /// Buffers created before the first iteration.
     pub setup_buffers: u64,
     /// Buffers created after the first iteration began.
@@ -190,6 +194,8 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
             host_waits: c.host_waits,
             bytes_uploaded: c.bytes_uploaded,
             bytes_read_back: c.bytes_read_back,
+            setup_bytes_uploaded: c.setup_bytes_uploaded,
+            result_bytes_read_back: c.result_bytes_read_back,
             setup_buffers: c.setup_buffers,
             buffers_created: c.buffers_created,
             bind_groups_created: c.bind_groups_created,
@@ -228,14 +234,20 @@ fn print_runs(runs: &[Run]) {
             r.dispatches as f64 / it,
             r.submits as f64 / it,
             r.host_waits as f64 / it,
-            r.bytes_uploaded as f64 / it,
-            r.bytes_read_back as f64 / it,
+            (r.bytes_uploaded - r.setup_bytes_uploaded) as f64 / it,
+            (r.bytes_read_back - r.result_bytes_read_back) as f64 / it,
             r.buffers_created,
             r.bind_groups_created,
             r.bytes_per_frame,
             r.mpjpe_body_mm,
             r.mpjpe_hands_mm
         );
+        if r.setup_bytes_uploaded + r.result_bytes_read_back > 0 {
+            println!(
+                "  ({}: besides, {} B of take data uploaded before the first iteration and {} B of fitted states read at the end)",
+                r.backend, r.setup_bytes_uploaded, r.result_bytes_read_back
+            );
+        }
         if r.compile_seconds > 0.05 {
             println!("  ({}: kernels compiled in {:.2} s before the fit)", r.backend, r.compile_seconds);
         }

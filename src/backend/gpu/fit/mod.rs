@@ -910,6 +910,8 @@ impl<'a> Engine<'a> {
             host_waits: total.waits,
             bytes_uploaded: total.uploaded,
             bytes_read_back: total.read_back,
+            setup_bytes_uploaded: (self.setup - self.start).uploaded,
+            result_bytes_read_back: (n_state * 4) as u64,
             setup_buffers: (self.setup - self.start).buffers,
             buffers_created: after.buffers,
             bind_groups_created: after.bind_groups,
