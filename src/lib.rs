@@ -2,6 +2,7 @@
 //! CPU reference.
 
 pub mod backend;
+pub mod batch;
 pub mod error;
 pub mod eval;
 pub mod fit;

@@ -146,6 +146,17 @@ pub fn model_keypoints(
     ))
 }
 
+/// The fit's view of `take` and its triangulation.
+pub fn fit_data<'a>(take: &'a Take, cams: &'a CameraTable, tri: &'a TriOutput) -> FitData<'a> {
+    FitData {
+        cameras: cams,
+        keypoints: take.keypoints.view(),
+        tri: Some(tri),
+        head: take.head.as_deref(),
+        fps: take.fps,
+    }
+}
+
 /// Fits `take` from its triangulation, then applies the quality filter.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_take(
@@ -159,16 +170,24 @@ pub fn fit_take(
     quality_opts: &QualityOptions,
     progress: &Progress,
 ) -> Result<FitRun> {
-    let data = FitData {
-        cameras: cams,
-        keypoints: take.keypoints.view(),
-        tri: Some(tri),
-        head: take.head.as_deref(),
-        fps: take.fps,
-    };
-    let res = fit(backend, model, &data, opts, prior, progress)?;
+    let res = fit(backend, model, &fit_data(take, cams, tri), opts, prior, progress)?;
+    finish_fit(backend, model, take, cams, tri, opts.hip_adjust, quality_opts, res)
+}
+
+/// A fitted take's outputs: the motion, its keypoints, the quality filter and the valid frames.
+#[allow(clippy::too_many_arguments)]
+pub fn finish_fit(
+    backend: &dyn Backend,
+    model: &SmplhModel,
+    take: &Take,
+    cams: &CameraTable,
+    tri: &TriOutput,
+    hip_adjust: bool,
+    quality_opts: &QualityOptions,
+    res: FitOutcome,
+) -> Result<FitRun> {
     let motion = res.state.to_motion();
-    let keypoints = model_keypoints(backend, model, &motion, opts.hip_adjust)?;
+    let keypoints = model_keypoints(backend, model, &motion, hip_adjust)?;
     let quality = quality::check_quality(
         keypoints.view(),
         take.keypoints.view(),
@@ -192,6 +211,52 @@ pub fn fit_take(
         quality,
         valid,
     })
+}
+
+/// What `fit.json` records of a fit besides the fit itself.
+pub struct FitRecord<'a> {
+    /// The backend's name.
+    pub backend: &'a str,
+    /// The model's source (file or synthetic seed).
+    pub model: &'a str,
+    /// The fit options used.
+    pub opts: &'a FitOptions,
+    /// Seconds spent triangulating and fitting.
+    pub seconds: (f64, f64),
+    /// The inputs' fingerprint (batch resume), if any.
+    pub fingerprint: Option<serde_json::Value>,
+}
+
+/// Writes `fit.npz` at `out` and then `fit.json` beside it (OUT.json), each atomically; a
+/// complete `fit.json` means a complete `fit.npz`.
+pub fn write_fit(
+    out: &std::path::Path,
+    take: &Take,
+    run: &FitRun,
+    cams: &CameraTable,
+    tri: &TriOutput,
+    rec: &FitRecord,
+) -> Result<()> {
+    crate::io::fit_npz::write(out, run, cams, tri)?;
+    let mut summary = serde_json::json!({
+        "take": take.name,
+        "frames": take.frames,
+        "views": take.views.len(),
+        "backend": rec.backend,
+        "model": rec.model,
+        "seconds": { "triangulate": rec.seconds.0, "fit": rec.seconds.1 },
+        "triangulation": { "coverage": tri.coverage(), "point_coverage": tri.point_coverage(), "counts": tri.counts },
+        "stages": run.stages,
+        "lm": { "linearizations": run.lm.linearizations, "solves": run.lm.solves, "decisions": run.lm.history_text() },
+        "quality": run.quality,
+        "options": rec.opts,
+    });
+    if let Some(f) = &rec.fingerprint {
+        summary["fingerprint"] = f.clone();
+    }
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| crate::Error::usage(format!("fit.json: {e}")))?;
+    crate::io::atomic::write_string(out.with_extension("json"), &text)
 }
 
 /// Ground-truth keypoints (T, 67, 3) of `take` from its body and hand annotations (NaN where not

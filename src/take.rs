@@ -159,6 +159,8 @@ enum HeadTimes {
 struct Parts {
     name: String,
     manifest: TakeManifest,
+    /// Where take.json is (or would be).
+    manifest_path: PathBuf,
     sources: Vec<Source>,
     skipped: Vec<String>,
     camera_pose: Option<CameraPoses>,
@@ -280,25 +282,40 @@ impl Parts {
         Ok(names)
     }
 
-    /// take.json's frame count, else the source's, else 1 + the largest keypoint file index.
+    /// take.json's frame count, else the source's, else 1 + the largest keypoint file index;
+    /// bounded by [`check_frame_count`] against the keypoint files present.
     fn frame_count(&self, names: &[String]) -> Result<usize> {
-        if let Some(f) = self.manifest.frames.or(self.default_frames) {
-            return Ok(f);
-        }
-        let mut n = 0;
+        let (mut last_file, mut files) = (None::<(usize, PathBuf)>, 0);
         for v in names {
-            if let Some(&last) = openpose::list_frames(self.keypoints_dir.join(v))?.last() {
-                n = n.max(last + 1);
+            let dir = self.keypoints_dir.join(v);
+            let present = openpose::list_frames(&dir)?;
+            files = files.max(present.len());
+            if let Some(&last) = present.last() {
+                if last_file.as_ref().is_none_or(|(l, _)| last >= *l) {
+                    last_file = Some((last, dir.join(openpose::frame_file_name(last))));
+                }
             }
         }
-        if n == 0 {
-            return Err(Error::invalid(
-                self.keypoints_dir.display(),
-                "frames",
-                "at least one %06d_keypoints.json file (or a frame count in take.json)",
-            ));
-        }
-        Ok(n)
+        let (count, what) = match self.manifest.frames.or(self.default_frames) {
+            Some(f) => (f, None),
+            None => match &last_file {
+                Some((last, file)) => (last + 1, Some(file.clone())),
+                None => {
+                    return Err(Error::invalid(
+                        self.keypoints_dir.display(),
+                        "frames",
+                        "at least one %06d_keypoints.json file (or a frame count in take.json)",
+                    ))
+                }
+            },
+        };
+        let (file, field) = match (&what, self.manifest.frames) {
+            (Some(f), _) => (f.display().to_string(), "file name".to_string()),
+            (None, Some(_)) => (self.manifest_path.display().to_string(), "frames".to_string()),
+            (None, None) => (self.keypoints_dir.display().to_string(), "frames (of the cameras)".to_string()),
+        };
+        check_frame_count(count, files, &file, &field)?;
+        Ok(count)
     }
 
     /// Builds view `n`: its calibration, per-frame poses and keypoint space.
@@ -428,6 +445,28 @@ fn subdirs(dir: &Path) -> Result<Vec<String>> {
     }
     out.sort();
     Ok(out)
+}
+
+/// Most frames a take may have (about 39 hours at 30 fps).
+pub const MAX_FRAMES: usize = 1 << 22;
+
+/// The frame count rule: a take's frame count (from take.json, the cameras or 1 + the largest
+/// keypoint file index) is at most [`MAX_FRAMES`] and at most 4 x the keypoint files of its
+/// fullest view + 300, so missing frame files stay legal gaps (up to three quarters of a take,
+/// or 10 s at 30 fps) but a stray file name or count cannot make a reader allocate for frames
+/// that do not exist.
+pub fn check_frame_count(count: usize, files: usize, file: &str, field: &str) -> Result<()> {
+    let limit = (4 * files + 300).min(MAX_FRAMES);
+    if count > limit {
+        return Err(Error::invalid(
+            file,
+            field,
+            format!(
+                "a frame count of at most {limit} (4 x the {files} keypoint files of the fullest view + 300, and at most {MAX_FRAMES}), found {count}"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Fills per-frame poses for `frames` frames from a sparse map: each frame takes the nearest
@@ -566,6 +605,7 @@ impl Take {
         });
         Take::assemble(Parts {
             name,
+            manifest_path: dir.join("take.json"),
             sources,
             skipped,
             camera_pose: opt_path(ann.join("camera_pose.json"))
@@ -672,6 +712,7 @@ impl Take {
                 .name
                 .clone()
                 .unwrap_or_else(|| info.take_name.clone()),
+            manifest_path: kp_dir.join("take.json"),
             sources,
             skipped,
             camera_pose: annotation("camera_pose")

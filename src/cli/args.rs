@@ -15,7 +15,7 @@ pub const ENV_MODEL: &str = "EHM_SMPLH_MODEL";
 pub struct TakeArgs {
     /// A take folder, or with --egoexo the take's name or uid.
     #[arg(long)]
-    pub take: String,
+    pub take: Option<String>,
     /// An Ego-Exo4D release root; --take then names the take and --keypoints gives its 2D keypoints.
     #[arg(long)]
     pub egoexo: Option<PathBuf>,
@@ -27,14 +27,18 @@ pub struct TakeArgs {
 impl TakeArgs {
     /// Opens the take and prints its warnings.
     pub fn open(&self) -> Result<Take> {
+        let name = self
+            .take
+            .as_deref()
+            .ok_or_else(|| Error::usage("--take is required (a take folder, or with --egoexo a take name)"))?;
         let take = match &self.egoexo {
             Some(root) => {
                 let kp = self.keypoints.as_ref().ok_or_else(|| {
                     Error::usage("--egoexo needs --keypoints DIR with the take's 2D keypoints")
                 })?;
-                ehm_gpu::pipeline::open_egoexo_take(root, &self.take, kp)?
+                ehm_gpu::pipeline::open_egoexo_take(root, name, kp)?
             }
-            None => ehm_gpu::pipeline::open_take(&self.take)?,
+            None => ehm_gpu::pipeline::open_take(name)?,
         };
         for w in &take.warnings {
             eprintln!("warning: {w}");
@@ -55,13 +59,16 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
+    /// The model file: --model, else $EHM_SMPLH_MODEL; none for the synthetic model.
+    pub fn path(&self) -> Option<PathBuf> {
+        self.model
+            .clone()
+            .or_else(|| std::env::var_os(ENV_MODEL).map(PathBuf::from))
+    }
+
     /// Loads the model, or makes the synthetic one with a warning.
     pub fn load(&self) -> Result<SmplhModel> {
-        let path = self
-            .model
-            .clone()
-            .or_else(|| std::env::var_os(ENV_MODEL).map(PathBuf::from));
-        match path {
+        match self.path() {
             Some(p) => SmplhModel::load(p),
             None => {
                 eprintln!(

@@ -66,7 +66,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let report = match &a.take {
         Some(t) => {
             let take = TakeArgs {
-                take: t.clone(),
+                take: Some(t.clone()),
                 egoexo: None,
                 keypoints: None,
             }

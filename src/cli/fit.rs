@@ -2,7 +2,7 @@
 
 use super::args::{FitArgs, ModelArgs, TakeArgs, TriArgs};
 use super::BackendArgs;
-use ehm_gpu::io::{atomic, fit_npz, tri_npz};
+use ehm_gpu::io::tri_npz;
 use ehm_gpu::pipeline;
 use ehm_gpu::progress::Progress;
 use ehm_gpu::quality::QualityOptions;
@@ -19,7 +19,27 @@ pub struct FitCmdArgs {
     model: ModelArgs,
     /// Output fit.npz (the Ego-Exo4D-HM layout); a JSON summary goes beside it.
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+    /// Batch mode: fits every take of SOURCE into --out-dir (see the README's bulk re-fitting).
+    #[arg(long)]
+    batch: bool,
+    /// Batch: a folder of take folders, a manifest (one take folder per line), or with --egoexo
+    /// a file of take names or uids (omitted: every take of the release).
+    #[arg(value_name = "SOURCE", requires = "batch")]
+    source: Option<PathBuf>,
+    /// Batch: the output folder (DIR/<take>/fit.npz, fit.json, DIR/summary.jsonl).
+    #[arg(long, requires = "batch")]
+    out_dir: Option<PathBuf>,
+    /// Batch: fit only shard I of N (0-based; by a stable hash of the take name); default from
+    /// SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT when set, else every take.
+    #[arg(long, requires = "batch")]
+    shard: Option<String>,
+    /// Batch: stop at the first failed take.
+    #[arg(long, requires = "batch")]
+    fail_fast: bool,
+    /// Batch with --egoexo: only the takes of this split (annotations/splits.json).
+    #[arg(long, requires = "batch", value_parser = ["train", "val", "test"])]
+    split: Option<String>,
     /// A triangulation from `ehm-gpu triangulate`; triangulates when absent.
     #[arg(long)]
     tri: Option<PathBuf>,
@@ -37,6 +57,13 @@ pub fn summary_path(out: &std::path::Path) -> PathBuf {
 }
 
 pub fn run(a: &FitCmdArgs) -> Result<()> {
+    if a.batch {
+        return run_batch(a);
+    }
+    let out = a
+        .out
+        .as_ref()
+        .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
     let take = a.take.open()?;
     let model = a.model.load()?;
     let opts = a.fit.options()?;
@@ -76,23 +103,20 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
     )?;
     progress.finish();
     let t_fit = t0.elapsed().as_secs_f64();
-    fit_npz::write(&a.out, &run, &cams, &tri)?;
-    let summary = serde_json::json!({
-        "take": take.name,
-        "frames": take.frames,
-        "views": take.views.len(),
-        "backend": backend.name(),
-        "model": model.source,
-        "seconds": { "triangulate": t_tri, "fit": t_fit },
-        "triangulation": { "coverage": tri.coverage(), "point_coverage": tri.point_coverage(), "counts": tri.counts },
-        "stages": run.stages,
-        "lm": { "linearizations": run.lm.linearizations, "solves": run.lm.solves, "decisions": run.lm.history_text() },
-        "quality": run.quality,
-        "options": opts,
-    });
-    let text = serde_json::to_string_pretty(&summary)
-        .map_err(|e| Error::usage(format!("summary JSON: {e}")))?;
-    atomic::write_string(summary_path(&a.out), &text)?;
+    pipeline::write_fit(
+        out,
+        &take,
+        &run,
+        &cams,
+        &tri,
+        &pipeline::FitRecord {
+            backend: &backend.name(),
+            model: &model.source,
+            opts: &opts,
+            seconds: (t_tri, t_fit),
+            fingerprint: None,
+        },
+    )?;
     println!(
         "{}: {} frames x {} views, fit on {} in {t_fit:.2} s",
         take.name,
@@ -109,8 +133,101 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
     println!("{}", run.quality.text());
     println!(
         "wrote {} and {}",
-        a.out.display(),
-        summary_path(&a.out).display()
+        out.display(),
+        summary_path(out).display()
     );
+    Ok(())
+}
+
+/// `fit --batch`: every take of the source, into --out-dir.
+fn run_batch(a: &FitCmdArgs) -> Result<()> {
+    use ehm_gpu::batch::{self, shard::Shard, source};
+    if a.out.is_some() || a.tri.is_some() || a.take.take.is_some() {
+        return Err(Error::usage(
+            "--batch takes SOURCE and --out-dir, not --take, --out or --tri",
+        ));
+    }
+    let out_dir = a
+        .out_dir
+        .clone()
+        .ok_or_else(|| Error::usage("--batch needs --out-dir DIR"))?;
+    let takes = match &a.take.egoexo {
+        Some(root) => {
+            let kp = a.take.keypoints.as_ref().ok_or_else(|| {
+                Error::usage("--batch --egoexo needs --keypoints DIR (DIR/<take_name>/<cam>/%06d_keypoints.json)")
+            })?;
+            source::from_egoexo(root, a.source.as_deref(), a.split.as_deref(), kp)?
+        }
+        None => {
+            if a.split.is_some() {
+                return Err(Error::usage("--split needs --egoexo"));
+            }
+            let src = a.source.as_ref().ok_or_else(|| {
+                Error::usage("--batch needs SOURCE: a folder of take folders or a manifest file")
+            })?;
+            source::from_path(src)?
+        }
+    };
+    let shard = match &a.shard {
+        Some(s) => Shard::parse(s)?,
+        None => match Shard::from_slurm(|k| std::env::var(k).ok())? {
+            Some(s) => {
+                eprintln!("notice: shard {s} from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT");
+                s
+            }
+            None => Shard::ALL,
+        },
+    };
+    let model = a.model.load()?;
+    let model_file = a.model.path();
+    let opts = a.fit.options()?;
+    let prior = a.fit.prior()?;
+    let tri = a.tri_opts.options();
+    let quality = QualityOptions::default();
+    let prior_file = match &a.fit.pose_prior {
+        Some(p) => Some(batch::fingerprint::files(&[p])?),
+        None => None,
+    };
+    let options = serde_json::json!({
+        "fit": opts,
+        "triangulation": tri,
+        "quality": quality,
+        "pose_prior": prior_file,
+    });
+    let backend = a.backend.open()?;
+    let cfg = batch::BatchConfig {
+        out_dir: out_dir.clone(),
+        shard,
+        fail_fast: a.fail_fast,
+        model: &model,
+        model_file,
+        tri,
+        fit: opts,
+        prior,
+        quality,
+        options,
+        cpu_fallback: a.backend.backend == ehm_gpu::backend::BackendChoice::Auto,
+    };
+    let t0 = Instant::now();
+    let r = batch::run(backend, &takes, &cfg)?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "batch (shard {shard}): {} takes: {} ok, {} skipped, {} failed; {} frames fitted in {secs:.1} s ({:.1} frames/s); summary in {}",
+        r.takes,
+        r.ok,
+        r.skipped,
+        r.failed,
+        r.frames,
+        r.frames as f64 / secs.max(1e-9),
+        out_dir.join(batch::summary::SUMMARY).display()
+    );
+    if r.failed > 0 {
+        return Err(Error::usage(format!(
+            "{} of {} takes failed (their errors are in {})",
+            r.failed,
+            r.takes,
+            out_dir.join(batch::summary::SUMMARY).display()
+        )));
+    }
     Ok(())
 }

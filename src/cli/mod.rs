@@ -80,11 +80,17 @@ enum Command {
     /// Stage 2: triangulates a take's keypoints (RANSAC over views) to tri.npz.
     Triangulate(triangulate::TriangulateArgs),
     /// Stage 3: fits SMPL-H to a whole take to fit.npz, with the quality filter.
-    Fit(fit::FitCmdArgs),
+    Fit(Box<fit::FitCmdArgs>),
     /// MPJPE and PA-MPJPE of a fit (or triangulation) against ground truth.
     Eval(eval::EvalArgs),
     /// Measures CPU and GPU throughput side by side on the same work.
     Bench(bench::BenchArgs),
+    /// Summarises a `fit --batch` output folder: takes ok / failed / skipped, frames, speed,
+    /// failures by cause (each take's latest line of DIR/summary.jsonl).
+    BatchSummary {
+        /// The batch's --out-dir.
+        dir: PathBuf,
+    },
 }
 
 /// Parses the command line and runs the command.
@@ -107,5 +113,9 @@ pub fn run() -> Result<()> {
         Command::Fit(a) => fit::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::BatchSummary { dir } => {
+            print!("{}", ehm_gpu::batch::summary::table(ehm_gpu::batch::summary::read(&dir)?));
+            Ok(())
+        }
     }
 }

@@ -52,6 +52,8 @@ pub enum Need {
     Gpu,
     /// `../shared/<path>`.
     Shared(&'static str),
+    /// A running SLURM cluster (`sinfo` answers; CI starts a single-node one).
+    Slurm,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -61,6 +63,16 @@ fn missing(needs: &[Need]) -> Option<String> {
             Need::Gpu => {
                 if let Err(e) = gpu() {
                     return Some(format!("no GPU adapter ({e})"));
+                }
+            }
+            Need::Slurm => {
+                let up = std::process::Command::new("sinfo")
+                    .args(["-h", "-o", "%T"])
+                    .output()
+                    .map(|o| o.status.success() && !o.stdout.is_empty())
+                    .unwrap_or(false);
+                if !up {
+                    return Some("no SLURM cluster (sinfo does not answer; .ci/run starts one)".into());
                 }
             }
             Need::Shared(rel) => {

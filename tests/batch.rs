@@ -1,0 +1,427 @@
+//! `ehm-gpu fit --batch` end to end: broken takes recorded and the rest fitted as single fits
+//! are, resume after SIGKILL byte for byte, shards, bounded input, and a real SLURM array.
+
+mod common;
+
+use common::Need;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn ehm() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ehm-gpu"));
+    c.env(
+        "XDG_RUNTIME_DIR",
+        std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp".into()),
+    )
+    .env_remove("SLURM_ARRAY_TASK_ID")
+    .env_remove("SLURM_ARRAY_TASK_COUNT");
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    let out = ehm().args(args).output().expect("run ehm-gpu");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "ehm-gpu {args:?} panicked:\n{err}");
+    out
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "ehm-gpu {args:?} failed:\n{text}");
+    text
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Synthetic takes `names[i]` (seed i + 1) of `frames` frames and 3 views under `dir`.
+fn synth_takes(dir: &Path, names: &[&str], frames: usize) {
+    for (i, n) in names.iter().enumerate() {
+        let seed = (i + 1).to_string();
+        let f = frames.to_string();
+        ok(&["synth", "--out", s(&dir.join(n)), "--frames", &f, "--views", "3", "--seed", &seed]);
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let p = e.path();
+        if p.is_dir() {
+            copy_dir(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+/// Sets (or with `None` removes) take.json's frame count.
+fn set_frames(take: &Path, frames: Option<u64>) {
+    let path = take.join("take.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let m = v.as_object_mut().unwrap();
+    match frames {
+        Some(f) => m.insert("frames".into(), f.into()),
+        None => m.remove("frames"),
+    };
+    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+}
+
+/// Broken copies of take `good` under `dir`, with the words their error must contain.
+fn broken_takes(dir: &Path, good: &Path) -> Vec<(&'static str, &'static str)> {
+    let mk = |n: &str| {
+        let d = dir.join(n);
+        copy_dir(good, &d);
+        d
+    };
+    let d = mk("no_calibration");
+    std::fs::remove_file(d.join("trajectory/gopro_calibs.csv")).unwrap();
+    let d = mk("truncated_json");
+    let f = d.join("keypoints2d/cam01/000003_keypoints.json");
+    let t = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &t[..t.len() / 2]).unwrap();
+    let d = mk("nan_calibration");
+    let csv = d.join("trajectory/gopro_calibs.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut cells: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    cells[2] = "NaN".into();
+    lines[1] = cells.join(",");
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let d = mk("zero_frames");
+    set_frames(&d, Some(0));
+    let d = mk("huge_frame_count");
+    set_frames(&d, Some(1_000_000_000_000));
+    let d = mk("stray_frame_file");
+    set_frames(&d, None);
+    std::fs::copy(
+        d.join("keypoints2d/cam02/000001_keypoints.json"),
+        d.join("keypoints2d/cam02/99999999999_keypoints.json"),
+    )
+    .unwrap();
+    vec![
+        ("no_calibration", "gopro_calibs.csv"),
+        ("truncated_json", "000003_keypoints.json"),
+        ("nan_calibration", "NaN"),
+        ("zero_frames", "no frames"),
+        ("huge_frame_count", "frame count of at most"),
+        ("stray_frame_file", "99999999999_keypoints.json"),
+    ]
+}
+
+fn summary(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("summary.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn by_take(lines: &[serde_json::Value]) -> BTreeMap<String, serde_json::Value> {
+    lines.iter().map(|l| (l["take"].as_str().unwrap().to_string(), l.clone())).collect()
+}
+
+/// fit.json without its timing fields.
+fn fit_json_sans_time(path: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("seconds");
+    v
+}
+
+fn batch_with_broken_takes(backend: &'static str) {
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    let good = ["walk_a", "walk_b", "walk_c"];
+    synth_takes(&takes, &good, 12);
+    let broken = broken_takes(&takes, &takes.join("walk_a"));
+    let out = dir.path().join("out");
+    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", backend]);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(1), "a batch with failed takes exits 1:\n{err}");
+    assert!(err.contains(&format!("{} of {} takes failed", broken.len(), broken.len() + good.len())), "{err}");
+    let lines = by_take(&summary(&out));
+    assert_eq!(lines.len(), good.len() + broken.len());
+    for (name, words) in &broken {
+        let l = &lines[*name];
+        assert_eq!(l["status"], "failed", "{name}: {l}");
+        let e = l["error"].as_str().unwrap();
+        assert!(e.contains(words), "{name}: {e:?} should name {words:?}");
+        assert!(!out.join(name).join("fit.npz").exists());
+    }
+    for name in good {
+        let l = &lines[name];
+        assert_eq!(l["status"], "ok", "{name}: {l}");
+        assert_eq!(l["frames"], 12);
+        assert_eq!(l["views"], 3);
+        assert!(l["mpjpe_body_mm"].as_f64().unwrap() < 20.0, "{l}");
+        // The same as a single-take fit with the same backend, byte for byte.
+        let single = dir.path().join(format!("{name}.npz"));
+        ok(&["fit", "--take", s(&takes.join(name)), "--out", s(&single), "--backend", backend]);
+        let a = std::fs::read(&single).unwrap();
+        let b = std::fs::read(out.join(name).join("fit.npz")).unwrap();
+        assert!(a == b, "{name}: the batch's fit.npz differs from the single fit's");
+    }
+    let table = ok(&["batch-summary", s(&out)]);
+    assert!(table.contains(&format!("failed               {}", broken.len())), "{table}");
+    // A rerun skips what is done and fails the broken ones again.
+    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", backend]);
+    assert_eq!(res.status.code(), Some(1));
+    let lines = summary(&out);
+    let second = &lines[good.len() + broken.len()..];
+    assert_eq!(second.iter().filter(|l| l["status"] == "skipped").count(), good.len());
+    // --fail-fast stops at the first failure (the takes are in name order: a broken one first).
+    let out2 = dir.path().join("out2");
+    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out2), "--backend", backend, "--fail-fast"]);
+    assert_eq!(res.status.code(), Some(1));
+    assert_eq!(summary(&out2).len(), 1, "--fail-fast wrote more than the first failure");
+}
+
+/// Starts a batch, kills it with SIGKILL once its first output is being written, reruns it, and
+/// compares every output with an uninterrupted run's.
+fn kill_and_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    let names = ["k0", "k1", "k2", "k3"];
+    synth_takes(&takes, &names, 20);
+    let clean = dir.path().join("clean");
+    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&clean), "--backend", "cpu"]);
+    let out = dir.path().join("out");
+    let mut killed_mid_write = false;
+    for attempt in 0..20 {
+        let mut child = ehm()
+            .args(["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Kill when a temporary output appears (a write in progress), else at the first output.
+        let t0 = std::time::Instant::now();
+        loop {
+            let writing = std::fs::read_dir(&out).ok().into_iter().flatten().flatten().any(|e| {
+                std::fs::read_dir(e.path()).ok().into_iter().flatten().flatten().any(|f| {
+                    let n = f.file_name().to_string_lossy().into_owned();
+                    n.ends_with(".tmp") || n == "fit.npz"
+                })
+            });
+            if writing || child.try_wait().unwrap().is_some() || t0.elapsed().as_secs() > 60 {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        let tmp_left = walk(&out).iter().any(|p| p.to_string_lossy().ends_with(".tmp"));
+        killed_mid_write |= tmp_left;
+        // Nothing that looks complete is left half-written: every fit.json has its fit.npz.
+        for p in walk(&out) {
+            if p.file_name().is_some_and(|n| n == "fit.json") {
+                assert!(p.with_file_name("fit.npz").is_file());
+            }
+        }
+        if killed_mid_write || attempt == 19 {
+            break;
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    eprintln!("kill_and_resume: killed while writing: {killed_mid_write}");
+    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu"]);
+    let left: Vec<_> = walk(&out).into_iter().filter(|p| p.to_string_lossy().ends_with(".tmp")).collect();
+    assert!(left.is_empty(), "temporary files left after the resume: {left:?}");
+    for n in names {
+        let a = std::fs::read(clean.join(n).join("fit.npz")).unwrap();
+        let b = std::fs::read(out.join(n).join("fit.npz")).unwrap();
+        assert!(a == b, "{n}: fit.npz after kill and resume differs");
+        assert_eq!(
+            fit_json_sans_time(&clean.join(n).join("fit.json")),
+            fit_json_sans_time(&out.join(n).join("fit.json")),
+            "{n}: fit.json after kill and resume differs"
+        );
+    }
+    let latest = by_take(&summary(&out));
+    assert!(names.iter().all(|n| latest[*n]["status"] == "ok" || latest[*n]["status"] == "skipped"));
+    // A changed option re-fits.
+    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu", "--w-smooth", "2"]);
+    let lines = summary(&out);
+    assert!(lines[lines.len() - names.len()..].iter().all(|l| l["status"] == "ok"));
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = vec![];
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// Three processes at once on one output folder, shards 0/3, 1/3, 2/3 of a manifest: every take
+/// once, no line lost.
+fn shards_cover_every_take_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    let names: Vec<String> = (0..9).map(|i| format!("s{i}")).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    synth_takes(&takes, &refs, 8);
+    let manifest = dir.path().join("takes.txt");
+    let mut text = String::from("# the takes\n\n");
+    for n in &names {
+        text.push_str(&format!("takes/{n}   # seed\n"));
+    }
+    std::fs::write(&manifest, text).unwrap();
+    let out = dir.path().join("out");
+    let children: Vec<_> = (0..3)
+        .map(|i| {
+            ehm()
+                .args(["fit", "--batch", s(&manifest), "--out-dir", s(&out), "--backend", "cpu"])
+                .args(["--shard", &format!("{i}/3")])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut c in children {
+        assert!(c.wait().unwrap().success());
+    }
+    let lines = summary(&out);
+    assert_eq!(lines.len(), names.len(), "one line per take: {lines:?}");
+    let mut shards = BTreeMap::new();
+    for l in &lines {
+        assert_eq!(l["status"], "ok");
+        *shards.entry(l["shard"].as_str().unwrap().to_string()).or_insert(0) += 1;
+    }
+    assert_eq!(by_take(&lines).len(), names.len());
+    assert!(shards.len() >= 2, "{shards:?}");
+    // The SLURM variables choose the shard when --shard is absent.
+    let out2 = dir.path().join("out2");
+    let o = ehm()
+        .args(["fit", "--batch", s(&manifest), "--out-dir", s(&out2), "--backend", "cpu"])
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "3")
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shard 1/3 from SLURM"));
+    let expected = lines.iter().filter(|l| l["shard"] == "1/3").count();
+    assert_eq!(summary(&out2).len(), expected);
+}
+
+/// A 4-task SLURM array over a manifest (contrib/slurm/fit-array.sbatch), on the single-node
+/// cluster that CI starts (SLURM_CONF set).
+fn slurm_array() {
+    let dir = tempfile::tempdir_in(std::env::var("EHM_SLURM_TMP").unwrap_or_else(|_| "/tmp".into())).unwrap();
+    let takes = dir.path().join("takes");
+    let names: Vec<String> = (0..6).map(|i| format!("a{i}")).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    synth_takes(&takes, &refs, 8);
+    let manifest = dir.path().join("takes.txt");
+    std::fs::write(&manifest, names.iter().map(|n| format!("takes/{n}\n")).collect::<String>()).unwrap();
+    let out = dir.path().join("out");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("contrib/slurm/fit-array.sbatch");
+    let o = Command::new("sbatch")
+        .args(["--wait", "--array=0-3", "--cpus-per-task=1", "--mem=1G"])
+        .args(["-o", s(&dir.path().join("slurm-%A_%a.out"))])
+        .arg(&script)
+        .arg(s(&manifest))
+        .arg(s(&out))
+        .arg("--backend")
+        .arg("cpu")
+        .env("EHM_GPU", env!("CARGO_BIN_EXE_ehm-gpu"))
+        .output()
+        .expect("run sbatch");
+    let logs: String = walk(dir.path())
+        .into_iter()
+        .filter(|p| p.to_string_lossy().contains("slurm-"))
+        .map(|p| std::fs::read_to_string(p).unwrap_or_default())
+        .collect();
+    assert!(o.status.success(), "sbatch failed: {}\n{logs}", String::from_utf8_lossy(&o.stderr));
+    // sbatch --wait can exit 0 when a step failed: check the outputs.
+    let lines = by_take(&summary(&out));
+    assert_eq!(lines.len(), names.len(), "{lines:?}\n{logs}");
+    assert!(lines.values().all(|l| l["status"] == "ok"), "{lines:?}");
+    let shards: std::collections::BTreeSet<_> = lines.values().map(|l| l["shard"].to_string()).collect();
+    assert!(shards.iter().all(|s| s.contains("/4")), "{shards:?}");
+    let table = ok(&["batch-summary", s(&out)]);
+    assert!(table.contains(&format!("ok                   {}", names.len())), "{table}");
+}
+
+/// On a headless node (no terminal, no XDG_RUNTIME_DIR): plain log lines, and no "error:" that
+/// is not one.
+fn headless_prints_no_false_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    synth_takes(&takes, &["h0"], 6);
+    let out = dir.path().join("out");
+    let o = ehm()
+        .env_remove("XDG_RUNTIME_DIR")
+        .args(["fit", "--batch", s(&takes), "--out-dir", s(&out)])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains("error:"), "{err}");
+    assert!(err.contains("[1/1] h0 ok, 6 frames"), "{err}");
+}
+
+fn egoexo_release_names_and_split() {
+    use ehm_gpu::batch::source::{from_egoexo, Location};
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let info = |uid: &str, name: &str| ehm_gpu::io::takes_json::TakeInfo {
+        take_uid: uid.into(),
+        take_name: name.into(),
+        root_dir: format!("takes/{name}"),
+        capture_name: None,
+        timesync_start_idx: None,
+        timesync_end_idx: None,
+        frame_aligned_videos: vec![],
+        cameras: vec![],
+        best_exo: None,
+    };
+    ehm_gpu::io::takes_json::write_takes(root.join("takes.json"), &[info("u1", "cmu_a"), info("u2", "cmu_b"), info("u3", "cmu_c")]).unwrap();
+    std::fs::create_dir_all(root.join("annotations")).unwrap();
+    std::fs::write(
+        root.join("annotations/splits.json"),
+        r#"{"take_uid_to_split": {"u1": "train", "u2": "val", "u3": "train"}, "split_to_take_uids": {}}"#,
+    )
+    .unwrap();
+    let kp = root.join("kp");
+    let all = from_egoexo(root, None, None, &kp).unwrap();
+    assert_eq!(all.len(), 3);
+    assert_eq!(
+        all[1].location,
+        Location::EgoExo { root: root.into(), take: "cmu_b".into(), keypoints: kp.join("cmu_b") }
+    );
+    let train = from_egoexo(root, None, Some("train"), &kp).unwrap();
+    assert_eq!(train.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_a", "cmu_c"]);
+    let list = root.join("names.txt");
+    std::fs::write(&list, "# by uid or name\nu3\ncmu_a\n").unwrap();
+    let named = from_egoexo(root, Some(&list), None, &kp).unwrap();
+    assert_eq!(named.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_c", "cmu_a"]);
+    std::fs::write(&list, "nope\n").unwrap();
+    assert!(from_egoexo(root, Some(&list), None, &kp).unwrap_err().to_string().contains("nope"));
+}
+
+fn main() {
+    let trials = vec![
+        common::trial("batch_with_broken_takes [cpu]", &[], || batch_with_broken_takes("cpu")),
+        common::trial("batch_with_broken_takes [gpu]", &[Need::Gpu], || batch_with_broken_takes("gpu")),
+        common::trial("kill_and_resume", &[], kill_and_resume),
+        common::trial("shards_cover_every_take_once", &[], shards_cover_every_take_once),
+        common::trial("slurm_array", &[Need::Slurm], slurm_array),
+        common::trial("egoexo_release_names_and_split", &[], egoexo_release_names_and_split),
+        common::trial("headless_prints_no_false_errors", &[], headless_prints_no_false_errors),
+    ];
+    common::run(trials);
+}
