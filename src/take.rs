@@ -481,9 +481,13 @@ fn fill_poses(map: &BTreeMap<usize, Pose>, frames: usize) -> Option<Vec<Pose>> {
 }
 
 fn ground_truth(body: Option<PathBuf>, hand: Option<PathBuf>) -> Result<Option<GroundTruth>> {
+    let (body, hand) = rayon::join(
+        || body.map(|p| Annotation::read_3d(p, Part::Body)).transpose(),
+        || hand.map(|p| Annotation::read_3d(p, Part::Hand)).transpose(),
+    );
     let gt = GroundTruth {
-        body: body.map(|p| Annotation::read(p, Part::Body)).transpose()?,
-        hand: hand.map(|p| Annotation::read(p, Part::Hand)).transpose()?,
+        body: body?,
+        hand: hand?,
     };
     Ok((gt.body.is_some() || gt.hand.is_some()).then_some(gt))
 }
@@ -603,6 +607,18 @@ impl Take {
                 .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
                 .unwrap_or_else(|| "take".to_string())
         });
+        // The large files are read side by side: the trajectory and the ground-truth motion,
+        // and the two annotation files.
+        let ((trajectory, gt_motion), ground_truth) = rayon::join(
+            || {
+                let traj = opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv"))
+                    .map(Trajectory::read)
+                    .transpose();
+                let motion = opt_path(ann.join("smplh_gt.npz")).map(Motion::load).transpose();
+                (traj, motion)
+            },
+            || ground_truth(opt_path(ann.join("body.json")), opt_path(ann.join("hand.json"))),
+        );
         Take::assemble(Parts {
             name,
             manifest_path: dir.join("take.json"),
@@ -614,17 +630,10 @@ impl Take {
             keypoints_dir: kp_dir,
             strict: true,
             default_frames,
-            trajectory: opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv"))
-                .map(Trajectory::read)
-                .transpose()?,
+            trajectory: trajectory?,
             head_times,
-            ground_truth: ground_truth(
-                opt_path(ann.join("body.json")),
-                opt_path(ann.join("hand.json")),
-            )?,
-            gt_motion: opt_path(ann.join("smplh_gt.npz"))
-                .map(Motion::load)
-                .transpose()?,
+            ground_truth: ground_truth?,
+            gt_motion: gt_motion?,
             manifest,
             warnings,
         })

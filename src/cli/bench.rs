@@ -17,6 +17,8 @@ pub enum What {
     Triangulate,
     /// The whole-take SMPL-H fit of a synthetic take (all stages).
     Fit,
+    /// Opening a take folder: reading its OpenPose files, then the wearer selection.
+    Read,
 }
 
 /// Arguments of `bench`.
@@ -25,7 +27,7 @@ pub struct BenchArgs {
     /// The work to measure.
     #[arg(long, value_enum, default_value_t = What::Skin)]
     pub what: What,
-    /// Frames of work (default: skin 2000, triangulate 10000, fit 1000).
+    /// Frames of work (default: skin 2000, triangulate 10000, fit 1000, read 3000).
     #[arg(long)]
     pub frames: Option<usize>,
     /// Views of the synthetic take (triangulate, fit).
@@ -96,6 +98,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         What::Skin => 2000,
         What::Triangulate => 10000,
         What::Fit => 1000,
+        What::Read => 3000,
     });
     match a.what {
         What::Skin => {
@@ -162,6 +165,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             }
         }
         What::Fit => return fit::run(a, &bs, frames),
+        What::Read => return read(a, frames),
     }
     print_rows(&rows);
     Ok(())
@@ -199,4 +203,49 @@ fn print_rows(rows: &[Row]) {
             cpu.seconds / gpu.seconds
         );
     }
+}
+
+/// `bench --what read`: a synthetic take folder written to a temporary folder, then opened (the
+/// best of `repeat`): files and frames per second, reading and wearer selection apart.
+fn read(a: &BenchArgs, frames: usize) -> Result<()> {
+    let model = synth::model(0);
+    let opts = ehm_gpu::synth::SynthOptions {
+        frames,
+        views: a.views,
+        ..Default::default()
+    };
+    let take = ehm_gpu::synth::generate(&model, &opts)?;
+    let dir = std::env::temp_dir().join(format!("ehm-gpu-bench-read-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let w = ehm_gpu::synth::write_take(&dir, &take, &ehm_gpu::synth::WriteOptions::default())?;
+    let files = ehm_gpu::batch::fingerprint::files(&[dir.join("keypoints2d")])?;
+    let n_files = files["files"].as_u64().unwrap_or(0);
+    println!(
+        "read: a synthetic take folder of {frames} frames x {} views ({n_files} OpenPose files, {:.1} MB; wearer test with the cross-view check)",
+        a.views,
+        files["bytes"].as_u64().unwrap_or(0) as f64 / 1e6
+    );
+    let (mut best_read, mut best_select) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..a.repeat.max(1) {
+        let t0 = Instant::now();
+        let mut t = ehm_gpu::take::Take::open(&w.dir)?;
+        let t_read = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        ehm_gpu::select::select_people(&mut t)?;
+        let t_select = t1.elapsed().as_secs_f64();
+        if t_read + t_select < best_read + best_select {
+            (best_read, best_select) = (t_read, t_select);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let total = best_read + best_select;
+    println!("{:<28} {:>9} {:>14} {:>14}", "step", "seconds", "files/s", "frames/s");
+    for (step, secs) in [("read files", best_read), ("wearer selection", best_select), ("open take (both)", total)] {
+        println!(
+            "{step:<28} {secs:>9.3} {:>14.0} {:>14.0}",
+            n_files as f64 / secs.max(1e-12),
+            frames as f64 / secs.max(1e-12)
+        );
+    }
+    Ok(())
 }

@@ -75,7 +75,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         }
         None if a.gt_body.is_some() || a.gt_hand.is_some() || !a.gt.is_empty() => {
             let read = |p: &Option<PathBuf>, part| {
-                p.as_ref().map(|p| Annotation::read(p, part)).transpose()
+                p.as_ref().map(|p| Annotation::read_3d(p, part)).transpose()
             };
             let mut gt = GroundTruth {
                 body: read(&a.gt_body, Part::Body)?,
@@ -91,8 +91,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
                         .sum()
                 };
                 let (body, hand) = (
-                    Annotation::read(p, Part::Body)?,
-                    Annotation::read(p, Part::Hand)?,
+                    Annotation::read_3d(p, Part::Body)?,
+                    Annotation::read_3d(p, Part::Hand)?,
                 );
                 if known(&body) >= known(&hand) {
                     gt.body = Some(body);

@@ -9,7 +9,7 @@
 //! unknown names are counted, not rejected.
 
 use crate::error::Result;
-use crate::io::json::{frame_key, parse_frame_key, read_json, write_json, At};
+use crate::io::json::{frame_key, parse_frame_key, parse_json, write_json, At};
 use crate::model::skeleton::{hand42, COCO17};
 use serde_json::{json, Map, Value};
 use std::collections::{BTreeMap, BTreeSet};
@@ -74,6 +74,10 @@ impl Names {
     }
 
     fn get(&self, name: &str) -> Option<usize> {
+        // The canonical spelling needs no normalising copy.
+        if let Some(&i) = self.0.get(name) {
+            return Some(i);
+        }
         self.0.get(&norm_name(name)).copied()
     }
 }
@@ -128,9 +132,28 @@ impl Annotation {
 
     /// Reads a body or hand annotation file.
     pub fn read(path: impl AsRef<Path>, part: Part) -> Result<Self> {
+        Self::read_with(path, part, true)
+    }
+
+    /// Reads the 3D annotation of a body or hand file only (`joints2d` left empty; the 2D
+    /// annotation, most of the file, is skipped unread), as a take's ground truth needs.
+    pub fn read_3d(path: impl AsRef<Path>, part: Part) -> Result<Self> {
+        Self::read_with(path, part, false)
+    }
+
+    fn read_with(path: impl AsRef<Path>, part: Part, with_2d: bool) -> Result<Self> {
         let path = path.as_ref();
-        let v = read_json(path)?;
+        let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+        let fast = if with_2d {
+            fast::read::<fast::Item>(&text, part)
+        } else {
+            fast::read::<fast::Item3d>(&text, part)
+        };
+        if let Some(a) = fast {
+            return Ok(a);
+        }
         let file = path.display().to_string();
+        let v = parse_json(&text, &file)?;
         let names = Names::new(part);
         let mut out = Annotation::new(part);
         At::root(&file, &v).each_entry(|key, list| {
@@ -142,7 +165,7 @@ impl Annotation {
                 return Ok(());
             }
             let fa = list.item(0, |item| {
-                read_frame(item, part, &names, &mut out.unknown_joints)
+                read_frame(item, part, &names, with_2d, &mut out.unknown_joints)
             })?;
             out.frames.insert(frame, fa);
             Ok(())
@@ -193,7 +216,149 @@ impl Annotation {
     }
 }
 
-fn read_frame(item: At, part: Part, names: &Names, unknown: &mut usize) -> Result<FrameAnnotation> {
+/// The fast path of [`Annotation::read`]: the file deserialised straight into typed frames (no
+/// JSON tree). `None` when anything is off, so that the JSON-tree path names the problem.
+mod fast {
+    use super::{Annotation, FrameAnnotation, Joint2d, Joint3d, Names, Part};
+    use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
+    use serde::Deserialize;
+    use std::borrow::Cow;
+    use std::collections::{BTreeMap, HashMap};
+
+    #[derive(Deserialize)]
+    pub(super) struct J3 {
+        x: f64,
+        y: f64,
+        z: f64,
+        #[serde(default)]
+        num_views_for_3d: Option<f64>,
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct J2 {
+        x: f64,
+        y: f64,
+        #[serde(default)]
+        placement: Option<String>,
+    }
+
+    /// Joint names as the text spells them (borrowed unless escaped).
+    pub(super) type Joints<'a, J> = HashMap<Cow<'a, str>, Option<J>>;
+
+    /// A frame's item, with the 2D annotation.
+    #[derive(Deserialize)]
+    pub(super) struct Item<'a> {
+        #[serde(rename = "annotation3D", default, borrow)]
+        a3: Option<Joints<'a, J3>>,
+        #[serde(rename = "annotation2D", default, borrow)]
+        a2: Option<BTreeMap<String, Joints<'a, J2>>>,
+    }
+
+    /// A frame's item, 3D only (the 2D annotation skipped unread).
+    #[derive(Deserialize)]
+    pub(super) struct Item3d<'a> {
+        #[serde(rename = "annotation3D", default, borrow)]
+        a3: Option<Joints<'a, J3>>,
+    }
+
+    /// What [`read`] takes from an item.
+    pub(super) trait Parts<'a> {
+        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>);
+    }
+
+    impl<'a> Parts<'a> for Item<'a> {
+        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>) {
+            (self.a3, self.a2)
+        }
+    }
+
+    impl<'a> Parts<'a> for Item3d<'a> {
+        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>) {
+            (self.a3, None)
+        }
+    }
+
+    /// Frame key -> items, `metadata` skipped.
+    struct Frames<T>(Vec<(String, Vec<T>)>);
+
+    impl<'de, T: Deserialize<'de>> Deserialize<'de> for Frames<T> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V<T>(std::marker::PhantomData<T>);
+            impl<'de, T: Deserialize<'de>> Visitor<'de> for V<T> {
+                type Value = Frames<T>;
+                fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                    f.write_str("an annotation object")
+                }
+                fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Frames<T>, A::Error> {
+                    let mut out = Vec::new();
+                    while let Some(k) = m.next_key::<String>()? {
+                        if k == "metadata" {
+                            m.next_value::<IgnoredAny>()?;
+                        } else {
+                            out.push((k, m.next_value::<Vec<T>>()?));
+                        }
+                    }
+                    Ok(Frames(out))
+                }
+            }
+            d.deserialize_map(V(std::marker::PhantomData))
+        }
+    }
+
+    pub(super) fn read<'a, T: Deserialize<'a> + Parts<'a>>(text: &'a str, part: Part) -> Option<Annotation> {
+        let frames: Frames<T> = serde_json::from_str(text).ok()?;
+        let names = Names::new(part);
+        let mut out = Annotation::new(part);
+        for (key, items) in frames.0 {
+            if key.is_empty() || !key.bytes().all(|b| b.is_ascii_digit()) {
+                return None;
+            }
+            let frame: usize = key.parse().ok()?;
+            let Some(item) = items.into_iter().next() else { continue };
+            let (a3, a2) = item.parts();
+            let mut fa = FrameAnnotation {
+                joints3d: vec![None; part.joints()],
+                joints2d: BTreeMap::new(),
+            };
+            for (name, j) in a3.into_iter().flatten() {
+                let Some(i) = names.get(&name) else {
+                    out.unknown_joints += 1;
+                    continue;
+                };
+                let Some(j) = j else { continue };
+                let num_views = match j.num_views_for_3d {
+                    Some(n) if n >= 0.0 && n.fract() == 0.0 && n < 1e15 => Some(u32::try_from(n as u64).unwrap_or(u32::MAX)),
+                    Some(_) => return None,
+                    None => None,
+                };
+                fa.joints3d[i] = Some(Joint3d { position: [j.x, j.y, j.z], num_views });
+            }
+            for (cam, joints) in a2.into_iter().flatten() {
+                let mut v = vec![None; part.joints()];
+                for (name, j) in joints {
+                    let Some(i) = names.get(&name) else {
+                        out.unknown_joints += 1;
+                        continue;
+                    };
+                    if let Some(j) = j {
+                        v[i] = Some(Joint2d { xy: [j.x, j.y], placement: j.placement });
+                    }
+                }
+                fa.joints2d.insert(cam, v);
+            }
+            out.frames.insert(frame, fa);
+        }
+        Some(out)
+    }
+}
+
+fn read_frame(
+    item: At,
+    part: Part,
+    names: &Names,
+    with_2d: bool,
+    unknown: &mut usize,
+) -> Result<FrameAnnotation> {
     let mut fa = FrameAnnotation {
         joints3d: vec![None; part.joints()],
         joints2d: BTreeMap::new(),
@@ -222,6 +387,9 @@ fn read_frame(item: At, part: Part, names: &Names, unknown: &mut usize) -> Resul
             Ok(())
         })
     })?;
+    if !with_2d {
+        return Ok(fa);
+    }
     item.opt("annotation2D", |a2| {
         a2.each_entry(|cam, c| {
             let mut joints = vec![None; part.joints()];
@@ -295,5 +463,52 @@ impl GroundTruth {
                 (a.frames.len(), joints)
             })
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The typed fast path, the JSON-tree path (a file with a NaN token takes it) and the 3D-only
+    /// read agree.
+    #[test]
+    fn fast_tree_and_3d_reads_agree() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = Annotation::new(Part::Body);
+        for f in [0usize, 3, 10] {
+            let mut fa = FrameAnnotation {
+                joints3d: vec![None; BODY_JOINTS],
+                joints2d: BTreeMap::new(),
+            };
+            for j in 0..BODY_JOINTS {
+                if (j + f) % 5 != 0 {
+                    fa.joints3d[j] = Some(Joint3d { position: [j as f64, f as f64, 0.5], num_views: Some(3) });
+                }
+            }
+            fa.joints2d.insert(
+                "cam01".into(),
+                (0..BODY_JOINTS).map(|j| Some(Joint2d { xy: [j as f64, 1.0], placement: Some("auto".into()) })).collect(),
+            );
+            a.frames.insert(f, fa);
+        }
+        let p = dir.path().join("body.json");
+        a.write(&p).unwrap();
+        let fast = Annotation::read(&p, Part::Body).unwrap();
+        assert_eq!(fast, a);
+        let three = Annotation::read_3d(&p, Part::Body).unwrap();
+        for (f, fa) in &three.frames {
+            assert_eq!(fa.joints3d, a.frames[f].joints3d);
+            assert!(fa.joints2d.is_empty());
+        }
+        // A NaN token (as some exporters write) sends the file down the tree path: same 3D.
+        let text = std::fs::read_to_string(&p).unwrap();
+        let nan = text.replacen("\"placement\":\"auto\",\"x\":0.0", "\"placement\":\"auto\",\"x\":NaN", 1);
+        assert_ne!(nan, text);
+        std::fs::write(&p, nan).unwrap();
+        let e = Annotation::read(&p, Part::Body).unwrap_err().to_string();
+        assert!(e.contains("finite"), "{e}");
+        let three_tree = Annotation::read_3d(&p, Part::Body).unwrap();
+        assert_eq!(three_tree, three);
     }
 }

@@ -58,100 +58,166 @@ pub enum Layout {
     Hm67,
 }
 
-/// Reads `len`/3 points from `key` of person `p` into `out`; empty or missing arrays leave zeros.
-fn read_block(
-    p: At,
-    key: &str,
+/// Why a block of values cannot be used.
+enum BlockError {
+    /// Not one of the expected lengths.
+    Length(usize),
+    /// A non-finite coordinate at a point with positive confidence: (point, x, y).
+    Coordinate(usize, f64, f64),
+}
+
+impl BlockError {
+    fn message(&self, lens: &[usize]) -> String {
+        match self {
+            BlockError::Length(n) => {
+                let want: Vec<String> = lens.iter().map(|n| n.to_string()).collect();
+                format!(
+                    "{} values (x, y, confidence per point), found {n}",
+                    want.join(" or ")
+                )
+            }
+            BlockError::Coordinate(i, x, y) => format!(
+                "finite x and y where the confidence is positive, found ({x}, {y}) at point {i}"
+            ),
+        }
+    }
+}
+
+/// Stores `vals` ((x, y, confidence) triples; NaN for null) into `out` under the confidence
+/// policy; an empty block leaves zeros.
+fn fill_block(
+    vals: &[f64],
     lens: &[usize],
     out: &mut [[f64; 3]],
     sanitized: &mut usize,
-) -> Result<()> {
-    p.opt(key, |a| {
-        let items = a.arr()?;
-        if items.is_empty() {
-            return Ok(());
+) -> std::result::Result<(), BlockError> {
+    if vals.is_empty() {
+        return Ok(());
+    }
+    if !lens.contains(&vals.len()) {
+        return Err(BlockError::Length(vals.len()));
+    }
+    for (i, (pt, v)) in out.iter_mut().zip(vals.chunks_exact(3)).enumerate() {
+        let mut c = v[2];
+        if !c.is_finite() {
+            c = 0.0;
+            *sanitized += 1;
+        } else if !(0.0..=1.0).contains(&c) {
+            c = c.clamp(0.0, 1.0);
+            *sanitized += 1;
         }
-        if !lens.contains(&items.len()) {
-            let want: Vec<String> = lens.iter().map(|n| n.to_string()).collect();
-            return Err(a.err(format!(
-                "{} values (x, y, confidence per point), found {}",
-                want.join(" or "),
-                items.len()
-            )));
+        if c == 0.0 {
+            *pt = [0.0; 3];
+        } else if v[0].is_finite() && v[1].is_finite() {
+            *pt = [v[0], v[1], c];
+        } else {
+            return Err(BlockError::Coordinate(i, v[0], v[1]));
         }
-        let mut vals = vec![0.0; items.len()];
-        a.each_item(|i, v| {
-            vals[i] = v.f64_or_nan()?;
-            Ok(())
-        })?;
-        for (i, (pt, v)) in out.iter_mut().zip(vals.chunks_exact(3)).enumerate() {
-            let mut c = v[2];
-            if !c.is_finite() {
-                c = 0.0;
-                *sanitized += 1;
-            } else if !(0.0..=1.0).contains(&c) {
-                c = c.clamp(0.0, 1.0);
-                *sanitized += 1;
-            }
-            if c == 0.0 {
-                *pt = [0.0; 3];
-            } else if v[0].is_finite() && v[1].is_finite() {
-                *pt = [v[0], v[1], c];
-            } else {
-                return Err(a.err(format!(
-                    "finite x and y where the confidence is positive, found ({}, {}) at point {i}",
-                    v[0], v[1]
-                )));
-            }
-        }
-        Ok(())
-    })?;
+    }
     Ok(())
 }
 
-fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
+/// The three arrays of one person, as values (NaN for null); absent arrays are empty.
+#[derive(Default)]
+struct Blocks {
+    pose: Vec<f64>,
+    left: Vec<f64>,
+    right: Vec<f64>,
+}
+
+/// One person in the 67-point layout from its arrays (the layouts of the module docs).
+fn person_from(b: &Blocks, sanitized: &mut usize) -> std::result::Result<Keypoints67, (&'static str, &'static [usize], BlockError)> {
     let mut k = EMPTY;
-    let pose_len = p
-        .opt("pose_keypoints_2d", |a| Ok(a.arr()?.len()))?
-        .unwrap_or(0);
-    if pose_len == 3 * NUM_KEYPOINTS {
-        read_block(p, "pose_keypoints_2d", &[201], &mut k, sanitized)?;
-    } else {
-        if pose_len == 3 * COCO18_TO_BODY25.len() {
-            let mut coco = [[0.0; 3]; 18];
-            read_block(p, "pose_keypoints_2d", &[54], &mut coco, sanitized)?;
-            for (c, &b) in coco.iter().zip(&COCO18_TO_BODY25) {
-                k[b] = *c;
-            }
-        } else {
-            read_block(
-                p,
-                "pose_keypoints_2d",
-                &[75, 54, 201],
-                &mut k[..25],
-                sanitized,
-            )?;
-        }
-        read_block(
-            p,
-            "hand_left_keypoints_2d",
-            &[63],
-            &mut k[kp::LEFT_HAND..kp::LEFT_HAND + 21],
-            sanitized,
-        )?;
-        read_block(
-            p,
-            "hand_right_keypoints_2d",
-            &[63],
-            &mut k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21],
-            sanitized,
-        )?;
+    let block = |key: &'static str, vals: &[f64], lens: &'static [usize], out: &mut [[f64; 3]], sanitized: &mut usize| {
+        fill_block(vals, lens, out, sanitized).map_err(|e| (key, lens, e))
+    };
+    if b.pose.len() == 3 * NUM_KEYPOINTS {
+        block("pose_keypoints_2d", &b.pose, &[201], &mut k, sanitized)?;
+        return Ok(k);
     }
+    if b.pose.len() == 3 * COCO18_TO_BODY25.len() {
+        let mut coco = [[0.0; 3]; 18];
+        block("pose_keypoints_2d", &b.pose, &[54], &mut coco, sanitized)?;
+        for (c, &i) in coco.iter().zip(&COCO18_TO_BODY25) {
+            k[i] = *c;
+        }
+    } else {
+        block("pose_keypoints_2d", &b.pose, &[75, 54, 201], &mut k[..25], sanitized)?;
+    }
+    block("hand_left_keypoints_2d", &b.left, &[63], &mut k[kp::LEFT_HAND..kp::LEFT_HAND + 21], sanitized)?;
+    block("hand_right_keypoints_2d", &b.right, &[63], &mut k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21], sanitized)?;
     Ok(k)
+}
+
+const BLOCK_KEYS: [&str; 3] = ["pose_keypoints_2d", "hand_left_keypoints_2d", "hand_right_keypoints_2d"];
+
+/// A person read through the JSON tree, with errors naming the JSON path.
+fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
+    let mut b = Blocks::default();
+    let read = |key: &str, dst: &mut Vec<f64>| {
+        p.opt(key, |a| {
+            a.each_item(|_, v| {
+                dst.push(v.f64_or_nan()?);
+                Ok(())
+            })
+        })
+    };
+    read(BLOCK_KEYS[0], &mut b.pose)?;
+    // With all 67 points in the pose array the hand arrays are ignored.
+    if b.pose.len() != 3 * NUM_KEYPOINTS {
+        read(BLOCK_KEYS[1], &mut b.left)?;
+        read(BLOCK_KEYS[2], &mut b.right)?;
+    }
+    person_from(&b, sanitized).map_err(|(key, lens, e)| {
+        let msg = e.message(lens);
+        match p.key(key, |a| Err::<(), _>(a.err(&msg))) {
+            Err(e) => e,
+            Ok(()) => p.err(msg),
+        }
+    })
+}
+
+/// The typed form of a frame file, parsed directly (no JSON tree): the fast path.
+#[derive(serde::Deserialize)]
+struct FastFile {
+    people: Vec<FastPerson>,
+}
+
+#[derive(serde::Deserialize)]
+struct FastPerson {
+    #[serde(default)]
+    pose_keypoints_2d: Option<Vec<Option<f64>>>,
+    #[serde(default)]
+    hand_left_keypoints_2d: Option<Vec<Option<f64>>>,
+    #[serde(default)]
+    hand_right_keypoints_2d: Option<Vec<Option<f64>>>,
+}
+
+/// The fast path of [`parse_people`]: `None` when the text is not a well-formed file in one of
+/// the layouts, so that the JSON-tree path names the problem.
+fn parse_fast(text: &str) -> Option<(Vec<Keypoints67>, usize)> {
+    let f: FastFile = serde_json::from_str(text).ok()?;
+    let vals = |v: &Option<Vec<Option<f64>>>| -> Vec<f64> {
+        v.as_deref().unwrap_or(&[]).iter().map(|x| x.unwrap_or(f64::NAN)).collect()
+    };
+    let mut sanitized = 0;
+    let mut people = Vec::with_capacity(f.people.len());
+    for p in &f.people {
+        let b = Blocks {
+            pose: vals(&p.pose_keypoints_2d),
+            left: vals(&p.hand_left_keypoints_2d),
+            right: vals(&p.hand_right_keypoints_2d),
+        };
+        people.push(person_from(&b, &mut sanitized).ok()?);
+    }
+    Some((people, sanitized))
 }
 
 /// Parses every person of an OpenPose JSON text; `file` names it in errors.
 pub fn parse_people(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
+    if let Some(r) = parse_fast(text) {
+        return Ok(r);
+    }
     let v = parse_json(text, file)?;
     let root = At::root(file, &v);
     let mut people = vec![];
@@ -229,12 +295,16 @@ pub fn read_dir(dir: impl AsRef<Path>, frames: Option<usize>) -> Result<Keypoint
         sanitized: 0,
         beyond: 0,
     };
-    for i in present {
-        if i >= n {
-            seq.beyond += 1;
-            continue;
-        }
-        let (people, sanitized) = read_people(dir.join(frame_file_name(i)))?;
+    use rayon::prelude::*;
+    let (inside, beyond): (Vec<usize>, Vec<usize>) = present.into_iter().partition(|&i| i < n);
+    seq.beyond = beyond.len();
+    // Files in parallel; the first error in frame order is the one reported.
+    let read: Vec<Result<(Vec<Keypoints67>, usize)>> = inside
+        .par_iter()
+        .map(|&i| read_people(dir.join(frame_file_name(i))))
+        .collect();
+    for (i, r) in inside.into_iter().zip(read) {
+        let (people, sanitized) = r?;
         seq.multi_person += usize::from(people.len() > 1);
         seq.sanitized += sanitized;
         seq.missing -= 1;
@@ -283,4 +353,55 @@ pub fn write_dir(dir: impl AsRef<Path>, frames: &[Keypoints67], layout: Layout) 
         write_frame(dir.join(frame_file_name(i)), people, layout)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The typed fast path and the JSON-tree path read the same people (the tree path is what
+    /// a file with NaN tokens or an error takes).
+    #[test]
+    fn fast_and_tree_paths_agree() {
+        let mut k = EMPTY;
+        for (i, p) in k.iter_mut().enumerate() {
+            *p = [10.0 + i as f64, 20.5 - i as f64, if i % 7 == 0 { 0.0 } else { 0.5 + 0.001 * i as f64 }];
+        }
+        for layout in [Layout::Hm67, Layout::Standard] {
+            let text = to_json(&[k, EMPTY], layout).to_string();
+            let fast = parse_fast(&text).expect("the fast path reads a well-formed file");
+            let tree = {
+                let v = parse_json(&text, "f").unwrap();
+                let root = At::root("f", &v);
+                let mut people = vec![];
+                let mut sanitized = 0;
+                root.key("people", |l| {
+                    l.each_item(|_, p| {
+                        people.push(read_person(p, &mut sanitized)?);
+                        Ok(())
+                    })
+                })
+                .unwrap();
+                (people, sanitized)
+            };
+            assert_eq!(fast, tree);
+        }
+        // null and out-of-range confidences: sanitised alike on both paths.
+        let text = r#"{"people": [{"pose_keypoints_2d": [1, 2, null, 3, 4, 1.5, 5, 6, 0.5]}]}"#
+            .replace("[1, 2, null, 3, 4, 1.5, 5, 6, 0.5]", &{
+                let mut v: Vec<String> = vec!["1".into(), "2".into(), "null".into(), "3".into(), "4".into(), "1.5".into()];
+                v.extend((2..25).flat_map(|i| [format!("{i}"), format!("{i}"), "0.5".into()]));
+                format!("[{}]", v.join(", "))
+            });
+        let fast = parse_fast(&text).unwrap();
+        let with_nan = text.replacen("null", "NaN", 1);
+        assert!(parse_fast(&with_nan).is_none());
+        assert_eq!(parse_people(&with_nan, "f").unwrap(), fast);
+        assert_eq!(fast.1, 2);
+        // A bad length goes to the tree path, which names the array.
+        let bad = r#"{"people": [{"pose_keypoints_2d": [1, 2]}]}"#;
+        assert!(parse_fast(bad).is_none());
+        let e = parse_people(bad, "f").unwrap_err().to_string();
+        assert!(e.contains("pose_keypoints_2d") && e.contains("75 or 54 or 201"), "{e}");
+    }
 }
