@@ -261,19 +261,22 @@ mod fast {
         a3: Option<Joints<'a, J3>>,
     }
 
+    /// An item's 3D joints and per-camera 2D joints.
+    pub(super) type ItemParts<'a> = (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>);
+
     /// What [`read`] takes from an item.
     pub(super) trait Parts<'a> {
-        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>);
+        fn parts(self) -> ItemParts<'a>;
     }
 
     impl<'a> Parts<'a> for Item<'a> {
-        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>) {
+        fn parts(self) -> ItemParts<'a> {
             (self.a3, self.a2)
         }
     }
 
     impl<'a> Parts<'a> for Item3d<'a> {
-        fn parts(self) -> (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>) {
+        fn parts(self) -> ItemParts<'a> {
             (self.a3, None)
         }
     }

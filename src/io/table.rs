@@ -73,11 +73,12 @@ impl<R: BufRead> Read for LineNormalizer<R> {
                 break;
             }
             // Fast path: a chunk without CR, quotes or blank lines passes through unchanged.
-            let plain = !self.cr
-                && !chunk.contains(&b'\r')
-                && !chunk.contains(&b'"')
-                && !(self.line_start && chunk[0] == b'\n')
-                && !chunk.windows(2).any(|w| w == b"\n\n");
+            let special = self.cr
+                || chunk.contains(&b'\r')
+                || chunk.contains(&b'"')
+                || (self.line_start && chunk[0] == b'\n')
+                || chunk.windows(2).any(|w| w == b"\n\n");
+            let plain = !special;
             if plain {
                 self.buf.extend_from_slice(chunk);
                 self.line_start = chunk[chunk.len() - 1] == b'\n';
