@@ -19,6 +19,18 @@ pub fn open_take(dir: impl AsRef<std::path::Path>) -> Result<Take> {
     Ok(take)
 }
 
+/// Reads a take of an Ego-Exo4D release with its 2D keypoints from `source`
+/// ([`Take::open_egoexo_with`]) and picks the wearer.
+pub fn open_egoexo_take_with(
+    root: impl AsRef<std::path::Path>,
+    take: &str,
+    source: &crate::take::KeypointSource,
+) -> Result<Take> {
+    let mut t = Take::open_egoexo_with(root, take, source)?;
+    crate::select::select_people(&mut t)?;
+    Ok(t)
+}
+
 /// Reads a take of an Ego-Exo4D release ([`Take::open_egoexo`]) and picks the wearer.
 pub fn open_egoexo_take(
     root: impl AsRef<std::path::Path>,

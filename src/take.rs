@@ -165,6 +165,9 @@ struct Parts {
     skipped: Vec<String>,
     camera_pose: Option<CameraPoses>,
     keypoints_dir: PathBuf,
+    /// Keypoints given per view and frame instead of read from `keypoints_dir` (the release's
+    /// 2D pose annotations), with the number of annotated frames of the fullest view.
+    given: Option<(GivenKeypoints, usize)>,
     strict: bool,
     default_frames: Option<usize>,
     trajectory: Option<Trajectory>,
@@ -285,6 +288,18 @@ impl Parts {
     /// take.json's frame count, else the source's, else 1 + the largest keypoint file index;
     /// bounded by [`check_frame_count`] against the keypoint files present.
     fn frame_count(&self, names: &[String]) -> Result<usize> {
+        if let Some((g, annotated)) = &self.given {
+            // Annotated frames (sparse for manual annotations) bound nothing: the release's own
+            // frame count rules, within the maximum.
+            let count = self
+                .manifest
+                .frames
+                .or(self.default_frames)
+                .unwrap_or_else(|| g.values().map(Vec::len).max().unwrap_or(0));
+            let file = self.keypoints_dir.display().to_string();
+            check_frame_count(count, MAX_FRAMES.max(*annotated), &file, "frames")?;
+            return Ok(count);
+        }
         let (mut last_file, mut files) = (None::<(usize, PathBuf)>, 0);
         for v in names {
             let dir = self.keypoints_dir.join(v);
@@ -445,6 +460,86 @@ fn subdirs(dir: &Path) -> Result<Vec<String>> {
     }
     out.sort();
     Ok(out)
+}
+
+/// Where a take's 2D keypoints come from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum KeypointSource {
+    /// OpenPose files, `<dir>/<cam>/%06d_keypoints.json`.
+    Dir(PathBuf),
+    /// The release's own 2D pose annotations.
+    EgoPose(EgoPoseKind),
+}
+
+/// Which of the release's pose annotations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EgoPoseKind {
+    /// `automatic/`: the dense pseudo-ground truth of the Ego4d pipeline.
+    Automatic,
+    /// `annotation/`: the sparse human-corrected annotation.
+    Manual,
+}
+
+impl EgoPoseKind {
+    /// The annotation folder.
+    pub fn folder(self) -> &'static str {
+        match self {
+            EgoPoseKind::Automatic => "automatic",
+            EgoPoseKind::Manual => "annotation",
+        }
+    }
+}
+
+/// The balance of the new camera matrix of the release's exo 2D annotations.
+pub const EGO_POSE_BALANCE: f64 = 0.8;
+
+/// Keypoints per view name and frame: the people of each frame.
+type GivenKeypoints = BTreeMap<String, Vec<Vec<Keypoints67>>>;
+
+/// Per exo camera and frame, one person from the 2D annotations of a body and a hand file (the
+/// Aria camera left out), and the number of frames of the fullest camera.
+fn ego_pose_keypoints(
+    body: Option<&Path>,
+    hand: Option<&Path>,
+) -> Result<(GivenKeypoints, usize)> {
+    let mut out: GivenKeypoints = BTreeMap::new();
+    let mut annotated: BTreeMap<String, usize> = BTreeMap::new();
+    for (path, part) in [(body, Part::Body), (hand, Part::Hand)] {
+        let Some(path) = path else { continue };
+        let a = Annotation::read(path, part)?;
+        let map = part.keypoint_indices();
+        for (&f, fa) in &a.frames {
+            if f >= MAX_FRAMES {
+                return Err(Error::invalid(
+                    path.display(),
+                    format!("frame {f}"),
+                    format!("a frame number below {MAX_FRAMES}"),
+                ));
+            }
+            for (cam, joints) in &fa.joints2d {
+                if cam.to_ascii_lowercase().contains("aria") {
+                    continue;
+                }
+                let seq = out.entry(cam.clone()).or_default();
+                if seq.len() <= f {
+                    seq.resize(f + 1, Vec::new());
+                }
+                if seq[f].is_empty() {
+                    seq[f].push(crate::io::openpose::EMPTY);
+                    *annotated.entry(cam.clone()).or_default() += 1;
+                }
+                for (j, k) in joints.iter().zip(&map) {
+                    if let Some(j) = j {
+                        if j.xy.iter().all(|v| v.is_finite()) {
+                            seq[f][0][*k] = [j.xy[0], j.xy[1], 1.0];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let fullest = annotated.values().copied().max().unwrap_or(0);
+    Ok((out, fullest))
 }
 
 /// Most frames a take may have (about 39 hours at 30 fps).
@@ -628,6 +723,7 @@ impl Take {
                 .map(CameraPoses::read)
                 .transpose()?,
             keypoints_dir: kp_dir,
+            given: None,
             strict: true,
             default_frames,
             trajectory: trajectory?,
@@ -655,8 +751,29 @@ impl Take {
         take_name_or_uid: &str,
         keypoints_dir: impl AsRef<Path>,
     ) -> Result<Take> {
+        Self::open_egoexo_with(
+            root,
+            take_name_or_uid,
+            &KeypointSource::Dir(keypoints_dir.as_ref().to_path_buf()),
+        )
+    }
+
+    /// [`Take::open_egoexo`] with the 2D keypoints from `source`: a folder of OpenPose files, or
+    /// the release's own body and hand pose annotations ([`KeypointSource::EgoPose`]: the
+    /// `annotation2D` of `annotations/ego_pose/<split>/{body,hand}/{automatic,annotation}/
+    /// <uid>.json` as observations of confidence 1, COCO-17 body and 21 points per hand in the
+    /// 67-point layout, exo cameras only, in the undistorted new-K pixels of each camera's
+    /// calibration at balance 0.8; one person per frame).
+    pub fn open_egoexo_with(
+        root: impl AsRef<Path>,
+        take_name_or_uid: &str,
+        source: &KeypointSource,
+    ) -> Result<Take> {
         let root = root.as_ref();
-        let kp_dir = keypoints_dir.as_ref().to_path_buf();
+        let kp_dir = match source {
+            KeypointSource::Dir(d) => d.clone(),
+            KeypointSource::EgoPose(_) => PathBuf::new(),
+        };
         let takes_path = root.join("takes.json");
         let takes = read_takes(&takes_path)?;
         let info = find_take(&takes, take_name_or_uid, &takes_path.display().to_string())?;
@@ -679,9 +796,9 @@ impl Take {
                 "the exo calibration in the take or its capture folder",
             )
         })?;
-        let manifest = match opt_path(kp_dir.join("take.json")) {
-            Some(p) => TakeManifest::read(p)?,
-            None => TakeManifest::default(),
+        let mut manifest = match opt_path(kp_dir.join("take.json")) {
+            Some(p) if matches!(source, KeypointSource::Dir(_)) => TakeManifest::read(p)?,
+            _ => TakeManifest::default(),
         };
         let mut warnings = vec![];
         let (sources, skipped) = gopro_sources(&calib, &mut warnings)?;
@@ -694,6 +811,29 @@ impl Take {
                         .join(format!("{}.json", info.take_uid)),
                 )
             })
+        };
+        let given = match source {
+            KeypointSource::Dir(_) => None,
+            KeypointSource::EgoPose(kind) => {
+                let folder = kind.folder();
+                let (body, hand) = (
+                    annotation(&format!("body/{folder}")),
+                    annotation(&format!("hand/{folder}")),
+                );
+                if body.is_none() && hand.is_none() {
+                    return Err(Error::invalid(
+                        root.display(),
+                        format!("annotations/ego_pose/<split>/{{body,hand}}/{folder}/{}.json", info.take_uid),
+                        format!("the take's {folder} pose annotations (none in any split)"),
+                    ));
+                }
+                manifest.keypoint_space = Some(SpaceSpec::Undistorted {
+                    balance: EGO_POSE_BALANCE,
+                    width: None,
+                    height: None,
+                });
+                Some(ego_pose_keypoints(body.as_deref(), hand.as_deref())?)
+            }
         };
         let timesync = capture_dir
             .as_ref()
@@ -728,6 +868,7 @@ impl Take {
                 .map(CameraPoses::read)
                 .transpose()?,
             keypoints_dir: kp_dir,
+            given,
             strict: false,
             default_frames: info.frame_count(),
             trajectory: in_take_or_capture("closed_loop_trajectory.csv")
@@ -746,7 +887,9 @@ impl Take {
 
     /// Picks the views, reads the keypoints and builds the head track.
     fn assemble(mut p: Parts) -> Result<Take> {
-        let kp_names = if p.keypoints_dir.is_dir() {
+        let kp_names = if let Some((g, _)) = &p.given {
+            g.keys().cloned().collect()
+        } else if p.keypoints_dir.is_dir() {
             subdirs(&p.keypoints_dir)?
         } else {
             vec![]
@@ -775,7 +918,10 @@ impl Take {
         let mut people = Vec::with_capacity(names.len());
         for n in &names {
             let view = p.view(n, frames, pose_only.contains(n))?;
-            let seq = openpose::read_dir(p.keypoints_dir.join(n), Some(frames))?;
+            let seq = match &mut p.given {
+                Some((g, _)) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
+                None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames))?,
+            };
             views.push(view);
             if seq.sanitized > 0 {
                 p.warnings.push(format!(

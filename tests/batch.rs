@@ -376,6 +376,7 @@ fn headless_prints_no_false_errors() {
 
 fn egoexo_release_names_and_split() {
     use ehm_gpu::batch::source::{from_egoexo, Location};
+    use ehm_gpu::take::KeypointSource;
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     let info = |uid: &str, name: &str| ehm_gpu::io::takes_json::TakeInfo {
@@ -397,12 +398,14 @@ fn egoexo_release_names_and_split() {
     )
     .unwrap();
     let kp = root.join("kp");
-    let all = from_egoexo(root, None, None, &kp).unwrap();
+    let kp_src = KeypointSource::Dir(kp.clone());
+    let all = from_egoexo(root, None, None, &kp_src).unwrap();
     assert_eq!(all.len(), 3);
     assert_eq!(
         all[1].location,
-        Location::EgoExo { root: root.into(), take: "cmu_b".into(), keypoints: kp.join("cmu_b") }
+        Location::EgoExo { root: root.into(), take: "cmu_b".into(), keypoints: KeypointSource::Dir(kp.join("cmu_b")) }
     );
+    let kp = kp_src;
     let train = from_egoexo(root, None, Some("train"), &kp).unwrap();
     assert_eq!(train.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_a", "cmu_c"]);
     let list = root.join("names.txt");
@@ -411,6 +414,116 @@ fn egoexo_release_names_and_split() {
     assert_eq!(named.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_c", "cmu_a"]);
     std::fs::write(&list, "nope\n").unwrap();
     assert!(from_egoexo(root, Some(&list), None, &kp).unwrap_err().to_string().contains("nope"));
+}
+
+/// An Ego-Exo4D release tree built from a synthetic take: takes.json, the capture's timesync and
+/// trajectory, the take's gopro_calibs, and automatic body and hand pose annotations whose
+/// annotation2D are the ground truth projected into each exo camera's undistorted new-K image
+/// (balance 0.8, at the calibration's size) with 1.5 px of noise. Fitted from the annotations
+/// alone (`--keypoints-from ego-pose-automatic`), and evaluated against their annotation3D.
+fn egoexo_automatic_annotations_fit() {
+    use ehm_gpu::io::ego_pose::{Annotation, Joint2d, Part};
+    use ehm_gpu::io::manifest::SpaceSpec;
+    use ehm_gpu::take::{KeypointSpace, Take};
+    let dir = tempfile::tempdir().unwrap();
+    let synth = dir.path().join("synth");
+    let frames = 24;
+    ok(&["synth", "--out", s(&synth), "--frames", &frames.to_string(), "--views", "3", "--seed", "6", "--no-bystander"]);
+    let take = Take::open(&synth).unwrap();
+    let root = dir.path().join("release");
+    let (uid, name, cap) = ("5e17-0006", "synth_walk_6", "synth_capture");
+    let start = 15;
+    let cams: Vec<String> = take.views.iter().map(|v| format!(r#"{{"cam_id": "{}", "is_ego": false}}"#, v.name)).collect();
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::write(
+        root.join("takes.json"),
+        format!(
+            r#"[{{"take_uid": "{uid}", "take_name": "{name}", "root_dir": "takes/{name}",
+                 "timesync_start_idx": {start}, "timesync_end_idx": {},
+                 "capture": {{"capture_name": "{cap}", "cameras": [{{"cam_id": "aria01", "is_ego": true}}, {}]}}}}]"#,
+            start + frames + 1,
+            cams.join(", ")
+        ),
+    )
+    .unwrap();
+    let take_dir = root.join("takes").join(name).join("trajectory");
+    std::fs::create_dir_all(&take_dir).unwrap();
+    std::fs::copy(synth.join("trajectory/gopro_calibs.csv"), take_dir.join("gopro_calibs.csv")).unwrap();
+    let cap_dir = root.join("captures").join(cap);
+    std::fs::create_dir_all(cap_dir.join("trajectory")).unwrap();
+    std::fs::copy(synth.join("timesync.csv"), cap_dir.join("timesync.csv")).unwrap();
+    std::fs::copy(
+        synth.join("trajectory/closed_loop_trajectory.csv"),
+        cap_dir.join("trajectory/closed_loop_trajectory.csv"),
+    )
+    .unwrap();
+    // The exo cameras' undistorted new-K images, as the release's 2D annotations use.
+    let spec = SpaceSpec::Undistorted { balance: 0.8, width: None, height: None };
+    let undistorted: Vec<(String, ehm_gpu::geometry::camera::Camera)> = take
+        .views
+        .iter()
+        .map(|v| {
+            let KeypointSpace::Undistorted { intrinsics } = KeypointSpace::from_spec(&spec, &v.calib, &v.name).unwrap() else {
+                panic!("an undistorted space")
+            };
+            (v.name.clone(), ehm_gpu::geometry::camera::Camera { intrinsics, pose: v.calib.pose })
+        })
+        .collect();
+    let gt = take.ground_truth.as_ref().unwrap();
+    let mut noise = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        noise ^= noise << 13;
+        noise ^= noise >> 7;
+        noise ^= noise << 17;
+        (noise >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let ann_dir = root.join("annotations/ego_pose/val");
+    for (part, src) in [(Part::Body, gt.body.as_ref().unwrap()), (Part::Hand, gt.hand.as_ref().unwrap())] {
+        let mut a = Annotation::new(part);
+        for (&f, fa) in &src.frames {
+            let mut fa = fa.clone();
+            fa.joints2d.clear();
+            for (cam_name, cam) in &undistorted {
+                let joints = fa
+                    .joints3d
+                    .iter()
+                    .map(|j| {
+                        let p = j.as_ref()?.position;
+                        let uv = cam.project(&nalgebra::Vector3::new(p[0], p[1], p[2]))?;
+                        let inside = uv.x >= 0.0 && uv.y >= 0.0 && uv.x < cam.intrinsics.width as f64 && uv.y < cam.intrinsics.height as f64;
+                        inside.then(|| Joint2d { xy: [uv.x + 1.5 * next(), uv.y + 1.5 * next()], placement: Some("auto".into()) })
+                    })
+                    .collect();
+                fa.joints2d.insert(cam_name.clone(), joints);
+            }
+            a.frames.insert(f, fa);
+        }
+        let folder = if part == Part::Body { "body" } else { "hand" };
+        a.write(ann_dir.join(folder).join("automatic").join(format!("{uid}.json"))).unwrap();
+    }
+    let out = dir.path().join("out");
+    let text = ok(&[
+        "fit", "--batch", "--egoexo", s(&root), "--keypoints-from", "ego-pose-automatic",
+        "--out-dir", s(&out), "--backend", "cpu",
+    ]);
+    assert!(text.contains("hip adjustment is on"), "{text}");
+    let line = &by_take(&summary(&out))[name];
+    assert_eq!(line["status"], "ok", "{line}");
+    assert_eq!(line["frames"], frames);
+    assert_eq!(line["views"], 3);
+    let report = dir.path().join("eval.json");
+    ok(&[
+        "eval", "--fit", s(&out.join(name).join("fit.npz")),
+        "--gt", s(&ann_dir.join(format!("body/automatic/{uid}.json"))),
+        "--gt", s(&ann_dir.join(format!("hand/automatic/{uid}.json"))),
+        "--json", s(&report),
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let body = r["body"]["mpjpe"]["mean_mm"].as_f64().unwrap();
+    let hands = r["hands"]["mpjpe"]["mean_mm"].as_f64().unwrap();
+    println!("fit from the automatic 2D annotations: MPJPE body {body:.1} mm, hands {hands:.1} mm");
+    // 1.5 px at 4K is a few millimetres at 3 m; the fit model's own error adds a few more.
+    assert!(body < 10.0 && hands < 10.0, "body {body} mm, hands {hands} mm");
 }
 
 fn main() {
@@ -422,6 +535,7 @@ fn main() {
         common::trial("slurm_array", &[Need::Slurm], slurm_array),
         common::trial("egoexo_release_names_and_split", &[], egoexo_release_names_and_split),
         common::trial("headless_prints_no_false_errors", &[], headless_prints_no_false_errors),
+        common::trial("egoexo_automatic_annotations_fit", &[], egoexo_automatic_annotations_fit),
     ];
     common::run(trials);
 }

@@ -167,7 +167,9 @@ fn guarded<R>(f: impl FnOnce() -> Result<R>) -> Result<R> {
 pub fn open(t: &TakeRef) -> Result<Take> {
     match &t.location {
         Location::Folder(d) => pipeline::open_take(d),
-        Location::EgoExo { root, take, keypoints } => pipeline::open_egoexo_take(root, take, keypoints),
+        Location::EgoExo { root, take, keypoints } => {
+            pipeline::open_egoexo_take_with(root, take, keypoints)
+        }
     }
 }
 

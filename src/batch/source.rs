@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::io::json::{read_json, At};
+use crate::take::KeypointSource;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -17,8 +18,8 @@ pub enum Location {
         root: PathBuf,
         /// The take's name.
         take: String,
-        /// Its keypoints (`<cam>/%06d_keypoints.json`).
-        keypoints: PathBuf,
+        /// Its 2D keypoints.
+        keypoints: KeypointSource,
     },
 }
 
@@ -40,11 +41,16 @@ impl TakeRef {
                 root,
                 take,
                 keypoints,
-            } => vec![
-                root.join("takes.json"),
-                root.join("takes").join(take),
-                keypoints.clone(),
-            ],
+            } => {
+                let mut v = vec![root.join("takes.json"), root.join("takes").join(take)];
+                match keypoints {
+                    KeypointSource::Dir(d) => v.push(d.clone()),
+                    // The annotation files are named by uid; the folders hold every take's, so
+                    // their listing (names, sizes, times) is the input.
+                    KeypointSource::EgoPose(_) => v.push(root.join("annotations/ego_pose")),
+                }
+                v
+            }
         }
     }
 }
@@ -134,12 +140,13 @@ pub fn from_path(source: &Path) -> Result<Vec<TakeRef>> {
 
 /// The takes of an Ego-Exo4D release: every take of `takes.json`, or those named (by name or
 /// uid, one per line) in `names`; `split` keeps those `annotations/splits.json` assigns to it.
-/// Keypoints come from `keypoints/<take_name>/`.
+/// Keypoints come from `keypoints`: a folder (`<folder>/<take_name>/<cam>/...`) or the
+/// release's pose annotations.
 pub fn from_egoexo(
     root: &Path,
     names: Option<&Path>,
     split: Option<&str>,
-    keypoints: &Path,
+    keypoints: &KeypointSource,
 ) -> Result<Vec<TakeRef>> {
     let takes_path = root.join("takes.json");
     let takes = crate::io::takes_json::read_takes(&takes_path)?;
@@ -183,7 +190,10 @@ pub fn from_egoexo(
             location: Location::EgoExo {
                 root: root.to_path_buf(),
                 take: t.take_name.clone(),
-                keypoints: keypoints.join(&t.take_name),
+                keypoints: match keypoints {
+                    KeypointSource::Dir(d) => KeypointSource::Dir(d.join(&t.take_name)),
+                    k => k.clone(),
+                },
             },
         })
         .collect())

@@ -20,8 +20,36 @@ pub struct TakeArgs {
     #[arg(long)]
     pub egoexo: Option<PathBuf>,
     /// Folder of per-view OpenPose keypoints for --egoexo (keypoints2d/<cam>/%06d_keypoints.json).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "keypoints_from")]
     pub keypoints: Option<PathBuf>,
+    /// With --egoexo: take the 2D keypoints from the release's own pose annotations instead
+    /// (annotation2D of the exo cameras; no detector needed).
+    #[arg(long, value_enum)]
+    pub keypoints_from: Option<KeypointsFrom>,
+}
+
+/// The release's pose annotations as 2D keypoints.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KeypointsFrom {
+    /// `ego_pose/<split>/{body,hand}/automatic/`: dense pseudo-ground truth.
+    EgoPoseAutomatic,
+    /// `ego_pose/<split>/{body,hand}/annotation/`: sparse, human-corrected.
+    EgoPoseManual,
+}
+
+impl TakeArgs {
+    /// The keypoint source of an --egoexo take (`dir` joined with the take's name in batch mode).
+    pub fn keypoint_source(&self) -> Result<ehm_gpu::take::KeypointSource> {
+        use ehm_gpu::take::{EgoPoseKind, KeypointSource};
+        match (&self.keypoints, self.keypoints_from) {
+            (_, Some(KeypointsFrom::EgoPoseAutomatic)) => Ok(KeypointSource::EgoPose(EgoPoseKind::Automatic)),
+            (_, Some(KeypointsFrom::EgoPoseManual)) => Ok(KeypointSource::EgoPose(EgoPoseKind::Manual)),
+            (Some(d), None) => Ok(KeypointSource::Dir(d.clone())),
+            (None, None) => Err(Error::usage(
+                "--egoexo needs --keypoints DIR (OpenPose files) or --keypoints-from ego-pose-automatic|ego-pose-manual",
+            )),
+        }
+    }
 }
 
 impl TakeArgs {
@@ -33,10 +61,7 @@ impl TakeArgs {
             .ok_or_else(|| Error::usage("--take is required (a take folder, or with --egoexo a take name)"))?;
         let take = match &self.egoexo {
             Some(root) => {
-                let kp = self.keypoints.as_ref().ok_or_else(|| {
-                    Error::usage("--egoexo needs --keypoints DIR with the take's 2D keypoints")
-                })?;
-                ehm_gpu::pipeline::open_egoexo_take(root, name, kp)?
+                ehm_gpu::pipeline::open_egoexo_take_with(root, name, &self.keypoint_source()?)?
             }
             None => ehm_gpu::pipeline::open_take(name)?,
         };

@@ -69,6 +69,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
                 take: Some(t.clone()),
                 egoexo: None,
                 keypoints: None,
+                keypoints_from: None,
             }
             .open()?;
             eval::evaluate_take(&take, pred.view(), &opts)?

@@ -66,7 +66,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
     let take = a.take.open()?;
     let model = a.model.load()?;
-    let opts = a.fit.options()?;
+    let opts = fit_options(a)?;
     let prior = a.fit.prior()?;
     let backend = a.backend.open()?;
     let cams = pipeline::camera_table(&take);
@@ -139,6 +139,17 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
     Ok(())
 }
 
+/// The fit options; with --keypoints-from the hip adjustment is on (the annotations' body is
+/// COCO-17, whose hips sit where COCO detectors put them).
+fn fit_options(a: &FitCmdArgs) -> Result<ehm_gpu::fit::FitOptions> {
+    let mut opts = a.fit.options()?;
+    if a.take.keypoints_from.is_some() && !opts.hip_adjust {
+        eprintln!("notice: --keypoints-from: COCO-17 hips, so the fit's hip adjustment is on");
+        opts.hip_adjust = true;
+    }
+    Ok(opts)
+}
+
 /// `fit --batch`: every take of the source, into --out-dir.
 fn run_batch(a: &FitCmdArgs) -> Result<()> {
     use ehm_gpu::batch::{self, shard::Shard, source};
@@ -152,12 +163,12 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
         .clone()
         .ok_or_else(|| Error::usage("--batch needs --out-dir DIR"))?;
     let takes = match &a.take.egoexo {
-        Some(root) => {
-            let kp = a.take.keypoints.as_ref().ok_or_else(|| {
-                Error::usage("--batch --egoexo needs --keypoints DIR (DIR/<take_name>/<cam>/%06d_keypoints.json)")
-            })?;
-            source::from_egoexo(root, a.source.as_deref(), a.split.as_deref(), kp)?
-        }
+        Some(root) => source::from_egoexo(
+            root,
+            a.source.as_deref(),
+            a.split.as_deref(),
+            &a.take.keypoint_source()?,
+        )?,
         None => {
             if a.split.is_some() {
                 return Err(Error::usage("--split needs --egoexo"));
@@ -180,7 +191,7 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
     };
     let model = a.model.load()?;
     let model_file = a.model.path();
-    let opts = a.fit.options()?;
+    let opts = fit_options(a)?;
     let prior = a.fit.prior()?;
     let tri = a.tri_opts.options();
     let quality = QualityOptions::default();

@@ -313,6 +313,22 @@ pub fn read_dir(dir: impl AsRef<Path>, frames: Option<usize>) -> Result<Keypoint
     Ok(seq)
 }
 
+/// A sequence of `frames` frames from people given per frame (frames past the given ones, or
+/// given empty, have nobody; given frames past `frames` are counted as beyond).
+pub fn sequence(mut people: Vec<Vec<Keypoints67>>, frames: usize) -> KeypointSequence {
+    let beyond = people.iter().skip(frames).filter(|p| !p.is_empty()).count();
+    people.resize(frames, Vec::new());
+    let missing = people.iter().filter(|p| p.is_empty()).count();
+    let multi_person = people.iter().filter(|p| p.len() > 1).count();
+    KeypointSequence {
+        people,
+        missing,
+        multi_person,
+        sanitized: 0,
+        beyond,
+    }
+}
+
 fn flat(points: &[[f64; 3]]) -> Vec<f64> {
     points.iter().flatten().copied().collect()
 }

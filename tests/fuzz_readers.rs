@@ -1,0 +1,197 @@
+//! A mutation fuzzer over every reader, on stable Rust: real sample files (a synthetic take folder
+//! in the real formats, a triangulation, a takes.json; npz archives through the motion and
+//! triangulation readers) are mutated (bit flips, special
+//! bytes, huge or negative or non-finite numbers spliced in, deletions, duplications,
+//! truncation) and read again; a reader must return `Ok` or `Err`, never panic or abort (an
+//! abort, such as a huge allocation, kills the test). `EHM_FUZZ_SECONDS` sets the time per
+//! reader (default 2; CI uses more), `EHM_FUZZ_SEED` the seed. Crashing inputs are kept under
+//! `target/fuzz-crashes/`.
+
+use ehm_gpu::io;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// A small deterministic generator (xorshift64*).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+const TOKENS: &[&str] = &[
+    "99999999999999999999", "1000000000000", "4294967296", "-1", "-0", "0", "NaN", "Infinity",
+    "-Infinity", "1e308", "-1e308", "1e-320", "null", "true", "\"\"", "[]", "{}", "[[", "]]",
+    "\"x\"", ",", ":", "\n", "\r\n", "\"", "\u{feff}", "\u{0}", "é", "18446744073709551615",
+];
+
+/// One to four mutations of `data`.
+fn mutate(data: &[u8], rng: &mut Rng) -> Vec<u8> {
+    let mut d = data.to_vec();
+    for _ in 0..1 + rng.below(4) {
+        let n = d.len();
+        match rng.below(7) {
+            0 if n > 0 => {
+                let i = rng.below(n);
+                d[i] ^= 1 << rng.below(8);
+            }
+            1 if n > 0 => {
+                let i = rng.below(n);
+                d[i] = b"{}[]\",:-.e9 0\n\r\x00\xff"[rng.below(17)];
+            }
+            2 => {
+                let i = rng.below(n + 1);
+                let t = TOKENS[rng.below(TOKENS.len())].as_bytes();
+                d.splice(i..i, t.iter().copied());
+            }
+            3 if n > 0 => {
+                // Replace a run of digits (a number) by a token.
+                let i = rng.below(n);
+                let mut j = i;
+                while j < n && (d[j].is_ascii_digit() || d[j] == b'.') {
+                    j += 1;
+                }
+                let t = TOKENS[rng.below(TOKENS.len())].as_bytes();
+                d.splice(i..j.max(i + 1).min(n), t.iter().copied());
+            }
+            4 if n > 1 => {
+                let i = rng.below(n);
+                let len = 1 + rng.below((n - i).min(64));
+                d.drain(i..i + len);
+            }
+            5 if n > 1 => {
+                let i = rng.below(n);
+                let len = 1 + rng.below((n - i).min(256));
+                let chunk: Vec<u8> = d[i..i + len].to_vec();
+                let at = rng.below(n + 1);
+                d.splice(at..at, chunk);
+            }
+            _ => d.truncate(rng.below(n + 1)),
+        }
+    }
+    d
+}
+
+/// A reader under test: the sample file's name (the reader may look at it) and the call.
+type Reader = Box<dyn Fn(&Path) -> bool>;
+
+/// Mutates `sample` for the time budget and runs `read` on each input; returns executions, and
+/// panics with the saved inputs if any crashed.
+fn fuzz(name: &str, sample: &Path, read: Reader, budget: Duration, seed: u64) -> usize {
+    let data = std::fs::read(sample).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let target = dir.path().join(sample.file_name().unwrap());
+    let mut rng = Rng(seed ^ ehm_gpu::batch::shard::stable_hash(name.as_bytes()) | 1);
+    let (mut runs, mut crashes) = (0usize, Vec::<PathBuf>::new());
+    let start = Instant::now();
+    // The sample itself must read.
+    std::fs::write(&target, &data).unwrap();
+    assert!(read(&target), "{name}: the unmutated sample does not read");
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    while start.elapsed() < budget {
+        let input = mutate(&data, &mut rng);
+        std::fs::write(&target, &input).unwrap();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read(&target)));
+        runs += 1;
+        if r.is_err() {
+            let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("../fuzz-crashes");
+            std::fs::create_dir_all(&out).unwrap();
+            let p = out.join(format!("{name}-{runs}-{}", sample.file_name().unwrap().to_string_lossy()));
+            std::fs::write(&p, &input).unwrap();
+            crashes.push(p);
+        }
+    }
+    std::panic::set_hook(hook);
+    assert!(crashes.is_empty(), "{name}: {} of {runs} inputs panicked; kept: {crashes:?}", crashes.len());
+    runs
+}
+
+#[test]
+fn readers_survive_mutated_inputs() {
+    let budget = Duration::from_secs_f64(
+        std::env::var("EHM_FUZZ_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(2.0),
+    );
+    let seed: u64 = std::env::var("EHM_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x5eed);
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    // Samples: a small synthetic take folder in the real formats, and the files made from it.
+    let model = ehm_gpu::model::synth::model(0);
+    let opts = ehm_gpu::synth::SynthOptions { frames: 4, views: 3, ..Default::default() };
+    let take = ehm_gpu::synth::generate(&model, &opts).unwrap();
+    let t = root.join("take");
+    ehm_gpu::synth::write_take(&t, &take, &ehm_gpu::synth::WriteOptions::default()).unwrap();
+    let opened = ehm_gpu::take::Take::open(&t).unwrap();
+    let tri = root.join("tri.npz");
+    io::tri_npz::write(&tri, &ehm_gpu::triangulate::TriOutput::empty(opened.frames, opened.views.len())).unwrap();
+    let takes = root.join("takes.json");
+    let info = |uid: &str, name: &str| io::takes_json::TakeInfo {
+        take_uid: uid.into(),
+        take_name: name.into(),
+        root_dir: format!("takes/{name}"),
+        capture_name: Some("cap".into()),
+        timesync_start_idx: Some(3),
+        timesync_end_idx: Some(9),
+        frame_aligned_videos: vec!["cam01".into()],
+        cameras: vec![],
+        best_exo: Some("cam01".into()),
+    };
+    io::takes_json::write_takes(&takes, &[info("u1", "a"), info("u2", "b")]).unwrap();
+    let frames = opened.frames;
+    let views = opened.views.len();
+    let kp = t.join("keypoints2d").join(&opened.views[0].name).join("000001_keypoints.json");
+    let readers: Vec<(&str, PathBuf, Reader)> = vec![
+        ("openpose", kp, Box::new(|p| io::openpose::read_people(p).is_ok())),
+        ("gopro_calibs", t.join("trajectory/gopro_calibs.csv"), Box::new(|p| io::gopro_calibs::read_gopro_calibs(p).is_ok())),
+        ("trajectory", t.join("trajectory/closed_loop_trajectory.csv"), Box::new(|p| io::trajectory::Trajectory::read(p).is_ok())),
+        ("timesync", t.join("timesync.csv"), Box::new(|p| io::timesync::Timesync::read(p).is_ok())),
+        ("take_json", t.join("take.json"), Box::new(|p| io::manifest::TakeManifest::read(p).is_ok())),
+        ("ego_pose_body", t.join("annotations/body.json"), Box::new(|p| io::ego_pose::Annotation::read(p, io::ego_pose::Part::Body).is_ok())),
+        ("ego_pose_hand_3d", t.join("annotations/hand.json"), Box::new(|p| io::ego_pose::Annotation::read_3d(p, io::ego_pose::Part::Hand).is_ok())),
+        ("takes_json", takes, Box::new(|p| io::takes_json::read_takes(p).is_ok())),
+        ("motion_npz", t.join("annotations/smplh_gt.npz"), Box::new(|p| ehm_gpu::model::Motion::load(p).is_ok())),
+        ("tri_npz", tri, Box::new(move |p| io::tri_npz::read(p, frames, views).is_ok())),
+    ];
+    let mut total = 0;
+    for (name, sample, read) in readers {
+        let n = fuzz(name, &sample, read, budget, seed);
+        println!("{name:<18} {n:>8} mutated inputs, no panic");
+        total += n;
+    }
+    // The take reader as a whole: each run mutates one file of the take folder.
+    let files: Vec<PathBuf> = ["take.json", "timesync.csv", "trajectory/gopro_calibs.csv", "annotations/body.json"]
+        .iter()
+        .map(|f| t.join(f))
+        .collect();
+    for f in files {
+        let original = std::fs::read(&f).unwrap();
+        let restore = original.clone();
+        let dir_t = t.clone();
+        let dst = f.clone();
+        let n = fuzz(
+            &format!("take_open_{}", f.file_name().unwrap().to_string_lossy()),
+            &f,
+            Box::new(move |p| {
+                // Mutated in a copy beside the take: put it in place for the reader.
+                let bytes = std::fs::read(p).unwrap();
+                std::fs::write(&dst, &bytes).unwrap();
+                let ok = ehm_gpu::pipeline::open_take(&dir_t).is_ok();
+                ok || bytes != original
+            }),
+            budget / 2,
+            seed,
+        );
+        std::fs::write(&f, restore).unwrap();
+        total += n;
+        println!("take_open          {n:>8} mutated inputs, no panic");
+    }
+    println!("fuzz: {total} executions over every reader, no panic");
+}
