@@ -19,6 +19,14 @@ pub fn open_take(dir: impl AsRef<std::path::Path>) -> Result<Take> {
     Ok(take)
 }
 
+/// [`open_take`] without the ground truth ([`Take::open_inputs`]), for stages that do not
+/// evaluate.
+pub fn open_take_inputs(dir: impl AsRef<std::path::Path>) -> Result<Take> {
+    let mut take = Take::open_inputs(dir)?;
+    crate::select::select_people(&mut take)?;
+    Ok(take)
+}
+
 /// Reads a take of an Ego-Exo4D release with its 2D keypoints from `source`
 /// ([`Take::open_egoexo_with`]) and picks the wearer.
 pub fn open_egoexo_take_with(

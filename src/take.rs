@@ -643,6 +643,17 @@ impl KeypointSpace {
 impl Take {
     /// Opens a take folder (see the module docs for the layout).
     pub fn open(dir: impl AsRef<Path>) -> Result<Take> {
+        Self::open_with(dir, true)
+    }
+
+    /// Opens a take folder without its ground truth (`annotations/body.json`, `hand.json`,
+    /// `smplh_gt.npz` are not read: triangulating or fitting does not use them, and on a long
+    /// take they are the largest files).
+    pub fn open_inputs(dir: impl AsRef<Path>) -> Result<Take> {
+        Self::open_with(dir, false)
+    }
+
+    fn open_with(dir: impl AsRef<Path>, with_gt: bool) -> Result<Take> {
         let dir = dir.as_ref();
         if !dir.is_dir() {
             return Err(Error::io(
@@ -709,10 +720,16 @@ impl Take {
                 let traj = opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv"))
                     .map(Trajectory::read)
                     .transpose();
-                let motion = opt_path(ann.join("smplh_gt.npz")).map(Motion::load).transpose();
+                let motion = opt_path(ann.join("smplh_gt.npz"))
+                    .filter(|_| with_gt)
+                    .map(Motion::load)
+                    .transpose();
                 (traj, motion)
             },
-            || ground_truth(opt_path(ann.join("body.json")), opt_path(ann.join("hand.json"))),
+            || match with_gt {
+                true => ground_truth(opt_path(ann.join("body.json")), opt_path(ann.join("hand.json"))),
+                false => Ok(None),
+            },
         );
         Take::assemble(Parts {
             name,

@@ -55,6 +55,15 @@ impl TakeArgs {
 impl TakeArgs {
     /// Opens the take and prints its warnings.
     pub fn open(&self) -> Result<Take> {
+        self.open_with(true)
+    }
+
+    /// Opens the take without its ground truth (for stages that do not evaluate).
+    pub fn open_inputs(&self) -> Result<Take> {
+        self.open_with(false)
+    }
+
+    fn open_with(&self, with_gt: bool) -> Result<Take> {
         let name = self
             .take
             .as_deref()
@@ -63,7 +72,8 @@ impl TakeArgs {
             Some(root) => {
                 ehm_gpu::pipeline::open_egoexo_take_with(root, name, &self.keypoint_source()?)?
             }
-            None => ehm_gpu::pipeline::open_take(name)?,
+            None if with_gt => ehm_gpu::pipeline::open_take(name)?,
+            None => ehm_gpu::pipeline::open_take_inputs(name)?,
         };
         for w in &take.warnings {
             eprintln!("warning: {w}");

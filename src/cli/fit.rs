@@ -64,7 +64,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         .out
         .as_ref()
         .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
-    let take = a.take.open()?;
+    let take = a.take.open_inputs()?;
     let model = a.model.load()?;
     let opts = fit_options(a)?;
     let prior = a.fit.prior()?;
