@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod demo;
 mod eval;
+mod export;
 mod fit;
 mod info;
 mod mesh;
@@ -85,6 +86,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Measures CPU and GPU throughput side by side on the same work.
     Bench(bench::BenchArgs),
+    /// Writes a fit as an animated, skinned glTF 2.0 file (.glb or .gltf).
+    Export(export::ExportArgs),
     /// Summarises a `fit --batch` output folder: takes ok / failed / skipped, frames, speed,
     /// failures by cause (each take's latest line of DIR/summary.jsonl).
     BatchSummary {
@@ -113,6 +116,7 @@ pub fn run() -> Result<()> {
         Command::Fit(a) => fit::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Export(a) => export::run(&a),
         Command::BatchSummary { dir } => {
             print!("{}", ehm_gpu::batch::summary::table(ehm_gpu::batch::summary::read(&dir)?));
             Ok(())

@@ -9,6 +9,7 @@ pub mod camera_pose;
 pub mod cameras_npz;
 pub mod ego_pose;
 pub mod fit_npz;
+pub mod gltf;
 pub mod gopro_calibs;
 pub mod json;
 pub mod manifest;
