@@ -39,6 +39,17 @@ fn trs(t: [f32; 3], r: [f32; 4]) -> Matrix4<f64> {
 
 #[test]
 fn glb_skin_matches_lbs_without_correctives() {
+    skin_matches(false);
+}
+
+/// With `correctives`, the morph targets and their weights channel reproduce the pose blend
+/// shapes: the export matches full SMPL-H skinning (`lbs::skin`).
+#[test]
+fn glb_with_correctives_matches_lbs() {
+    skin_matches(true);
+}
+
+fn skin_matches(correctives: bool) {
     let model = synth::model(0);
     let frames = 12;
     let mut motion = common::random_motion(frames, 4, 0.8);
@@ -46,7 +57,7 @@ fn glb_skin_matches_lbs_without_correctives() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("take.glb");
     let fps = 30.0;
-    write(&path, &model, &motion, &ExportOptions { frames: 2..frames, fps }).unwrap();
+    write(&path, &model, &motion, &ExportOptions { frames: 2..frames, fps, correctives }).unwrap();
     let g = gltf::Gltf::open(&path).unwrap();
     let buffers = [g.blob.clone().expect("a glb holds its buffer")];
     let doc = g.document;
@@ -63,7 +74,7 @@ fn glb_skin_matches_lbs_without_correctives() {
     let names: Vec<String> = skin.joints().map(|n| n.name().unwrap().to_string()).collect();
     assert_eq!(names, JOINT_NAMES.map(str::to_string).to_vec());
     let anim = doc.animations().next().unwrap();
-    assert_eq!(anim.channels().count(), NUM_JOINTS + 1);
+    assert_eq!(anim.channels().count(), NUM_JOINTS + 1 + usize::from(correctives));
     let ibm = read(&skin.inverse_bind_matrices().unwrap());
     let mesh = doc.meshes().next().unwrap();
     let prim = mesh.primitives().next().unwrap();
@@ -78,6 +89,12 @@ fn glb_skin_matches_lbs_without_correctives() {
         sets.push((j, w));
     }
     assert!(!sets.is_empty());
+    let targets: Vec<Vec<[f32; 3]>> = reader
+        .read_morph_targets()
+        .map(|(p, _, _)| p.expect("position targets").collect())
+        .collect();
+    assert_eq!(targets.len(), if correctives { ehm_gpu::model::NUM_POSE_DIRS } else { 0 });
+    let full = ehm_gpu::model::lbs::skin(&model, &motion, true).vertices;
     // Per node: its rest TRS, overridden by the channels at frame i.
     let nodes: Vec<gltf::Node> = doc.nodes().collect();
     let parent: Vec<Option<usize>> = (0..nodes.len())
@@ -86,6 +103,7 @@ fn glb_skin_matches_lbs_without_correctives() {
     for i in [0usize, 5, frames - 3] {
         let mut t: Vec<[f32; 3]> = nodes.iter().map(|n| n.transform().decomposed().0).collect();
         let mut r: Vec<[f32; 4]> = nodes.iter().map(|n| n.transform().decomposed().1).collect();
+        let mut morph = vec![0.0f32; targets.len()];
         for ch in anim.channels() {
             let out = read(&ch.sampler().output());
             let input = read(&ch.sampler().input());
@@ -95,6 +113,10 @@ fn glb_skin_matches_lbs_without_correctives() {
             match ch.target().property() {
                 gltf::animation::Property::Translation => t[n] = [out[3 * i], out[3 * i + 1], out[3 * i + 2]],
                 gltf::animation::Property::Rotation => r[n] = [out[4 * i], out[4 * i + 1], out[4 * i + 2], out[4 * i + 3]],
+                gltf::animation::Property::MorphTargetWeights => {
+                    let m = morph.len();
+                    morph.copy_from_slice(&out[m * i..m * (i + 1)])
+                }
                 p => panic!("unexpected channel {p:?}"),
             }
         }
@@ -119,10 +141,24 @@ fn glb_skin_matches_lbs_without_correctives() {
                 g * Matrix4::from_column_slice(&ibm[16 * j..16 * j + 16].iter().map(|&x| x as f64).collect::<Vec<_>>())
             })
             .collect();
-        let want = expected(&model, &motion, 2 + i);
+        let want: Vec<Vector3<f64>> = if correctives {
+            (0..model.num_vertices())
+                .map(|v| {
+                    let x = full.slice(ndarray::s![2 + i, v, ..]);
+                    Vector3::new(x[0], x[2], -x[1])
+                })
+                .collect()
+        } else {
+            expected(&model, &motion, 2 + i)
+        };
         let mut worst = 0.0f64;
         for (v, p) in positions.iter().enumerate() {
-            let p = Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+            let mut p = Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+            for (t, w) in targets.iter().zip(&morph) {
+                for c in 0..3 {
+                    p[c] += *w as f64 * t[v][c] as f64;
+                }
+            }
             let mut x = Vector4::zeros();
             for (j, w) in &sets {
                 for k in 0..4 {
@@ -141,7 +177,7 @@ fn gltf_with_a_bin_beside_it_and_bad_requests() {
     let motion = common::random_motion(3, 1, 0.5);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("take.gltf");
-    write(&path, &model, &motion, &ExportOptions { frames: 0..3, fps: 60.0 }).unwrap();
+    write(&path, &model, &motion, &ExportOptions { frames: 0..3, fps: 60.0, correctives: false }).unwrap();
     assert!(dir.path().join("take.bin").is_file());
     let g = gltf::Gltf::open(&path).unwrap();
     assert_eq!(g.document.nodes().count(), NUM_JOINTS + 2);
@@ -150,9 +186,9 @@ fn gltf_with_a_bin_beside_it_and_bad_requests() {
     assert_eq!(uri, "take.bin");
     assert_eq!(std::fs::metadata(dir.path().join(uri)).unwrap().len() as usize, buffer.length());
     for (frames, fps) in [(0..4, 30.0), (2..2, 30.0), (0..3, 0.0), (0..3, f64::NAN)] {
-        assert!(write(dir.path().join("x.glb"), &model, &motion, &ExportOptions { frames, fps }).is_err());
+        assert!(write(dir.path().join("x.glb"), &model, &motion, &ExportOptions { frames, fps, correctives: false }).is_err());
     }
-    assert!(write(dir.path().join("x.fbx"), &model, &motion, &ExportOptions { frames: 0..3, fps: 30.0 }).is_err());
+    assert!(write(dir.path().join("x.fbx"), &model, &motion, &ExportOptions { frames: 0..3, fps: 30.0, correctives: false }).is_err());
 }
 
 /// The Khronos validator (npm `gltf-validator`, found through `EHM_GLTF_VALIDATOR`, the folder
@@ -169,7 +205,7 @@ fn khronos_validator_finds_no_issue() {
     let dir = tempfile::tempdir().unwrap();
     for name in ["take.glb", "take.gltf"] {
         let path = dir.path().join(name);
-        write(&path, &model, &motion, &ExportOptions { frames: 0..8, fps: 30.0 }).unwrap();
+        write(&path, &model, &motion, &ExportOptions { frames: 0..8, fps: 30.0, correctives: name == "take.glb" }).unwrap();
         let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/gltf_validate.js");
         let out = std::process::Command::new("node")
             .arg(&script)

@@ -23,6 +23,9 @@ pub struct ExportArgs {
     /// Frames per second of the animation.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
+    /// Also export the pose blend shapes as 459 morph targets driven per frame (about 38 MB).
+    #[arg(long)]
+    correctives: bool,
 }
 
 /// Parses `A:B` against `n` frames.
@@ -43,7 +46,7 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let motion = Motion::load(&a.fit)?;
     let frames = frame_range(a.frames.as_deref(), motion.frames())?;
     let n = frames.len();
-    gltf::write(&a.out, &model, &motion, &ExportOptions { frames, fps: a.fps })?;
+    gltf::write(&a.out, &model, &motion, &ExportOptions { frames, fps: a.fps, correctives: a.correctives })?;
     println!(
         "wrote {}: {} joints, {} vertices, {n} frames at {} fps (Y-up, metres)",
         a.out.display(),

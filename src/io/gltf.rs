@@ -2,8 +2,11 @@
 //! spec/smplh.md, rest offsets from the motion's betas), one skinned mesh (the shaped rest
 //! vertices, every non-zero skinning weight as a joint influence: `JOINTS_0`/`WEIGHTS_0` and
 //! further sets where a vertex has more than 4, inverse bind matrices), and one animation with a
-//! rotation channel per joint and the root's translation, at the given frame rate. Pose blend
-//! shapes (pose correctives) are not exported: the mesh is plain linear blend skinning.
+//! rotation channel per joint and the root's translation, at the given frame rate. With
+//! `correctives`, the 459 pose blend shapes are morph targets of the mesh (applied before the
+//! skin, as in SMPL-H) and a `weights` channel drives them with each frame's pose feature
+//! (R_j - I, row-major, joints 1..51); about 37.9 MB of targets for the 6,890-vertex model, plus
+//! 1.8 KB per frame. Without them the mesh is plain linear blend skinning.
 //!
 //! Axes: glTF is Y-up in metres; the Ego-Exo4D world (and the fit) is Z-up. A root node `world`
 //! carries the rotation of -90 degrees about X, (x, y, z) -> (x, z, -y), so the joints keep the
@@ -14,7 +17,7 @@
 use crate::error::{Error, Result};
 use crate::geometry::rotation::exp_so3_slice;
 use crate::model::skeleton::JOINT_NAMES;
-use crate::model::{Motion, SmplhModel, NUM_JOINTS, PARENTS};
+use crate::model::{Motion, SmplhModel, NUM_JOINTS, NUM_POSE_DIRS, PARENTS};
 use nalgebra::{Matrix3, UnitQuaternion};
 use serde_json::{json, Value};
 use std::ops::Range;
@@ -30,6 +33,8 @@ pub struct ExportOptions {
     pub frames: Range<usize>,
     /// Frames per second of the animation.
     pub fps: f64,
+    /// Export the pose blend shapes as morph targets driven per frame.
+    pub correctives: bool,
 }
 
 /// The binary buffer being laid out, with its buffer views and accessors.
@@ -187,6 +192,14 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
         ibm.extend(m.as_slice().iter().map(|&x| x as f32));
     }
     let ibm_acc = b.floats(&ibm, "MAT4", None, false);
+    // Pose correctives: one morph target per pose direction.
+    let mut targets = vec![];
+    if opts.correctives {
+        for k in 0..NUM_POSE_DIRS {
+            let d: Vec<f32> = model.posedirs.column(k).iter().map(|&x| x as f32).collect();
+            targets.push(json!({ "POSITION": b.floats(&d, "VEC3", Some(34962), true) }));
+        }
+    }
     let mesh_node = nodes.len();
     nodes.push(json!({ "name": "body", "mesh": 0, "skin": 0 }));
 
@@ -194,13 +207,22 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
     let times: Vec<f32> = (0..range.len()).map(|i| (i as f64 / opts.fps) as f32).collect();
     let input = b.floats(&times, "SCALAR", None, true);
     let mut trans = Vec::with_capacity(3 * range.len());
+    let mut weights = Vec::with_capacity(if opts.correctives { NUM_POSE_DIRS * range.len() } else { 0 });
     let mut rots: Vec<Vec<f32>> = (0..NUM_JOINTS).map(|_| Vec::with_capacity(4 * range.len())).collect();
     for t in range.clone() {
         let tr = motion.trans_at(t);
         trans.extend([(rest[0][0] + tr[0]) as f32, (rest[0][1] + tr[1]) as f32, (rest[0][2] + tr[2]) as f32]);
         let pose = motion.full_pose(t);
         for (j, r) in rots.iter_mut().enumerate() {
-            r.extend(quat(&exp_so3_slice(&pose[3 * j..3 * j + 3])));
+            let rot = exp_so3_slice(&pose[3 * j..3 * j + 3]);
+            r.extend(quat(&rot));
+            if opts.correctives && j > 0 {
+                for a in 0..3 {
+                    for c in 0..3 {
+                        weights.push((rot[(a, c)] - if a == c { 1.0 } else { 0.0 }) as f32);
+                    }
+                }
+            }
         }
     }
     let mut samplers = vec![];
@@ -213,15 +235,27 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
         samplers.push(json!({ "input": input, "output": out, "interpolation": "LINEAR" }));
         channels.push(json!({ "sampler": samplers.len() - 1, "target": { "node": joint_node(j), "path": "rotation" } }));
     }
+    if opts.correctives {
+        let out = b.floats(&weights, "SCALAR", None, false);
+        samplers.push(json!({ "input": input, "output": out, "interpolation": "LINEAR" }));
+        channels.push(json!({ "sampler": samplers.len() - 1, "target": { "node": mesh_node, "path": "weights" } }));
+    }
     while b.bin.len() % 4 != 0 {
         b.bin.push(0);
     }
+    let mut primitive = json!({ "attributes": attributes, "indices": idx, "mode": 4 });
+    let mut mesh = json!({ "name": "smplh" });
+    if opts.correctives {
+        primitive["targets"] = json!(targets);
+        mesh["weights"] = json!(vec![0.0f32; NUM_POSE_DIRS]);
+    }
+    mesh["primitives"] = json!([primitive]);
     let doc = json!({
         "asset": { "version": "2.0", "generator": format!("ehm-gpu {}", env!("CARGO_PKG_VERSION")) },
         "scene": 0,
         "scenes": [{ "name": "take", "nodes": [0, mesh_node] }],
         "nodes": nodes,
-        "meshes": [{ "name": "smplh", "primitives": [{ "attributes": attributes, "indices": idx, "mode": 4 }] }],
+        "meshes": [mesh],
         "skins": [{ "name": "smplh", "inverseBindMatrices": ibm_acc, "skeleton": joint_node(0),
                     "joints": (0..NUM_JOINTS).map(joint_node).collect::<Vec<_>>() }],
         "animations": [{ "name": "fit", "samplers": samplers, "channels": channels }],
