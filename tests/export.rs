@@ -180,7 +180,7 @@ fn gltf_with_a_bin_beside_it_and_bad_requests() {
     write(&path, &model, &motion, &ExportOptions { frames: 0..3, fps: 60.0, correctives: false }).unwrap();
     assert!(dir.path().join("take.bin").is_file());
     let g = gltf::Gltf::open(&path).unwrap();
-    assert_eq!(g.document.nodes().count(), NUM_JOINTS + 2);
+    assert_eq!(g.document.nodes().count(), NUM_JOINTS + 1);
     let buffer = g.document.buffers().next().unwrap();
     let gltf::buffer::Source::Uri(uri) = buffer.source() else { panic!("a .gltf names its .bin") };
     assert_eq!(uri, "take.bin");
@@ -218,6 +218,117 @@ fn khronos_validator_finds_no_issue() {
         let v: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
         for k in ["numErrors", "numWarnings", "numInfos"] {
             assert_eq!(v[k], 0, "{name}: {report}");
+        }
+    }
+}
+
+/// A BVH joint as the test's parser reads it.
+struct BvhJoint {
+    name: String,
+    parent: Option<usize>,
+    offset: Vector3<f64>,
+    channels: Vec<String>,
+}
+
+/// A small BVH parser: the hierarchy (End Sites skipped) and the motion's rows.
+fn parse_bvh(text: &str) -> (Vec<BvhJoint>, Vec<Vec<f64>>, f64) {
+    let mut tok = text.split_whitespace().peekable();
+    assert_eq!(tok.next(), Some("HIERARCHY"));
+    let mut joints: Vec<BvhJoint> = vec![];
+    let mut stack: Vec<Option<usize>> = vec![];
+    let mut pending: Option<(String, bool)> = None;
+    loop {
+        let t = tok.next().unwrap();
+        match t {
+            "ROOT" | "JOINT" => pending = Some((tok.next().unwrap().to_string(), false)),
+            "End" => {
+                assert_eq!(tok.next(), Some("Site"));
+                pending = Some((String::new(), true));
+            }
+            "{" => {
+                let (name, end) = pending.take().unwrap();
+                if end {
+                    stack.push(None);
+                } else {
+                    joints.push(BvhJoint { name, parent: stack.iter().rev().flatten().next().copied(), offset: Vector3::zeros(), channels: vec![] });
+                    stack.push(Some(joints.len() - 1));
+                }
+            }
+            "OFFSET" => {
+                let v: Vec<f64> = (0..3).map(|_| tok.next().unwrap().parse().unwrap()).collect();
+                if let Some(Some(j)) = stack.last() {
+                    joints[*j].offset = Vector3::new(v[0], v[1], v[2]);
+                }
+            }
+            "CHANNELS" => {
+                let n: usize = tok.next().unwrap().parse().unwrap();
+                let j = stack.last().unwrap().unwrap();
+                joints[j].channels = (0..n).map(|_| tok.next().unwrap().to_string()).collect();
+            }
+            "}" => {
+                stack.pop();
+            }
+            "MOTION" => break,
+            other => panic!("unexpected {other}"),
+        }
+    }
+    assert_eq!(tok.next(), Some("Frames:"));
+    let frames: usize = tok.next().unwrap().parse().unwrap();
+    assert_eq!((tok.next(), tok.next()), (Some("Frame"), Some("Time:")));
+    let dt: f64 = tok.next().unwrap().parse().unwrap();
+    let per: usize = joints.iter().map(|j| j.channels.len()).sum();
+    let values: Vec<f64> = tok.map(|v| v.parse().unwrap()).collect();
+    assert_eq!(values.len(), frames * per);
+    (joints, values.chunks(per).map(|c| c.to_vec()).collect(), dt)
+}
+
+/// BVH: read back by the parser above, its forward kinematics matches the model's posed joints
+/// (Y-up) to 1e-5 m.
+#[test]
+fn bvh_forward_kinematics_matches_the_joints() {
+    use nalgebra::Rotation3;
+    let model = synth::model(0);
+    let mut motion = common::random_motion(6, 9, 0.8);
+    // One shape, as a fit has (a BVH skeleton has one set of offsets).
+    motion.betas = motion.betas.slice(ndarray::s![0..1, ..]).to_owned();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("take.bvh");
+    ehm_gpu::io::bvh::write(&path, &model, &motion, 1..6, 25.0).unwrap();
+    let (joints, rows, dt) = parse_bvh(&std::fs::read_to_string(&path).unwrap());
+    assert!((dt - 0.04).abs() < 1e-9);
+    assert_eq!(rows.len(), 5);
+    assert_eq!(joints.len(), NUM_JOINTS);
+    let index: Vec<usize> = joints.iter().map(|j| JOINT_NAMES.iter().position(|n| *n == j.name).unwrap()).collect();
+    let want = ehm_gpu::model::lbs::skin(&model, &motion, false).joints;
+    for (f, row) in rows.iter().enumerate() {
+        let mut k = 0;
+        let mut global: Vec<(Rotation3<f64>, Vector3<f64>)> = vec![];
+        for j in &joints {
+            let mut pos = j.offset;
+            let mut rot = Rotation3::identity();
+            for c in &j.channels {
+                let v = row[k];
+                k += 1;
+                match c.as_str() {
+                    "Xposition" => pos.x = v,
+                    "Yposition" => pos.y = v,
+                    "Zposition" => pos.z = v,
+                    "Xrotation" => rot *= Rotation3::from_axis_angle(&Vector3::x_axis(), v.to_radians()),
+                    "Yrotation" => rot *= Rotation3::from_axis_angle(&Vector3::y_axis(), v.to_radians()),
+                    "Zrotation" => rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), v.to_radians()),
+                    other => panic!("channel {other}"),
+                }
+            }
+            global.push(match j.parent {
+                Some(p) => (global[p].0 * rot, global[p].1 + global[p].0 * pos),
+                None => (rot, pos),
+            });
+        }
+        for (b, (_, p)) in global.iter().enumerate() {
+            let m = index[b];
+            let x = want.slice(ndarray::s![1 + f, m, ..]);
+            let expect = Vector3::new(x[0], x[2], -x[1]);
+            assert!((p - expect).norm() < 1e-5, "frame {f} joint {}: {:?} vs {:?}", JOINT_NAMES[m], p.as_slice(), expect.as_slice());
         }
     }
 }

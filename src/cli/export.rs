@@ -14,7 +14,8 @@ pub struct ExportArgs {
     fit: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
-    /// take.glb (one binary file) or take.gltf (JSON with take.bin beside it).
+    /// take.glb (one binary file), take.gltf (JSON with take.bin beside it), or take.bvh (the
+    /// skeleton and its motion only).
     #[arg(long)]
     out: PathBuf,
     /// Frames A:B (B exclusive; either may be left out).
@@ -46,7 +47,15 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let motion = Motion::load(&a.fit)?;
     let frames = frame_range(a.frames.as_deref(), motion.frames())?;
     let n = frames.len();
-    gltf::write(&a.out, &model, &motion, &ExportOptions { frames, fps: a.fps, correctives: a.correctives })?;
+    let bvh = a.out.extension().is_some_and(|e| e.eq_ignore_ascii_case("bvh"));
+    if bvh {
+        if a.correctives {
+            return Err(Error::usage("--correctives needs a mesh: export .glb or .gltf"));
+        }
+        ehm_gpu::io::bvh::write(&a.out, &model, &motion, frames, a.fps)?;
+    } else {
+        gltf::write(&a.out, &model, &motion, &ExportOptions { frames, fps: a.fps, correctives: a.correctives })?;
+    }
     println!(
         "wrote {}: {} joints, {} vertices, {n} frames at {} fps (Y-up, metres)",
         a.out.display(),

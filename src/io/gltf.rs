@@ -1,5 +1,5 @@
 //! glTF 2.0 export of a motion on an SMPL-H model: the skeleton as 52 joint nodes (named as in
-//! spec/smplh.md, rest offsets from the motion's betas), one skinned mesh (the shaped rest
+//! spec/smplh.md, rest offsets from the betas of the first exported frame: a fit has one shape), one skinned mesh (the shaped rest
 //! vertices, every non-zero skinning weight as a joint influence: `JOINTS_0`/`WEIGHTS_0` and
 //! further sets where a vertex has more than 4, inverse bind matrices), and one animation with a
 //! rotation channel per joint and the root's translation, at the given frame rate. With
@@ -8,9 +8,11 @@
 //! (R_j - I, row-major, joints 1..51); about 37.9 MB of targets for the 6,890-vertex model, plus
 //! 1.8 KB per frame. Without them the mesh is plain linear blend skinning.
 //!
-//! Axes: glTF is Y-up in metres; the Ego-Exo4D world (and the fit) is Z-up. A root node `world`
-//! carries the rotation of -90 degrees about X, (x, y, z) -> (x, z, -y), so the joints keep the
-//! fit's own coordinates below it.
+//! Axes: glTF is Y-up in metres; the Ego-Exo4D world (and the fit) is Z-up, and the SMPL-H rest
+//! frame is Y-up. The mesh, the skin and the joints' rest offsets stay in the model's rest frame
+//! (so the bind pose is an upright T-pose); the root joint's animated rotation and translation
+//! carry the world's turn to Y-up, W = -90 degrees about X, (x, y, z) -> (x, z, -y): root
+//! rotation W R_root, translation W (J_root + trans).
 //!
 //! `.glb` is one binary file; `.gltf` is JSON with its buffer beside it (`<name>.bin`).
 
@@ -23,8 +25,10 @@ use serde_json::{json, Value};
 use std::ops::Range;
 use std::path::Path;
 
-/// The rotation of the `world` node: Z-up to glTF's Y-up (-90 degrees about X), x, y, z, w.
-pub const Z_UP_TO_Y_UP: [f32; 4] = [-std::f32::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2];
+/// The Ego-Exo4D world's Z-up turned to Y-up: (x, y, z) -> (x, z, -y).
+pub fn z_up_to_y_up() -> Matrix3<f64> {
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0)
+}
 
 /// What to export.
 #[derive(Clone, Debug)]
@@ -160,9 +164,9 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
         attributes[format!("WEIGHTS_{s}")] = json!(b.floats(&weights, "VEC4", Some(34962), false));
     }
 
-    // The skeleton: node 0 the world (Z-up to Y-up), node 1 + j joint j, the mesh node last.
-    let joint_node = |j: usize| 1 + j;
-    let mut nodes = vec![json!({ "name": "world", "rotation": Z_UP_TO_Y_UP, "children": [joint_node(0)] })];
+    // The skeleton: node j joint j, the mesh node last.
+    let joint_node = |j: usize| j;
+    let mut nodes = vec![];
     for j in 0..NUM_JOINTS {
         let t = if j == 0 {
             rest[0]
@@ -180,9 +184,8 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
         }
         nodes.push(n);
     }
-    // Inverse bind matrices: the mesh is in the fit's (Z-up) coordinates, the joints' frames
-    // below `world` too, so joint j's is the translation by -J_j (column-major). A skinned vertex
-    // is then W sum_j w_j M_j(t) T(-J_j) v with W the world rotation: Y-up.
+    // Inverse bind matrices: the mesh and the joints' bind pose are in the model's rest frame, so
+    // joint j's is the translation by -J_j (column-major).
     let mut ibm = Vec::with_capacity(16 * NUM_JOINTS);
     for r in rest.iter() {
         let mut m = nalgebra::Matrix4::<f64>::identity();
@@ -204,6 +207,7 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
     nodes.push(json!({ "name": "body", "mesh": 0, "skin": 0 }));
 
     // The animation: times, the root translation, every joint's rotation.
+    let w = z_up_to_y_up();
     let times: Vec<f32> = (0..range.len()).map(|i| (i as f64 / opts.fps) as f32).collect();
     let input = b.floats(&times, "SCALAR", None, true);
     let mut trans = Vec::with_capacity(3 * range.len());
@@ -211,11 +215,12 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
     let mut rots: Vec<Vec<f32>> = (0..NUM_JOINTS).map(|_| Vec::with_capacity(4 * range.len())).collect();
     for t in range.clone() {
         let tr = motion.trans_at(t);
-        trans.extend([(rest[0][0] + tr[0]) as f32, (rest[0][1] + tr[1]) as f32, (rest[0][2] + tr[2]) as f32]);
+        let root = w * nalgebra::Vector3::new(rest[0][0] + tr[0], rest[0][1] + tr[1], rest[0][2] + tr[2]);
+        trans.extend([root.x as f32, root.y as f32, root.z as f32]);
         let pose = motion.full_pose(t);
         for (j, r) in rots.iter_mut().enumerate() {
             let rot = exp_so3_slice(&pose[3 * j..3 * j + 3]);
-            r.extend(quat(&rot));
+            r.extend(quat(&if j == 0 { w * rot } else { rot }));
             if opts.correctives && j > 0 {
                 for a in 0..3 {
                     for c in 0..3 {
@@ -253,7 +258,7 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
     let doc = json!({
         "asset": { "version": "2.0", "generator": format!("ehm-gpu {}", env!("CARGO_PKG_VERSION")) },
         "scene": 0,
-        "scenes": [{ "name": "take", "nodes": [0, mesh_node] }],
+        "scenes": [{ "name": "take", "nodes": [joint_node(0), mesh_node] }],
         "nodes": nodes,
         "meshes": [mesh],
         "skins": [{ "name": "smplh", "inverseBindMatrices": ibm_acc, "skeleton": joint_node(0),

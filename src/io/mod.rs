@@ -5,6 +5,7 @@
 //! key); every writer writes atomically and produces what the matching reader accepts.
 
 pub mod atomic;
+pub mod bvh;
 pub mod camera_pose;
 pub mod cameras_npz;
 pub mod ego_pose;
