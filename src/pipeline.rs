@@ -3,7 +3,9 @@
 
 use crate::backend::{Backend, SkinOutput};
 use crate::error::Result;
-use crate::fit::{init, points, FitBatch, FitData, FitJob, FitOptions, FitOutcome, FitProblem, FitRun, PosePrior};
+use crate::fit::{
+    init, points, FitBatch, FitData, FitJob, FitOptions, FitOutcome, FitProblem, FitRun, PosePrior,
+};
 use crate::geometry::camera::CameraTable;
 use crate::model::{Motion, SmplhModel, NUM_KEYPOINTS};
 use crate::progress::Progress;
@@ -129,10 +131,11 @@ pub fn fit(
 ) -> Result<FitOutcome> {
     let problem = FitProblem::new(model, data, opts, prior)?;
     let mut batch = fit_problems(backend, &[&problem], progress)?;
-    batch
-        .fits
-        .pop()
-        .unwrap_or_else(|| Err(crate::Error::Numerical("fit: the engine returned no fit".into())))
+    batch.fits.pop().unwrap_or_else(|| {
+        Err(crate::Error::Numerical(
+            "fit: the engine returned no fit".into(),
+        ))
+    })
 }
 
 /// Fills the observation counts of a triangulation read from a file.
@@ -190,8 +193,24 @@ pub fn fit_take(
     quality_opts: &QualityOptions,
     progress: &Progress,
 ) -> Result<FitRun> {
-    let res = fit(backend, model, &fit_data(take, cams, tri), opts, prior, progress)?;
-    finish_fit(backend, model, take, cams, tri, opts.hip_adjust, quality_opts, res)
+    let res = fit(
+        backend,
+        model,
+        &fit_data(take, cams, tri),
+        opts,
+        prior,
+        progress,
+    )?;
+    finish_fit(
+        backend,
+        model,
+        take,
+        cams,
+        tri,
+        opts.hip_adjust,
+        quality_opts,
+        res,
+    )
 }
 
 /// A fitted take's outputs: the motion, its keypoints, the quality filter and the valid frames.

@@ -326,8 +326,14 @@ impl Parts {
         };
         let (file, field) = match (&what, self.manifest.frames) {
             (Some(f), _) => (f.display().to_string(), "file name".to_string()),
-            (None, Some(_)) => (self.manifest_path.display().to_string(), "frames".to_string()),
-            (None, None) => (self.keypoints_dir.display().to_string(), "frames (of the cameras)".to_string()),
+            (None, Some(_)) => (
+                self.manifest_path.display().to_string(),
+                "frames".to_string(),
+            ),
+            (None, None) => (
+                self.keypoints_dir.display().to_string(),
+                "frames (of the cameras)".to_string(),
+            ),
         };
         check_frame_count(count, files, &file, &field)?;
         Ok(count)
@@ -498,10 +504,7 @@ type GivenKeypoints = BTreeMap<String, Vec<Vec<Keypoints67>>>;
 
 /// Per exo camera and frame, one person from the 2D annotations of a body and a hand file (the
 /// Aria camera left out), and the number of frames of the fullest camera.
-fn ego_pose_keypoints(
-    body: Option<&Path>,
-    hand: Option<&Path>,
-) -> Result<(GivenKeypoints, usize)> {
+fn ego_pose_keypoints(body: Option<&Path>, hand: Option<&Path>) -> Result<(GivenKeypoints, usize)> {
     let mut out: GivenKeypoints = BTreeMap::new();
     let mut annotated: BTreeMap<String, usize> = BTreeMap::new();
     for (path, part) in [(body, Part::Body), (hand, Part::Hand)] {
@@ -727,7 +730,10 @@ impl Take {
                 (traj, motion)
             },
             || match with_gt {
-                true => ground_truth(opt_path(ann.join("body.json")), opt_path(ann.join("hand.json"))),
+                true => ground_truth(
+                    opt_path(ann.join("body.json")),
+                    opt_path(ann.join("hand.json")),
+                ),
                 false => Ok(None),
             },
         );
@@ -840,7 +846,10 @@ impl Take {
                 if body.is_none() && hand.is_none() {
                     return Err(Error::invalid(
                         root.display(),
-                        format!("annotations/ego_pose/<split>/{{body,hand}}/{folder}/{}.json", info.take_uid),
+                        format!(
+                            "annotations/ego_pose/<split>/{{body,hand}}/{folder}/{}.json",
+                            info.take_uid
+                        ),
                         format!("the take's {folder} pose annotations (none in any split)"),
                     ));
                 }

@@ -22,13 +22,20 @@ fn ehm() -> Command {
 fn run(args: &[&str]) -> Output {
     let out = ehm().args(args).output().expect("run ehm-gpu");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!err.contains("panicked"), "ehm-gpu {args:?} panicked:\n{err}");
+    assert!(
+        !err.contains("panicked"),
+        "ehm-gpu {args:?} panicked:\n{err}"
+    );
     out
 }
 
 fn ok(args: &[&str]) -> String {
     let out = run(args);
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "ehm-gpu {args:?} failed:\n{text}");
     text
 }
@@ -42,7 +49,17 @@ fn synth_takes(dir: &Path, names: &[&str], frames: usize) {
     for (i, n) in names.iter().enumerate() {
         let seed = (i + 1).to_string();
         let f = frames.to_string();
-        ok(&["synth", "--out", s(&dir.join(n)), "--frames", &f, "--views", "3", "--seed", &seed]);
+        ok(&[
+            "synth",
+            "--out",
+            s(&dir.join(n)),
+            "--frames",
+            &f,
+            "--views",
+            "3",
+            "--seed",
+            &seed,
+        ]);
     }
 }
 
@@ -62,7 +79,8 @@ fn copy_dir(from: &Path, to: &Path) {
 /// Sets (or with `None` removes) take.json's frame count.
 fn set_frames(take: &Path, frames: Option<u64>) {
     let path = take.join("take.json");
-    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let m = v.as_object_mut().unwrap();
     match frames {
         Some(f) => m.insert("frames".into(), f.into()),
@@ -122,12 +140,16 @@ fn summary(dir: &Path) -> Vec<serde_json::Value> {
 }
 
 fn by_take(lines: &[serde_json::Value]) -> BTreeMap<String, serde_json::Value> {
-    lines.iter().map(|l| (l["take"].as_str().unwrap().to_string(), l.clone())).collect()
+    lines
+        .iter()
+        .map(|l| (l["take"].as_str().unwrap().to_string(), l.clone()))
+        .collect()
 }
 
 /// fit.json without its timing fields.
 fn fit_json_sans_time(path: &Path) -> serde_json::Value {
-    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     v.as_object_mut().unwrap().remove("seconds");
     v
 }
@@ -139,10 +161,29 @@ fn batch_with_broken_takes(backend: &'static str) {
     synth_takes(&takes, &good, 12);
     let broken = broken_takes(&takes, &takes.join("walk_a"));
     let out = dir.path().join("out");
-    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", backend]);
+    let res = run(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out),
+        "--backend",
+        backend,
+    ]);
     let err = String::from_utf8_lossy(&res.stderr);
-    assert_eq!(res.status.code(), Some(1), "a batch with failed takes exits 1:\n{err}");
-    assert!(err.contains(&format!("{} of {} takes failed", broken.len(), broken.len() + good.len())), "{err}");
+    assert_eq!(
+        res.status.code(),
+        Some(1),
+        "a batch with failed takes exits 1:\n{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "{} of {} takes failed",
+            broken.len(),
+            broken.len() + good.len()
+        )),
+        "{err}"
+    );
     let lines = by_take(&summary(&out));
     assert_eq!(lines.len(), good.len() + broken.len());
     for (name, words) in &broken {
@@ -160,24 +201,62 @@ fn batch_with_broken_takes(backend: &'static str) {
         assert!(l["mpjpe_body_mm"].as_f64().unwrap() < 20.0, "{l}");
         // The same as a single-take fit with the same backend, byte for byte.
         let single = dir.path().join(format!("{name}.npz"));
-        ok(&["fit", "--take", s(&takes.join(name)), "--out", s(&single), "--backend", backend]);
+        ok(&[
+            "fit",
+            "--take",
+            s(&takes.join(name)),
+            "--out",
+            s(&single),
+            "--backend",
+            backend,
+        ]);
         let a = std::fs::read(&single).unwrap();
         let b = std::fs::read(out.join(name).join("fit.npz")).unwrap();
-        assert!(a == b, "{name}: the batch's fit.npz differs from the single fit's");
+        assert!(
+            a == b,
+            "{name}: the batch's fit.npz differs from the single fit's"
+        );
     }
     let table = ok(&["batch-summary", s(&out)]);
-    assert!(table.contains(&format!("failed               {}", broken.len())), "{table}");
+    assert!(
+        table.contains(&format!("failed               {}", broken.len())),
+        "{table}"
+    );
     // A rerun skips what is done and fails the broken ones again.
-    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", backend]);
+    let res = run(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out),
+        "--backend",
+        backend,
+    ]);
     assert_eq!(res.status.code(), Some(1));
     let lines = summary(&out);
     let second = &lines[good.len() + broken.len()..];
-    assert_eq!(second.iter().filter(|l| l["status"] == "skipped").count(), good.len());
+    assert_eq!(
+        second.iter().filter(|l| l["status"] == "skipped").count(),
+        good.len()
+    );
     // --fail-fast stops at the first failure (the takes are in name order: a broken one first).
     let out2 = dir.path().join("out2");
-    let res = run(&["fit", "--batch", s(&takes), "--out-dir", s(&out2), "--backend", backend, "--fail-fast"]);
+    let res = run(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out2),
+        "--backend",
+        backend,
+        "--fail-fast",
+    ]);
     assert_eq!(res.status.code(), Some(1));
-    assert_eq!(summary(&out2).len(), 1, "--fail-fast wrote more than the first failure");
+    assert_eq!(
+        summary(&out2).len(),
+        1,
+        "--fail-fast wrote more than the first failure"
+    );
 }
 
 /// Starts a batch, kills it with SIGKILL once its first output is being written, reruns it, and
@@ -188,12 +267,28 @@ fn kill_and_resume() {
     let names = ["k0", "k1", "k2", "k3"];
     synth_takes(&takes, &names, 20);
     let clean = dir.path().join("clean");
-    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&clean), "--backend", "cpu"]);
+    ok(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&clean),
+        "--backend",
+        "cpu",
+    ]);
     let out = dir.path().join("out");
     let mut killed_mid_write = false;
     for attempt in 0..20 {
         let mut child = ehm()
-            .args(["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu"])
+            .args([
+                "fit",
+                "--batch",
+                s(&takes),
+                "--out-dir",
+                s(&out),
+                "--backend",
+                "cpu",
+            ])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -201,12 +296,22 @@ fn kill_and_resume() {
         // Kill when a temporary output appears (a write in progress), else at the first output.
         let t0 = std::time::Instant::now();
         loop {
-            let writing = std::fs::read_dir(&out).ok().into_iter().flatten().flatten().any(|e| {
-                std::fs::read_dir(e.path()).ok().into_iter().flatten().flatten().any(|f| {
-                    let n = f.file_name().to_string_lossy().into_owned();
-                    n.ends_with(".tmp") || n == "fit.npz"
-                })
-            });
+            let writing = std::fs::read_dir(&out)
+                .ok()
+                .into_iter()
+                .flatten()
+                .flatten()
+                .any(|e| {
+                    std::fs::read_dir(e.path())
+                        .ok()
+                        .into_iter()
+                        .flatten()
+                        .flatten()
+                        .any(|f| {
+                            let n = f.file_name().to_string_lossy().into_owned();
+                            n.ends_with(".tmp") || n == "fit.npz"
+                        })
+                });
             if writing || child.try_wait().unwrap().is_some() || t0.elapsed().as_secs() > 60 {
                 break;
             }
@@ -214,7 +319,9 @@ fn kill_and_resume() {
         }
         let _ = child.kill();
         let _ = child.wait();
-        let tmp_left = walk(&out).iter().any(|p| p.to_string_lossy().ends_with(".tmp"));
+        let tmp_left = walk(&out)
+            .iter()
+            .any(|p| p.to_string_lossy().ends_with(".tmp"));
         killed_mid_write |= tmp_left;
         // Nothing that looks complete is left half-written: every fit.json has its fit.npz.
         for p in walk(&out) {
@@ -228,9 +335,23 @@ fn kill_and_resume() {
         let _ = std::fs::remove_dir_all(&out);
     }
     eprintln!("kill_and_resume: killed while writing: {killed_mid_write}");
-    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu"]);
-    let left: Vec<_> = walk(&out).into_iter().filter(|p| p.to_string_lossy().ends_with(".tmp")).collect();
-    assert!(left.is_empty(), "temporary files left after the resume: {left:?}");
+    ok(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out),
+        "--backend",
+        "cpu",
+    ]);
+    let left: Vec<_> = walk(&out)
+        .into_iter()
+        .filter(|p| p.to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(
+        left.is_empty(),
+        "temporary files left after the resume: {left:?}"
+    );
     for n in names {
         let a = std::fs::read(clean.join(n).join("fit.npz")).unwrap();
         let b = std::fs::read(out.join(n).join("fit.npz")).unwrap();
@@ -242,11 +363,25 @@ fn kill_and_resume() {
         );
     }
     let latest = by_take(&summary(&out));
-    assert!(names.iter().all(|n| latest[*n]["status"] == "ok" || latest[*n]["status"] == "skipped"));
+    assert!(names
+        .iter()
+        .all(|n| latest[*n]["status"] == "ok" || latest[*n]["status"] == "skipped"));
     // A changed option re-fits.
-    ok(&["fit", "--batch", s(&takes), "--out-dir", s(&out), "--backend", "cpu", "--w-smooth", "2"]);
+    ok(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out),
+        "--backend",
+        "cpu",
+        "--w-smooth",
+        "2",
+    ]);
     let lines = summary(&out);
-    assert!(lines[lines.len() - names.len()..].iter().all(|l| l["status"] == "ok"));
+    assert!(lines[lines.len() - names.len()..]
+        .iter()
+        .all(|l| l["status"] == "ok"));
 }
 
 fn walk(dir: &Path) -> Vec<PathBuf> {
@@ -283,7 +418,15 @@ fn shards_cover_every_take_once() {
     let children: Vec<_> = (0..3)
         .map(|i| {
             ehm()
-                .args(["fit", "--batch", s(&manifest), "--out-dir", s(&out), "--backend", "cpu"])
+                .args([
+                    "fit",
+                    "--batch",
+                    s(&manifest),
+                    "--out-dir",
+                    s(&out),
+                    "--backend",
+                    "cpu",
+                ])
                 .args(["--shard", &format!("{i}/3")])
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
@@ -299,14 +442,24 @@ fn shards_cover_every_take_once() {
     let mut shards = BTreeMap::new();
     for l in &lines {
         assert_eq!(l["status"], "ok");
-        *shards.entry(l["shard"].as_str().unwrap().to_string()).or_insert(0) += 1;
+        *shards
+            .entry(l["shard"].as_str().unwrap().to_string())
+            .or_insert(0) += 1;
     }
     assert_eq!(by_take(&lines).len(), names.len());
     assert!(shards.len() >= 2, "{shards:?}");
     // The SLURM variables choose the shard when --shard is absent.
     let out2 = dir.path().join("out2");
     let o = ehm()
-        .args(["fit", "--batch", s(&manifest), "--out-dir", s(&out2), "--backend", "cpu"])
+        .args([
+            "fit",
+            "--batch",
+            s(&manifest),
+            "--out-dir",
+            s(&out2),
+            "--backend",
+            "cpu",
+        ])
         .env("SLURM_ARRAY_TASK_ID", "1")
         .env("SLURM_ARRAY_TASK_COUNT", "3")
         .output()
@@ -320,13 +473,22 @@ fn shards_cover_every_take_once() {
 /// A 4-task SLURM array over a manifest (contrib/slurm/fit-array.sbatch), on the single-node
 /// cluster that CI starts (SLURM_CONF set).
 fn slurm_array() {
-    let dir = tempfile::tempdir_in(std::env::var("EHM_SLURM_TMP").unwrap_or_else(|_| "/tmp".into())).unwrap();
+    let dir =
+        tempfile::tempdir_in(std::env::var("EHM_SLURM_TMP").unwrap_or_else(|_| "/tmp".into()))
+            .unwrap();
     let takes = dir.path().join("takes");
     let names: Vec<String> = (0..6).map(|i| format!("a{i}")).collect();
     let refs: Vec<&str> = names.iter().map(String::as_str).collect();
     synth_takes(&takes, &refs, 8);
     let manifest = dir.path().join("takes.txt");
-    std::fs::write(&manifest, names.iter().map(|n| format!("takes/{n}\n")).collect::<String>()).unwrap();
+    std::fs::write(
+        &manifest,
+        names
+            .iter()
+            .map(|n| format!("takes/{n}\n"))
+            .collect::<String>(),
+    )
+    .unwrap();
     let out = dir.path().join("out");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("contrib/slurm/fit-array.sbatch");
     let o = Command::new("sbatch")
@@ -345,15 +507,23 @@ fn slurm_array() {
         .filter(|p| p.to_string_lossy().contains("slurm-"))
         .map(|p| std::fs::read_to_string(p).unwrap_or_default())
         .collect();
-    assert!(o.status.success(), "sbatch failed: {}\n{logs}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "sbatch failed: {}\n{logs}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // sbatch --wait can exit 0 when a step failed: check the outputs.
     let lines = by_take(&summary(&out));
     assert_eq!(lines.len(), names.len(), "{lines:?}\n{logs}");
     assert!(lines.values().all(|l| l["status"] == "ok"), "{lines:?}");
-    let shards: std::collections::BTreeSet<_> = lines.values().map(|l| l["shard"].to_string()).collect();
+    let shards: std::collections::BTreeSet<_> =
+        lines.values().map(|l| l["shard"].to_string()).collect();
     assert!(shards.iter().all(|s| s.contains("/4")), "{shards:?}");
     let table = ok(&["batch-summary", s(&out)]);
-    assert!(table.contains(&format!("ok                   {}", names.len())), "{table}");
+    assert!(
+        table.contains(&format!("ok                   {}", names.len())),
+        "{table}"
+    );
 }
 
 /// On a headless node (no terminal, no XDG_RUNTIME_DIR): plain log lines, and no "error:" that
@@ -390,7 +560,15 @@ fn egoexo_release_names_and_split() {
         cameras: vec![],
         best_exo: None,
     };
-    ehm_gpu::io::takes_json::write_takes(root.join("takes.json"), &[info("u1", "cmu_a"), info("u2", "cmu_b"), info("u3", "cmu_c")]).unwrap();
+    ehm_gpu::io::takes_json::write_takes(
+        root.join("takes.json"),
+        &[
+            info("u1", "cmu_a"),
+            info("u2", "cmu_b"),
+            info("u3", "cmu_c"),
+        ],
+    )
+    .unwrap();
     std::fs::create_dir_all(root.join("annotations")).unwrap();
     std::fs::write(
         root.join("annotations/splits.json"),
@@ -403,17 +581,30 @@ fn egoexo_release_names_and_split() {
     assert_eq!(all.len(), 3);
     assert_eq!(
         all[1].location,
-        Location::EgoExo { root: root.into(), take: "cmu_b".into(), keypoints: KeypointSource::Dir(kp.join("cmu_b")) }
+        Location::EgoExo {
+            root: root.into(),
+            take: "cmu_b".into(),
+            keypoints: KeypointSource::Dir(kp.join("cmu_b"))
+        }
     );
     let kp = kp_src;
     let train = from_egoexo(root, None, Some("train"), &kp).unwrap();
-    assert_eq!(train.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_a", "cmu_c"]);
+    assert_eq!(
+        train.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+        ["cmu_a", "cmu_c"]
+    );
     let list = root.join("names.txt");
     std::fs::write(&list, "# by uid or name\nu3\ncmu_a\n").unwrap();
     let named = from_egoexo(root, Some(&list), None, &kp).unwrap();
-    assert_eq!(named.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["cmu_c", "cmu_a"]);
+    assert_eq!(
+        named.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+        ["cmu_c", "cmu_a"]
+    );
     std::fs::write(&list, "nope\n").unwrap();
-    assert!(from_egoexo(root, Some(&list), None, &kp).unwrap_err().to_string().contains("nope"));
+    assert!(from_egoexo(root, Some(&list), None, &kp)
+        .unwrap_err()
+        .to_string()
+        .contains("nope"));
 }
 
 /// An Ego-Exo4D release tree built from a synthetic take: takes.json, the capture's timesync and
@@ -428,12 +619,27 @@ fn egoexo_automatic_annotations_fit() {
     let dir = tempfile::tempdir().unwrap();
     let synth = dir.path().join("synth");
     let frames = 24;
-    ok(&["synth", "--out", s(&synth), "--frames", &frames.to_string(), "--views", "3", "--seed", "6", "--no-bystander"]);
+    ok(&[
+        "synth",
+        "--out",
+        s(&synth),
+        "--frames",
+        &frames.to_string(),
+        "--views",
+        "3",
+        "--seed",
+        "6",
+        "--no-bystander",
+    ]);
     let take = Take::open(&synth).unwrap();
     let root = dir.path().join("release");
     let (uid, name, cap) = ("5e17-0006", "synth_walk_6", "synth_capture");
     let start = 15;
-    let cams: Vec<String> = take.views.iter().map(|v| format!(r#"{{"cam_id": "{}", "is_ego": false}}"#, v.name)).collect();
+    let cams: Vec<String> = take
+        .views
+        .iter()
+        .map(|v| format!(r#"{{"cam_id": "{}", "is_ego": false}}"#, v.name))
+        .collect();
     std::fs::create_dir_all(&root).unwrap();
     std::fs::write(
         root.join("takes.json"),
@@ -448,7 +654,11 @@ fn egoexo_automatic_annotations_fit() {
     .unwrap();
     let take_dir = root.join("takes").join(name).join("trajectory");
     std::fs::create_dir_all(&take_dir).unwrap();
-    std::fs::copy(synth.join("trajectory/gopro_calibs.csv"), take_dir.join("gopro_calibs.csv")).unwrap();
+    std::fs::copy(
+        synth.join("trajectory/gopro_calibs.csv"),
+        take_dir.join("gopro_calibs.csv"),
+    )
+    .unwrap();
     let cap_dir = root.join("captures").join(cap);
     std::fs::create_dir_all(cap_dir.join("trajectory")).unwrap();
     std::fs::copy(synth.join("timesync.csv"), cap_dir.join("timesync.csv")).unwrap();
@@ -458,15 +668,27 @@ fn egoexo_automatic_annotations_fit() {
     )
     .unwrap();
     // The exo cameras' undistorted new-K images, as the release's 2D annotations use.
-    let spec = SpaceSpec::Undistorted { balance: 0.8, width: None, height: None };
+    let spec = SpaceSpec::Undistorted {
+        balance: 0.8,
+        width: None,
+        height: None,
+    };
     let undistorted: Vec<(String, ehm_gpu::geometry::camera::Camera)> = take
         .views
         .iter()
         .map(|v| {
-            let KeypointSpace::Undistorted { intrinsics } = KeypointSpace::from_spec(&spec, &v.calib, &v.name).unwrap() else {
+            let KeypointSpace::Undistorted { intrinsics } =
+                KeypointSpace::from_spec(&spec, &v.calib, &v.name).unwrap()
+            else {
                 panic!("an undistorted space")
             };
-            (v.name.clone(), ehm_gpu::geometry::camera::Camera { intrinsics, pose: v.calib.pose })
+            (
+                v.name.clone(),
+                ehm_gpu::geometry::camera::Camera {
+                    intrinsics,
+                    pose: v.calib.pose,
+                },
+            )
         })
         .collect();
     let gt = take.ground_truth.as_ref().unwrap();
@@ -478,7 +700,10 @@ fn egoexo_automatic_annotations_fit() {
         (noise >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
     };
     let ann_dir = root.join("annotations/ego_pose/val");
-    for (part, src) in [(Part::Body, gt.body.as_ref().unwrap()), (Part::Hand, gt.hand.as_ref().unwrap())] {
+    for (part, src) in [
+        (Part::Body, gt.body.as_ref().unwrap()),
+        (Part::Hand, gt.hand.as_ref().unwrap()),
+    ] {
         let mut a = Annotation::new(part);
         for (&f, fa) in &src.frames {
             let mut fa = fa.clone();
@@ -490,8 +715,14 @@ fn egoexo_automatic_annotations_fit() {
                     .map(|j| {
                         let p = j.as_ref()?.position;
                         let uv = cam.project(&nalgebra::Vector3::new(p[0], p[1], p[2]))?;
-                        let inside = uv.x >= 0.0 && uv.y >= 0.0 && uv.x < cam.intrinsics.width as f64 && uv.y < cam.intrinsics.height as f64;
-                        inside.then(|| Joint2d { xy: [uv.x + 1.5 * next(), uv.y + 1.5 * next()], placement: Some("auto".into()) })
+                        let inside = uv.x >= 0.0
+                            && uv.y >= 0.0
+                            && uv.x < cam.intrinsics.width as f64
+                            && uv.y < cam.intrinsics.height as f64;
+                        inside.then(|| Joint2d {
+                            xy: [uv.x + 1.5 * next(), uv.y + 1.5 * next()],
+                            placement: Some("auto".into()),
+                        })
                     })
                     .collect();
                 fa.joints2d.insert(cam_name.clone(), joints);
@@ -499,12 +730,26 @@ fn egoexo_automatic_annotations_fit() {
             a.frames.insert(f, fa);
         }
         let folder = if part == Part::Body { "body" } else { "hand" };
-        a.write(ann_dir.join(folder).join("automatic").join(format!("{uid}.json"))).unwrap();
+        a.write(
+            ann_dir
+                .join(folder)
+                .join("automatic")
+                .join(format!("{uid}.json")),
+        )
+        .unwrap();
     }
     let out = dir.path().join("out");
     let text = ok(&[
-        "fit", "--batch", "--egoexo", s(&root), "--keypoints-from", "ego-pose-automatic",
-        "--out-dir", s(&out), "--backend", "cpu",
+        "fit",
+        "--batch",
+        "--egoexo",
+        s(&root),
+        "--keypoints-from",
+        "ego-pose-automatic",
+        "--out-dir",
+        s(&out),
+        "--backend",
+        "cpu",
     ]);
     assert!(text.contains("hip adjustment is on"), "{text}");
     let line = &by_take(&summary(&out))[name];
@@ -513,29 +758,58 @@ fn egoexo_automatic_annotations_fit() {
     assert_eq!(line["views"], 3);
     let report = dir.path().join("eval.json");
     ok(&[
-        "eval", "--fit", s(&out.join(name).join("fit.npz")),
-        "--gt", s(&ann_dir.join(format!("body/automatic/{uid}.json"))),
-        "--gt", s(&ann_dir.join(format!("hand/automatic/{uid}.json"))),
-        "--json", s(&report),
+        "eval",
+        "--fit",
+        s(&out.join(name).join("fit.npz")),
+        "--gt",
+        s(&ann_dir.join(format!("body/automatic/{uid}.json"))),
+        "--gt",
+        s(&ann_dir.join(format!("hand/automatic/{uid}.json"))),
+        "--json",
+        s(&report),
     ]);
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let body = r["body"]["mpjpe"]["mean_mm"].as_f64().unwrap();
     let hands = r["hands"]["mpjpe"]["mean_mm"].as_f64().unwrap();
     println!("fit from the automatic 2D annotations: MPJPE body {body:.1} mm, hands {hands:.1} mm");
     // 1.5 px at 4K is a few millimetres at 3 m; the fit model's own error adds a few more.
-    assert!(body < 10.0 && hands < 10.0, "body {body} mm, hands {hands} mm");
+    assert!(
+        body < 10.0 && hands < 10.0,
+        "body {body} mm, hands {hands} mm"
+    );
 }
 
 fn main() {
     let trials = vec![
-        common::trial("batch_with_broken_takes [cpu]", &[], || batch_with_broken_takes("cpu")),
-        common::trial("batch_with_broken_takes [gpu]", &[Need::Gpu], || batch_with_broken_takes("gpu")),
+        common::trial("batch_with_broken_takes [cpu]", &[], || {
+            batch_with_broken_takes("cpu")
+        }),
+        common::trial("batch_with_broken_takes [gpu]", &[Need::Gpu], || {
+            batch_with_broken_takes("gpu")
+        }),
         common::trial("kill_and_resume", &[], kill_and_resume),
-        common::trial("shards_cover_every_take_once", &[], shards_cover_every_take_once),
+        common::trial(
+            "shards_cover_every_take_once",
+            &[],
+            shards_cover_every_take_once,
+        ),
         common::trial("slurm_array", &[Need::Slurm], slurm_array),
-        common::trial("egoexo_release_names_and_split", &[], egoexo_release_names_and_split),
-        common::trial("headless_prints_no_false_errors", &[], headless_prints_no_false_errors),
-        common::trial("egoexo_automatic_annotations_fit", &[], egoexo_automatic_annotations_fit),
+        common::trial(
+            "egoexo_release_names_and_split",
+            &[],
+            egoexo_release_names_and_split,
+        ),
+        common::trial(
+            "headless_prints_no_false_errors",
+            &[],
+            headless_prints_no_false_errors,
+        ),
+        common::trial(
+            "egoexo_automatic_annotations_fit",
+            &[],
+            egoexo_automatic_annotations_fit,
+        ),
     ];
     common::run(trials);
 }

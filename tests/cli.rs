@@ -45,7 +45,11 @@ fn s(p: &Path) -> &str {
 
 fn main() {
     let mut trials = vec![
-        common::trial("synth_model_and_mesh_outputs", &[], synth_model_and_mesh_outputs),
+        common::trial(
+            "synth_model_and_mesh_outputs",
+            &[],
+            synth_model_and_mesh_outputs,
+        ),
         common::trial("info_lists_adapters", &[], info_lists_adapters),
     ];
     // The main commands with each backend, as a user runs them.

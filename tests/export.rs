@@ -14,7 +14,9 @@ mod common;
 fn expected(model: &ehm_gpu::model::SmplhModel, motion: &Motion, t: usize) -> Vec<Vector3<f64>> {
     let betas = motion.betas_at(t);
     let pose = FramePose::new(&model.rest_joints(&betas), &motion.full_pose(t));
-    let xf: Vec<[f64; 12]> = (0..NUM_JOINTS).map(|j| pose.skinning_transform(j)).collect();
+    let xf: Vec<[f64; 12]> = (0..NUM_JOINTS)
+        .map(|j| pose.skinning_transform(j))
+        .collect();
     let tr = motion.trans_at(t);
     (0..model.num_vertices())
         .map(|v| {
@@ -23,7 +25,11 @@ fn expected(model: &ehm_gpu::model::SmplhModel, motion: &Motion, t: usize) -> Ve
             for (j, w) in model.weights.row(v) {
                 let m = &xf[j];
                 for r in 0..3 {
-                    x[r] += w * (m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3]);
+                    x[r] += w
+                        * (m[4 * r] * p[0]
+                            + m[4 * r + 1] * p[1]
+                            + m[4 * r + 2] * p[2]
+                            + m[4 * r + 3]);
                 }
             }
             let x = x + Vector3::from(tr);
@@ -33,7 +39,12 @@ fn expected(model: &ehm_gpu::model::SmplhModel, motion: &Motion, t: usize) -> Ve
 }
 
 fn trs(t: [f32; 3], r: [f32; 4]) -> Matrix4<f64> {
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(r[3] as f64, r[0] as f64, r[1] as f64, r[2] as f64));
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(
+        r[3] as f64,
+        r[0] as f64,
+        r[1] as f64,
+        r[2] as f64,
+    ));
     Translation3::new(t[0] as f64, t[1] as f64, t[2] as f64).to_homogeneous() * q.to_homogeneous()
 }
 
@@ -57,7 +68,17 @@ fn skin_matches(correctives: bool) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("take.glb");
     let fps = 30.0;
-    write(&path, &model, &motion, &ExportOptions { frames: 2..frames, fps, correctives }).unwrap();
+    write(
+        &path,
+        &model,
+        &motion,
+        &ExportOptions {
+            frames: 2..frames,
+            fps,
+            correctives,
+        },
+    )
+    .unwrap();
     let g = gltf::Gltf::open(&path).unwrap();
     let buffers = [g.blob.clone().expect("a glb holds its buffer")];
     let doc = g.document;
@@ -66,15 +87,23 @@ fn skin_matches(correctives: bool) {
         let b = &buffers[v.buffer().index()];
         let start = v.offset() + a.offset();
         let n = a.count() * a.dimensions().multiplicity();
-        (0..n).map(|i| f32::from_le_bytes(b[start + 4 * i..start + 4 * i + 4].try_into().unwrap())).collect()
+        (0..n)
+            .map(|i| f32::from_le_bytes(b[start + 4 * i..start + 4 * i + 4].try_into().unwrap()))
+            .collect()
     };
     let skin = doc.skins().next().unwrap();
     let joints: Vec<usize> = skin.joints().map(|n| n.index()).collect();
     assert_eq!(joints.len(), NUM_JOINTS);
-    let names: Vec<String> = skin.joints().map(|n| n.name().unwrap().to_string()).collect();
+    let names: Vec<String> = skin
+        .joints()
+        .map(|n| n.name().unwrap().to_string())
+        .collect();
     assert_eq!(names, JOINT_NAMES.map(str::to_string).to_vec());
     let anim = doc.animations().next().unwrap();
-    assert_eq!(anim.channels().count(), NUM_JOINTS + 1 + usize::from(correctives));
+    assert_eq!(
+        anim.channels().count(),
+        NUM_JOINTS + 1 + usize::from(correctives)
+    );
     let ibm = read(&skin.inverse_bind_matrices().unwrap());
     let mesh = doc.meshes().next().unwrap();
     let prim = mesh.primitives().next().unwrap();
@@ -83,7 +112,9 @@ fn skin_matches(correctives: bool) {
     assert_eq!(positions.len(), model.num_vertices());
     let mut sets = vec![];
     for s in 0.. {
-        let (Some(j), Some(w)) = (reader.read_joints(s), reader.read_weights(s)) else { break };
+        let (Some(j), Some(w)) = (reader.read_joints(s), reader.read_weights(s)) else {
+            break;
+        };
         let j: Vec<[u16; 4]> = j.into_u16().collect();
         let w: Vec<[f32; 4]> = w.into_f32().collect();
         sets.push((j, w));
@@ -93,12 +124,23 @@ fn skin_matches(correctives: bool) {
         .read_morph_targets()
         .map(|(p, _, _)| p.expect("position targets").collect())
         .collect();
-    assert_eq!(targets.len(), if correctives { ehm_gpu::model::NUM_POSE_DIRS } else { 0 });
+    assert_eq!(
+        targets.len(),
+        if correctives {
+            ehm_gpu::model::NUM_POSE_DIRS
+        } else {
+            0
+        }
+    );
     let full = ehm_gpu::model::lbs::skin(&model, &motion, true).vertices;
     // Per node: its rest TRS, overridden by the channels at frame i.
     let nodes: Vec<gltf::Node> = doc.nodes().collect();
     let parent: Vec<Option<usize>> = (0..nodes.len())
-        .map(|i| nodes.iter().position(|n| n.children().any(|c| c.index() == i)))
+        .map(|i| {
+            nodes
+                .iter()
+                .position(|n| n.children().any(|c| c.index() == i))
+        })
         .collect();
     for i in [0usize, 5, frames - 3] {
         let mut t: Vec<[f32; 3]> = nodes.iter().map(|n| n.transform().decomposed().0).collect();
@@ -111,8 +153,12 @@ fn skin_matches(correctives: bool) {
             assert!((input[i] as f64 - i as f64 / fps).abs() < 1e-6);
             let n = ch.target().node().index();
             match ch.target().property() {
-                gltf::animation::Property::Translation => t[n] = [out[3 * i], out[3 * i + 1], out[3 * i + 2]],
-                gltf::animation::Property::Rotation => r[n] = [out[4 * i], out[4 * i + 1], out[4 * i + 2], out[4 * i + 3]],
+                gltf::animation::Property::Translation => {
+                    t[n] = [out[3 * i], out[3 * i + 1], out[3 * i + 2]]
+                }
+                gltf::animation::Property::Rotation => {
+                    r[n] = [out[4 * i], out[4 * i + 1], out[4 * i + 2], out[4 * i + 3]]
+                }
                 gltf::animation::Property::MorphTargetWeights => {
                     let m = morph.len();
                     morph.copy_from_slice(&out[m * i..m * (i + 1)])
@@ -121,7 +167,13 @@ fn skin_matches(correctives: bool) {
             }
         }
         let mut world = vec![None::<Matrix4<f64>>; nodes.len()];
-        fn global(k: usize, parent: &[Option<usize>], t: &[[f32; 3]], r: &[[f32; 4]], world: &mut Vec<Option<Matrix4<f64>>>) -> Matrix4<f64> {
+        fn global(
+            k: usize,
+            parent: &[Option<usize>],
+            t: &[[f32; 3]],
+            r: &[[f32; 4]],
+            world: &mut Vec<Option<Matrix4<f64>>>,
+        ) -> Matrix4<f64> {
             if let Some(m) = world[k] {
                 return m;
             }
@@ -138,7 +190,12 @@ fn skin_matches(correctives: bool) {
             .enumerate()
             .map(|(j, &n)| {
                 let g = global(n, &parent, &t, &r, &mut world);
-                g * Matrix4::from_column_slice(&ibm[16 * j..16 * j + 16].iter().map(|&x| x as f64).collect::<Vec<_>>())
+                g * Matrix4::from_column_slice(
+                    &ibm[16 * j..16 * j + 16]
+                        .iter()
+                        .map(|&x| x as f64)
+                        .collect::<Vec<_>>(),
+                )
             })
             .collect();
         let want: Vec<Vector3<f64>> = if correctives {
@@ -177,18 +234,53 @@ fn gltf_with_a_bin_beside_it_and_bad_requests() {
     let motion = common::random_motion(3, 1, 0.5);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("take.gltf");
-    write(&path, &model, &motion, &ExportOptions { frames: 0..3, fps: 60.0, correctives: false }).unwrap();
+    write(
+        &path,
+        &model,
+        &motion,
+        &ExportOptions {
+            frames: 0..3,
+            fps: 60.0,
+            correctives: false,
+        },
+    )
+    .unwrap();
     assert!(dir.path().join("take.bin").is_file());
     let g = gltf::Gltf::open(&path).unwrap();
     assert_eq!(g.document.nodes().count(), NUM_JOINTS + 1);
     let buffer = g.document.buffers().next().unwrap();
-    let gltf::buffer::Source::Uri(uri) = buffer.source() else { panic!("a .gltf names its .bin") };
+    let gltf::buffer::Source::Uri(uri) = buffer.source() else {
+        panic!("a .gltf names its .bin")
+    };
     assert_eq!(uri, "take.bin");
-    assert_eq!(std::fs::metadata(dir.path().join(uri)).unwrap().len() as usize, buffer.length());
+    assert_eq!(
+        std::fs::metadata(dir.path().join(uri)).unwrap().len() as usize,
+        buffer.length()
+    );
     for (frames, fps) in [(0..4, 30.0), (2..2, 30.0), (0..3, 0.0), (0..3, f64::NAN)] {
-        assert!(write(dir.path().join("x.glb"), &model, &motion, &ExportOptions { frames, fps, correctives: false }).is_err());
+        assert!(write(
+            dir.path().join("x.glb"),
+            &model,
+            &motion,
+            &ExportOptions {
+                frames,
+                fps,
+                correctives: false
+            }
+        )
+        .is_err());
     }
-    assert!(write(dir.path().join("x.fbx"), &model, &motion, &ExportOptions { frames: 0..3, fps: 30.0, correctives: false }).is_err());
+    assert!(write(
+        dir.path().join("x.fbx"),
+        &model,
+        &motion,
+        &ExportOptions {
+            frames: 0..3,
+            fps: 30.0,
+            correctives: false
+        }
+    )
+    .is_err());
 }
 
 /// The Khronos validator (npm `gltf-validator`, found through `EHM_GLTF_VALIDATOR`, the folder
@@ -196,8 +288,13 @@ fn gltf_with_a_bin_beside_it_and_bad_requests() {
 #[test]
 fn khronos_validator_finds_no_issue() {
     let Some(modules) = std::env::var_os("EHM_GLTF_VALIDATOR") else {
-        assert!(!common::under_ci(), "CI=true but EHM_GLTF_VALIDATOR is not set");
-        eprintln!("khronos_validator_finds_no_issue: EHM_GLTF_VALIDATOR not set; not run (CI runs it)");
+        assert!(
+            !common::under_ci(),
+            "CI=true but EHM_GLTF_VALIDATOR is not set"
+        );
+        eprintln!(
+            "khronos_validator_finds_no_issue: EHM_GLTF_VALIDATOR not set; not run (CI runs it)"
+        );
         return;
     };
     let model = synth::model(0);
@@ -205,16 +302,34 @@ fn khronos_validator_finds_no_issue() {
     let dir = tempfile::tempdir().unwrap();
     for name in ["take.glb", "take.gltf"] {
         let path = dir.path().join(name);
-        write(&path, &model, &motion, &ExportOptions { frames: 0..8, fps: 30.0, correctives: name == "take.glb" }).unwrap();
-        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/gltf_validate.js");
+        write(
+            &path,
+            &model,
+            &motion,
+            &ExportOptions {
+                frames: 0..8,
+                fps: 30.0,
+                correctives: name == "take.glb",
+            },
+        )
+        .unwrap();
+        let script =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/gltf_validate.js");
         let out = std::process::Command::new("node")
             .arg(&script)
             .arg(&path)
-            .env("NODE_PATH", std::path::Path::new(&modules).join("node_modules"))
+            .env(
+                "NODE_PATH",
+                std::path::Path::new(&modules).join("node_modules"),
+            )
             .output()
             .expect("run node");
         let report = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{name}: {report}{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{name}: {report}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
         for k in ["numErrors", "numWarnings", "numInfos"] {
             assert_eq!(v[k], 0, "{name}: {report}");
@@ -250,12 +365,19 @@ fn parse_bvh(text: &str) -> (Vec<BvhJoint>, Vec<Vec<f64>>, f64) {
                 if end {
                     stack.push(None);
                 } else {
-                    joints.push(BvhJoint { name, parent: stack.iter().rev().flatten().next().copied(), offset: Vector3::zeros(), channels: vec![] });
+                    joints.push(BvhJoint {
+                        name,
+                        parent: stack.iter().rev().flatten().next().copied(),
+                        offset: Vector3::zeros(),
+                        channels: vec![],
+                    });
                     stack.push(Some(joints.len() - 1));
                 }
             }
             "OFFSET" => {
-                let v: Vec<f64> = (0..3).map(|_| tok.next().unwrap().parse().unwrap()).collect();
+                let v: Vec<f64> = (0..3)
+                    .map(|_| tok.next().unwrap().parse().unwrap())
+                    .collect();
                 if let Some(Some(j)) = stack.last() {
                     joints[*j].offset = Vector3::new(v[0], v[1], v[2]);
                 }
@@ -298,7 +420,10 @@ fn bvh_forward_kinematics_matches_the_joints() {
     assert!((dt - 0.04).abs() < 1e-9);
     assert_eq!(rows.len(), 5);
     assert_eq!(joints.len(), NUM_JOINTS);
-    let index: Vec<usize> = joints.iter().map(|j| JOINT_NAMES.iter().position(|n| *n == j.name).unwrap()).collect();
+    let index: Vec<usize> = joints
+        .iter()
+        .map(|j| JOINT_NAMES.iter().position(|n| *n == j.name).unwrap())
+        .collect();
     let want = ehm_gpu::model::lbs::skin(&model, &motion, false).joints;
     for (f, row) in rows.iter().enumerate() {
         let mut k = 0;
@@ -313,9 +438,15 @@ fn bvh_forward_kinematics_matches_the_joints() {
                     "Xposition" => pos.x = v,
                     "Yposition" => pos.y = v,
                     "Zposition" => pos.z = v,
-                    "Xrotation" => rot *= Rotation3::from_axis_angle(&Vector3::x_axis(), v.to_radians()),
-                    "Yrotation" => rot *= Rotation3::from_axis_angle(&Vector3::y_axis(), v.to_radians()),
-                    "Zrotation" => rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), v.to_radians()),
+                    "Xrotation" => {
+                        rot *= Rotation3::from_axis_angle(&Vector3::x_axis(), v.to_radians())
+                    }
+                    "Yrotation" => {
+                        rot *= Rotation3::from_axis_angle(&Vector3::y_axis(), v.to_radians())
+                    }
+                    "Zrotation" => {
+                        rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), v.to_radians())
+                    }
                     other => panic!("channel {other}"),
                 }
             }
@@ -328,7 +459,13 @@ fn bvh_forward_kinematics_matches_the_joints() {
             let m = index[b];
             let x = want.slice(ndarray::s![1 + f, m, ..]);
             let expect = Vector3::new(x[0], x[2], -x[1]);
-            assert!((p - expect).norm() < 1e-5, "frame {f} joint {}: {:?} vs {:?}", JOINT_NAMES[m], p.as_slice(), expect.as_slice());
+            assert!(
+                (p - expect).norm() < 1e-5,
+                "frame {f} joint {}: {:?} vs {:?}",
+                JOINT_NAMES[m],
+                p.as_slice(),
+                expect.as_slice()
+            );
         }
     }
 }

@@ -68,8 +68,16 @@ fn fit_take(b: &dyn Backend) -> (FitRun, f64, f64) {
 
 fn fit_and_check(b: &dyn Backend) -> (FitRun, f64, f64) {
     let (run, body, hands) = fit_take(b);
-    println!("{}: body {body:.2} mm, hands {hands:.2} mm; {:?}", b.name(), run.stages);
-    assert!(body < 8.0 && hands < 8.0, "{}: body {body} hands {hands}", b.name());
+    println!(
+        "{}: body {body:.2} mm, hands {hands:.2} mm; {:?}",
+        b.name(),
+        run.stages
+    );
+    assert!(
+        body < 8.0 && hands < 8.0,
+        "{}: body {body} hands {hands}",
+        b.name()
+    );
     assert!(run.quality.passed, "{}: {}", b.name(), run.quality.text());
     (run, body, hands)
 }
@@ -79,14 +87,21 @@ fn gpu_fit_agrees_with_the_cpu() {
     let (c, cb, ch) = fit_take(&CpuBackend::new());
     let (g, gb, gh) = fit_and_check(gpu.as_ref());
     println!("cpu {cb:.3}/{ch:.3} mm, gpu {gb:.3}/{gh:.3} mm");
-    println!("decisions cpu {}\n          gpu {}", c.lm.history_text(), g.lm.history_text());
+    println!(
+        "decisions cpu {}\n          gpu {}",
+        c.lm.history_text(),
+        g.lm.history_text()
+    );
     // The same rule, applied on both: the same accept / stall / reject sequence, up to a
     // decision that the CPU made on a value within 5% of one of the rule's thresholds (there an
     // f32 cost or step can fall on the other side, and the two fits go on differently; the
     // README says so). A divergence anywhere else is an engine error.
     let (ct, gt) = (c.lm.history_text(), g.lm.history_text());
     if let Some(i) = ct.chars().zip(gt.chars()).position(|(a, b)| a != b) {
-        println!("first difference at decision {i}: cpu {:?}", c.lm.margins[i]);
+        println!(
+            "first difference at decision {i}: cpu {:?}",
+            c.lm.margins[i]
+        );
         assert!(
             c.lm.near_threshold(i, 0.05),
             "decision {i} differs (cpu {ct}, gpu {gt}) on values far from the thresholds: {:?}",
@@ -96,9 +111,15 @@ fn gpu_fit_agrees_with_the_cpu() {
     } else {
         assert_eq!(ct, gt, "one sequence is a prefix of the other");
     }
-    assert!((cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1, "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}");
+    assert!(
+        (cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1,
+        "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}"
+    );
     assert_eq!(c.quality.passed, g.quality.passed);
     assert_eq!(c.stages.len(), g.stages.len());
-    let (cc, gc) = (c.stages.last().unwrap().cost_end, g.stages.last().unwrap().cost_end);
+    let (cc, gc) = (
+        c.stages.last().unwrap().cost_end,
+        g.stages.last().unwrap().cost_end,
+    );
     assert!((cc - gc).abs() < 1e-3 * cc, "final cost cpu {cc} gpu {gc}");
 }

@@ -109,21 +109,35 @@ fn compare_systems(cpu: &System, gpu: &System) {
     }
     let rbb = rel(gpu.hbb.iter().copied(), cpu.hbb.iter().copied());
     let rgb = rel(gpu.gb.iter().copied(), cpu.gb.iter().copied());
-    println!("H_bb {rbb:.1e}, g_b {rgb:.1e}, cost {} vs {}", gpu.cost, cpu.cost);
+    println!(
+        "H_bb {rbb:.1e}, g_b {rgb:.1e}, cost {} vs {}",
+        gpu.cost, cpu.cost
+    );
     assert!(rbb < 1e-3 && rgb < 1e-3, "H_bb {rbb}, g_b {rgb}");
     assert!((gpu.cost - cpu.cost).abs() < 1e-4 * cpu.cost);
 }
 
-
 fn main() {
     let gpu = |name: &str, f: fn()| common::trial(name, &[Need::Gpu], f);
     common::run(vec![
-        gpu("one_round_matches_the_cpu_system_and_step", one_round_matches_the_cpu_system_and_step),
-        gpu("dense_inverse_matches_the_cpu", dense_inverse_matches_the_cpu),
+        gpu(
+            "one_round_matches_the_cpu_system_and_step",
+            one_round_matches_the_cpu_system_and_step,
+        ),
+        gpu(
+            "dense_inverse_matches_the_cpu",
+            dense_inverse_matches_the_cpu,
+        ),
         gpu("device_rule_is_the_cpu_rule", device_rule_is_the_cpu_rule),
-        gpu("batch_fits_equal_single_fits_bit_for_bit", batch_fits_equal_single_fits_bit_for_bit),
+        gpu(
+            "batch_fits_equal_single_fits_bit_for_bit",
+            batch_fits_equal_single_fits_bit_for_bit,
+        ),
         gpu("counters_meet_the_targets", counters_meet_the_targets),
-        gpu("a_take_past_the_binding_limit_fails_alone", a_take_past_the_binding_limit_fails_alone),
+        gpu(
+            "a_take_past_the_binding_limit_fails_alone",
+            a_take_past_the_binding_limit_fails_alone,
+        ),
     ])
 }
 
@@ -136,12 +150,22 @@ fn device_rule_is_the_cpu_rule() {
     let gpu = common::gpu().unwrap();
     let ctx = &gpu.ctx;
     let rules = [
-        StageRule { max_iters: 3, tol: 1e-3 },
-        StageRule { max_iters: 20, tol: 1e-5 },
+        StageRule {
+            max_iters: 3,
+            tol: 1e-3,
+        },
+        StageRule {
+            max_iters: 20,
+            tol: 1e-5,
+        },
     ];
     let stages: Vec<StageInfo> = rules
         .iter()
-        .map(|r| StageInfo { max_iters: r.max_iters, tol: r.tol as f32, ..Default::default() })
+        .map(|r| StageInfo {
+            max_iters: r.max_iters,
+            tol: r.tol as f32,
+            ..Default::default()
+        })
         .collect();
     // Exactly representable costs, so both sides see the same numbers.
     let cost = 1024.0f64;
@@ -206,10 +230,21 @@ fn device_rule_is_the_cpu_rule() {
         // The device sees the candidate in f32.
         s.decide(c as f32 as f64, p, &rules);
         let g = out[i].to_lm(rules.len());
-        let what = format!("stage {stage} iteration {iteration} proposals {proposals} candidate {c} promised {p}");
+        let what = format!(
+            "stage {stage} iteration {iteration} proposals {proposals} candidate {c} promised {p}"
+        );
         assert_eq!(g.history, s.history, "{what}");
-        assert_eq!((g.stage, g.iteration, g.proposals, g.flags), (s.stage, s.iteration, s.proposals, s.flags), "{what}");
-        assert!((g.lambda - s.lambda).abs() <= 1e-6 * s.lambda, "{what}: lambda {} vs {}", g.lambda, s.lambda);
+        assert_eq!(
+            (g.stage, g.iteration, g.proposals, g.flags),
+            (s.stage, s.iteration, s.proposals, s.flags),
+            "{what}"
+        );
+        assert!(
+            (g.lambda - s.lambda).abs() <= 1e-6 * s.lambda,
+            "{what}: lambda {} vs {}",
+            g.lambda,
+            s.lambda
+        );
         if s.cost.is_finite() {
             assert_eq!(g.cost, s.cost, "{what}");
         }
@@ -222,30 +257,51 @@ fn device_rule_is_the_cpu_rule() {
 fn batch_fits_equal_single_fits_bit_for_bit() {
     let gpu = common::gpu().unwrap();
     let opts = FitOptions::default();
-    let probs: Vec<(FitProblem, FitState)> =
-        [(7usize, 4usize, 1u64), (4, 3, 2), (9, 4, 3)].iter().map(|&(f, v, s)| problem(f, v, s, &opts)).collect();
-    let jobs: Vec<FitJob> = probs.iter().map(|(p, s)| FitJob { problem: p, start: s.clone() }).collect();
-    let batch = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    let probs: Vec<(FitProblem, FitState)> = [(7usize, 4usize, 1u64), (4, 3, 2), (9, 4, 3)]
+        .iter()
+        .map(|&(f, v, s)| problem(f, v, s, &opts))
+        .collect();
+    let jobs: Vec<FitJob> = probs
+        .iter()
+        .map(|(p, s)| FitJob {
+            problem: p,
+            start: s.clone(),
+        })
+        .collect();
+    let batch =
+        ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
     assert!(batch.counters.setup_buffers > 0);
     for (i, job) in jobs.iter().enumerate() {
-        let single = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), std::slice::from_ref(job), &Progress::hidden())
-            .unwrap()
-            .fits
-            .pop()
-            .unwrap()
-            .unwrap();
+        let single = ehm_gpu::backend::Backend::fit_batch(
+            gpu.as_ref(),
+            std::slice::from_ref(job),
+            &Progress::hidden(),
+        )
+        .unwrap()
+        .fits
+        .pop()
+        .unwrap()
+        .unwrap();
         let b = batch.fits[i].as_ref().unwrap();
-        println!("take {i}: {} / {}", b.lm.history_text(), single.lm.history_text());
+        println!(
+            "take {i}: {} / {}",
+            b.lm.history_text(),
+            single.lm.history_text()
+        );
         assert_eq!(b.lm.history, single.lm.history, "take {i}: decisions");
         assert_eq!(b.stages, single.stages, "take {i}: stage costs");
         assert!(b.state == single.state, "take {i}: states differ");
     }
     // A budget too small for two takes splits the batch: the same fits again.
     gpu.set_memory_budget(1);
-    let split = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    let split =
+        ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
     gpu.set_memory_budget(ehm_gpu::backend::gpu::fit::DEFAULT_BUDGET);
     for (i, f) in split.fits.iter().enumerate() {
-        assert!(f.as_ref().unwrap().state == batch.fits[i].as_ref().unwrap().state, "take {i} (split)");
+        assert!(
+            f.as_ref().unwrap().state == batch.fits[i].as_ref().unwrap().state,
+            "take {i} (split)"
+        );
     }
 }
 
@@ -260,16 +316,30 @@ fn counters_meet_the_targets() {
     let mut per_wait = Vec::new();
     for frames in [6usize, 12] {
         let (p, s) = problem(frames, 4, 4, &opts);
-        let job = FitJob { problem: &p, start: s };
-        let c = ehm_gpu::backend::Backend::fit_batch(&gpu, &[job], &Progress::hidden()).unwrap().counters;
+        let job = FitJob {
+            problem: &p,
+            start: s,
+        };
+        let c = ehm_gpu::backend::Backend::fit_batch(&gpu, &[job], &Progress::hidden())
+            .unwrap()
+            .counters;
         println!("{frames} frames: {c:?}");
-        assert!(c.host_waits <= c.lm_iterations, "{} waits for {} iterations", c.host_waits, c.lm_iterations);
+        assert!(
+            c.host_waits <= c.lm_iterations,
+            "{} waits for {} iterations",
+            c.host_waits,
+            c.lm_iterations
+        );
         assert_eq!((c.buffers_created, c.bind_groups_created), (0, 0));
         // Every wait reads the rule states back, plus the final state once.
         let state_bytes = ((frames * FRAME_DIM + 16) * 4) as u64;
         assert_eq!((c.bytes_read_back - state_bytes) % (c.host_waits - 1), 0);
         per_wait.push((c.bytes_read_back - state_bytes) / (c.host_waits - 1));
-        assert!(c.device_bytes / frames as u64 <= 200 * 1024, "{} bytes per frame", c.device_bytes / frames as u64);
+        assert!(
+            c.device_bytes / frames as u64 <= 200 * 1024,
+            "{} bytes per frame",
+            c.device_bytes / frames as u64
+        );
     }
     assert_eq!(per_wait[0], per_wait[1]);
     assert_eq!(per_wait[0], std::mem::size_of::<LmState>() as u64);
@@ -283,14 +353,26 @@ fn a_take_past_the_binding_limit_fails_alone() {
     let per_frame = (ehm_gpu::fit::layout::PACKED_DIM * 4) as u64;
     let frames = (limit / per_frame) as usize + 1;
     if frames > 40_000 {
-        println!("the binding limit ({limit} bytes) allows {frames} frames: not worth building the take");
+        println!(
+            "the binding limit ({limit} bytes) allows {frames} frames: not worth building the take"
+        );
         return;
     }
     let opts = FitOptions::default();
     let (small, s0) = problem(3, 3, 5, &opts);
     let (big, s1) = problem(frames, 2, 5, &opts);
-    let jobs = [FitJob { problem: &small, start: s0 }, FitJob { problem: &big, start: s1 }];
-    let out = ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
+    let jobs = [
+        FitJob {
+            problem: &small,
+            start: s0,
+        },
+        FitJob {
+            problem: &big,
+            start: s1,
+        },
+    ];
+    let out =
+        ehm_gpu::backend::Backend::fit_batch(gpu.as_ref(), &jobs, &Progress::hidden()).unwrap();
     assert!(out.fits[0].is_ok());
     let e = out.fits[1].as_ref().unwrap_err().to_string();
     assert!(e.contains("binding") && e.contains("--backend cpu"), "{e}");
@@ -335,8 +417,12 @@ fn one_round_matches_the_cpu_system_and_step() {
             }
             for j in 0..52 {
                 let o = 3 + 3 * j;
-                let ra = ehm_gpu::geometry::rotation::exp_so3_slice(&start.frames.row(t).as_slice().unwrap()[o..o + 3]);
-                let rb = ehm_gpu::geometry::rotation::exp_so3_slice(&got.frames.row(t).as_slice().unwrap()[o..o + 3]);
+                let ra = ehm_gpu::geometry::rotation::exp_so3_slice(
+                    &start.frames.row(t).as_slice().unwrap()[o..o + 3],
+                );
+                let rb = ehm_gpu::geometry::rotation::exp_so3_slice(
+                    &got.frames.row(t).as_slice().unwrap()[o..o + 3],
+                );
                 let d = ehm_gpu::geometry::rotation::log_so3(&(ra.transpose() * rb));
                 for c in 0..3 {
                     step[t * FRAME_DIM + o + c] = d[c];
@@ -346,10 +432,23 @@ fn one_round_matches_the_cpu_system_and_step() {
         for l in 0..16 {
             step[frames * FRAME_DIM + l] = got.betas[l] - start.betas[l];
         }
-        let rf = rel(step[..frames * FRAME_DIM].iter().copied(), exact[..frames * FRAME_DIM].iter().copied());
-        let rb = if active.betas { rel(step[frames * FRAME_DIM..].iter().copied(), exact[frames * FRAME_DIM..].iter().copied()) } else { 0.0 };
+        let rf = rel(
+            step[..frames * FRAME_DIM].iter().copied(),
+            exact[..frames * FRAME_DIM].iter().copied(),
+        );
+        let rb = if active.betas {
+            rel(
+                step[frames * FRAME_DIM..].iter().copied(),
+                exact[frames * FRAME_DIM..].iter().copied(),
+            )
+        } else {
+            0.0
+        };
         // The quadratic model the step minimises: the f32 step's decrease against the exact one's.
-        let (mg, me) = (cpu.damped_decrease(&step, lambda), cpu.damped_decrease(&exact, lambda));
+        let (mg, me) = (
+            cpu.damped_decrease(&step, lambda),
+            cpu.damped_decrease(&exact, lambda),
+        );
         println!(
             "  step: frames {rf:.2e}, betas {rb:.2e} (relative); model decrease {mg:.6e} vs exact {me:.6e}; decision {:?}",
             lm[0].history
@@ -358,7 +457,10 @@ fn one_round_matches_the_cpu_system_and_step() {
         // of all in a one-frame take), but the step's model decrease is what Levenberg-Marquardt
         // needs, and it is within 0.1% (0.5% for one frame).
         let tol = if frames == 1 { 5e-3 } else { 1e-3 };
-        assert!(me > 0.0 && (me - mg) / me < tol, "{scope:?}: model decrease {mg} vs {me}");
+        assert!(
+            me > 0.0 && (me - mg) / me < tol,
+            "{scope:?}: model decrease {mg} vs {me}"
+        );
     }
 }
 

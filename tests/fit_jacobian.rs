@@ -183,7 +183,10 @@ fn block_solve_matches_a_dense_solve() {
             if active.betas {
                 gi.extend((0..16).map(|l| frames * FRAME_DIM + l));
             }
-            assert!(sys.frames.iter().all(|f| f.h.len() == 9 * sys.pattern.num_pairs()));
+            assert!(sys
+                .frames
+                .iter()
+                .all(|f| f.h.len() == 9 * sys.pattern.num_pairs()));
             let n = gi.len();
             let get = |a: usize, b: usize| -> f64 {
                 let (ta, ia, tb, ib) = (a / FRAME_DIM, a % FRAME_DIM, b / FRAME_DIM, b % FRAME_DIM);

@@ -28,9 +28,35 @@ impl Rng {
 }
 
 const TOKENS: &[&str] = &[
-    "99999999999999999999", "1000000000000", "4294967296", "-1", "-0", "0", "NaN", "Infinity",
-    "-Infinity", "1e308", "-1e308", "1e-320", "null", "true", "\"\"", "[]", "{}", "[[", "]]",
-    "\"x\"", ",", ":", "\n", "\r\n", "\"", "\u{feff}", "\u{0}", "é", "18446744073709551615",
+    "99999999999999999999",
+    "1000000000000",
+    "4294967296",
+    "-1",
+    "-0",
+    "0",
+    "NaN",
+    "Infinity",
+    "-Infinity",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "null",
+    "true",
+    "\"\"",
+    "[]",
+    "{}",
+    "[[",
+    "]]",
+    "\"x\"",
+    ",",
+    ":",
+    "\n",
+    "\r\n",
+    "\"",
+    "\u{feff}",
+    "\u{0}",
+    "é",
+    "18446744073709551615",
 ];
 
 /// One to four mutations of `data`.
@@ -105,33 +131,54 @@ fn fuzz(name: &str, sample: &Path, read: Reader, budget: Duration, seed: u64) ->
         if r.is_err() {
             let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("../fuzz-crashes");
             std::fs::create_dir_all(&out).unwrap();
-            let p = out.join(format!("{name}-{runs}-{}", sample.file_name().unwrap().to_string_lossy()));
+            let p = out.join(format!(
+                "{name}-{runs}-{}",
+                sample.file_name().unwrap().to_string_lossy()
+            ));
             std::fs::write(&p, &input).unwrap();
             crashes.push(p);
         }
     }
     std::panic::set_hook(hook);
-    assert!(crashes.is_empty(), "{name}: {} of {runs} inputs panicked; kept: {crashes:?}", crashes.len());
+    assert!(
+        crashes.is_empty(),
+        "{name}: {} of {runs} inputs panicked; kept: {crashes:?}",
+        crashes.len()
+    );
     runs
 }
 
 #[test]
 fn readers_survive_mutated_inputs() {
     let budget = Duration::from_secs_f64(
-        std::env::var("EHM_FUZZ_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(2.0),
+        std::env::var("EHM_FUZZ_SECONDS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(2.0),
     );
-    let seed: u64 = std::env::var("EHM_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x5eed);
+    let seed: u64 = std::env::var("EHM_FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0x5eed);
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     // Samples: a small synthetic take folder in the real formats, and the files made from it.
     let model = ehm_gpu::model::synth::model(0);
-    let opts = ehm_gpu::synth::SynthOptions { frames: 4, views: 3, ..Default::default() };
+    let opts = ehm_gpu::synth::SynthOptions {
+        frames: 4,
+        views: 3,
+        ..Default::default()
+    };
     let take = ehm_gpu::synth::generate(&model, &opts).unwrap();
     let t = root.join("take");
     ehm_gpu::synth::write_take(&t, &take, &ehm_gpu::synth::WriteOptions::default()).unwrap();
     let opened = ehm_gpu::take::Take::open(&t).unwrap();
     let tri = root.join("tri.npz");
-    io::tri_npz::write(&tri, &ehm_gpu::triangulate::TriOutput::empty(opened.frames, opened.views.len())).unwrap();
+    io::tri_npz::write(
+        &tri,
+        &ehm_gpu::triangulate::TriOutput::empty(opened.frames, opened.views.len()),
+    )
+    .unwrap();
     let takes = root.join("takes.json");
     let info = |uid: &str, name: &str| io::takes_json::TakeInfo {
         take_uid: uid.into(),
@@ -147,18 +194,61 @@ fn readers_survive_mutated_inputs() {
     io::takes_json::write_takes(&takes, &[info("u1", "a"), info("u2", "b")]).unwrap();
     let frames = opened.frames;
     let views = opened.views.len();
-    let kp = t.join("keypoints2d").join(&opened.views[0].name).join("000001_keypoints.json");
+    let kp = t
+        .join("keypoints2d")
+        .join(&opened.views[0].name)
+        .join("000001_keypoints.json");
     let readers: Vec<(&str, PathBuf, Reader)> = vec![
-        ("openpose", kp, Box::new(|p| io::openpose::read_people(p).is_ok())),
-        ("gopro_calibs", t.join("trajectory/gopro_calibs.csv"), Box::new(|p| io::gopro_calibs::read_gopro_calibs(p).is_ok())),
-        ("trajectory", t.join("trajectory/closed_loop_trajectory.csv"), Box::new(|p| io::trajectory::Trajectory::read(p).is_ok())),
-        ("timesync", t.join("timesync.csv"), Box::new(|p| io::timesync::Timesync::read(p).is_ok())),
-        ("take_json", t.join("take.json"), Box::new(|p| io::manifest::TakeManifest::read(p).is_ok())),
-        ("ego_pose_body", t.join("annotations/body.json"), Box::new(|p| io::ego_pose::Annotation::read(p, io::ego_pose::Part::Body).is_ok())),
-        ("ego_pose_hand_3d", t.join("annotations/hand.json"), Box::new(|p| io::ego_pose::Annotation::read_3d(p, io::ego_pose::Part::Hand).is_ok())),
-        ("takes_json", takes, Box::new(|p| io::takes_json::read_takes(p).is_ok())),
-        ("motion_npz", t.join("annotations/smplh_gt.npz"), Box::new(|p| ehm_gpu::model::Motion::load(p).is_ok())),
-        ("tri_npz", tri, Box::new(move |p| io::tri_npz::read(p, frames, views).is_ok())),
+        (
+            "openpose",
+            kp,
+            Box::new(|p| io::openpose::read_people(p).is_ok()),
+        ),
+        (
+            "gopro_calibs",
+            t.join("trajectory/gopro_calibs.csv"),
+            Box::new(|p| io::gopro_calibs::read_gopro_calibs(p).is_ok()),
+        ),
+        (
+            "trajectory",
+            t.join("trajectory/closed_loop_trajectory.csv"),
+            Box::new(|p| io::trajectory::Trajectory::read(p).is_ok()),
+        ),
+        (
+            "timesync",
+            t.join("timesync.csv"),
+            Box::new(|p| io::timesync::Timesync::read(p).is_ok()),
+        ),
+        (
+            "take_json",
+            t.join("take.json"),
+            Box::new(|p| io::manifest::TakeManifest::read(p).is_ok()),
+        ),
+        (
+            "ego_pose_body",
+            t.join("annotations/body.json"),
+            Box::new(|p| io::ego_pose::Annotation::read(p, io::ego_pose::Part::Body).is_ok()),
+        ),
+        (
+            "ego_pose_hand_3d",
+            t.join("annotations/hand.json"),
+            Box::new(|p| io::ego_pose::Annotation::read_3d(p, io::ego_pose::Part::Hand).is_ok()),
+        ),
+        (
+            "takes_json",
+            takes,
+            Box::new(|p| io::takes_json::read_takes(p).is_ok()),
+        ),
+        (
+            "motion_npz",
+            t.join("annotations/smplh_gt.npz"),
+            Box::new(|p| ehm_gpu::model::Motion::load(p).is_ok()),
+        ),
+        (
+            "tri_npz",
+            tri,
+            Box::new(move |p| io::tri_npz::read(p, frames, views).is_ok()),
+        ),
     ];
     let mut total = 0;
     for (name, sample, read) in readers {
@@ -167,10 +257,15 @@ fn readers_survive_mutated_inputs() {
         total += n;
     }
     // The take reader as a whole: each run mutates one file of the take folder.
-    let files: Vec<PathBuf> = ["take.json", "timesync.csv", "trajectory/gopro_calibs.csv", "annotations/body.json"]
-        .iter()
-        .map(|f| t.join(f))
-        .collect();
+    let files: Vec<PathBuf> = [
+        "take.json",
+        "timesync.csv",
+        "trajectory/gopro_calibs.csv",
+        "annotations/body.json",
+    ]
+    .iter()
+    .map(|f| t.join(f))
+    .collect();
     for f in files {
         let original = std::fs::read(&f).unwrap();
         let restore = original.clone();

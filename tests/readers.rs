@@ -723,7 +723,10 @@ fn openpose_person_selection() {
         ehm_gpu::select::pick(&people, PersonSelect::HighestConfidence),
         Some(&b)
     );
-    assert_eq!(ehm_gpu::select::pick(&people, PersonSelect::Index(0)), Some(&a));
+    assert_eq!(
+        ehm_gpu::select::pick(&people, PersonSelect::Index(0)),
+        Some(&a)
+    );
     assert_eq!(ehm_gpu::select::pick(&people, PersonSelect::Index(2)), None);
     assert_eq!(
         ehm_gpu::select::pick(&people, PersonSelect::Nearest([10.0, -10.0])),

@@ -48,7 +48,11 @@ fn main() {
             ransac_beats_plain_dlt_and_the_released_method,
         ),
     ];
-    trials.extend(common::on_backends("degenerate_input", &[], check_degenerate));
+    trials.extend(common::on_backends(
+        "degenerate_input",
+        &[],
+        check_degenerate,
+    ));
     trials.extend(common::on_backends(
         "cameras_at_one_place_are_degenerate",
         &[],

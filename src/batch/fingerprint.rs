@@ -44,12 +44,20 @@ pub fn files(paths: &[impl AsRef<Path>]) -> Result<Value> {
             }
         }
     }
-    Ok(json!({ "files": n, "bytes": bytes, "hash": format!("{:016x}", stable_hash(text.as_bytes())) }))
+    Ok(
+        json!({ "files": n, "bytes": bytes, "hash": format!("{:016x}", stable_hash(text.as_bytes())) }),
+    )
 }
 
 /// The fingerprint of a fit: `inputs` ([`files`] of the take), the model (its source, and the
 /// file's [`files`] when it is one), the backend, this program's version and `options`.
-pub fn fingerprint(inputs: Value, model_source: &str, model_file: Option<&Path>, backend: &str, options: Value) -> Result<Value> {
+pub fn fingerprint(
+    inputs: Value,
+    model_source: &str,
+    model_file: Option<&Path>,
+    backend: &str,
+    options: Value,
+) -> Result<Value> {
     let model = match model_file {
         Some(f) => json!({ "source": model_source, "file": files(&[f])? }),
         None => json!({ "source": model_source }),

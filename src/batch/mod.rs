@@ -102,7 +102,14 @@ impl Log {
             pb.set_prefix("batch");
             pb
         });
-        Log { bar, total, done: 0, failed: 0, frames: 0, start: Instant::now() }
+        Log {
+            bar,
+            total,
+            done: 0,
+            failed: 0,
+            frames: 0,
+            start: Instant::now(),
+        }
     }
 
     fn notice(&self, text: &str) {
@@ -127,16 +134,27 @@ impl Log {
                 b.set_message(msg);
                 b.inc(1);
                 if line.status == Status::Failed {
-                    b.println(format!("failed {}: {}", line.take, line.error.as_deref().unwrap_or("")));
+                    b.println(format!(
+                        "failed {}: {}",
+                        line.take,
+                        line.error.as_deref().unwrap_or("")
+                    ));
                 }
             }
             None => {
                 let what = match line.status {
-                    Status::Ok => format!("ok, {} frames in {:.2} s", line.frames.unwrap_or(0), line.seconds),
+                    Status::Ok => format!(
+                        "ok, {} frames in {:.2} s",
+                        line.frames.unwrap_or(0),
+                        line.seconds
+                    ),
                     Status::Skipped => "skipped (outputs up to date)".to_string(),
                     Status::Failed => format!("failed: {}", line.error.as_deref().unwrap_or("")),
                 };
-                eprintln!("[{}/{}] {} {what} ({msg})", self.done, self.total, line.take);
+                eprintln!(
+                    "[{}/{}] {} {what} ({msg})",
+                    self.done, self.total, line.take
+                );
             }
         }
     }
@@ -167,9 +185,11 @@ fn guarded<R>(f: impl FnOnce() -> Result<R>) -> Result<R> {
 pub fn open(t: &TakeRef) -> Result<Take> {
     match &t.location {
         Location::Folder(d) => pipeline::open_take(d),
-        Location::EgoExo { root, take, keypoints } => {
-            pipeline::open_egoexo_take_with(root, take, keypoints)
-        }
+        Location::EgoExo {
+            root,
+            take,
+            keypoints,
+        } => pipeline::open_egoexo_take_with(root, take, keypoints),
     }
 }
 
@@ -200,7 +220,9 @@ struct Ready {
 }
 
 fn now() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Removes the temporary files a killed process left beside `fit_npz` (only the process fitting
@@ -210,7 +232,10 @@ fn remove_stale_temporaries(fit_npz: &std::path::Path) {
     let mine = format!(".{}.tmp", std::process::id());
     for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
-        if (n.starts_with(".fit.npz.") || n.starts_with(".fit.json.")) && n.ends_with(".tmp") && !n.ends_with(&mine) {
+        if (n.starts_with(".fit.npz.") || n.starts_with(".fit.json."))
+            && n.ends_with(".tmp")
+            && !n.ends_with(&mine)
+        {
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -281,7 +306,13 @@ impl Runner<'_> {
         }
     }
 
-    fn failed(&mut self, take: &str, e: &Error, seconds: f64, shape: Option<(usize, usize)>) -> Result<()> {
+    fn failed(
+        &mut self,
+        take: &str,
+        e: &Error,
+        seconds: f64,
+        shape: Option<(usize, usize)>,
+    ) -> Result<()> {
         let mut l = self.line(take, Status::Failed);
         l.error = Some(e.to_string());
         l.seconds = seconds;
@@ -295,7 +326,12 @@ impl Runner<'_> {
         let (data, cams) = match r.result {
             Ok(x) => x,
             Err(error) => {
-                return Err(Box::new(Failure { take: r.take, error, seconds: r.seconds, shape: None }))
+                return Err(Box::new(Failure {
+                    take: r.take,
+                    error,
+                    seconds: r.seconds,
+                    shape: None,
+                }))
             }
         };
         let shape = Some((data.frames, data.views.len()));
@@ -328,7 +364,12 @@ impl Runner<'_> {
                 seconds,
                 tri_seconds,
             }),
-            Err(error) => Err(Box::new(Failure { take: r.take, error, seconds, shape })),
+            Err(error) => Err(Box::new(Failure {
+                take: r.take,
+                error,
+                seconds,
+                shape,
+            })),
         }
     }
 
@@ -338,8 +379,10 @@ impl Runner<'_> {
             return Ok(());
         }
         let t0 = Instant::now();
-        let starts: Vec<Result<crate::fit::FitState>> =
-            group.iter().map(|g| guarded(|| init::initial_state(&g.problem))).collect();
+        let starts: Vec<Result<crate::fit::FitState>> = group
+            .iter()
+            .map(|g| guarded(|| init::initial_state(&g.problem)))
+            .collect();
         let mut ready = Vec::new();
         for (g, s) in group.into_iter().zip(starts) {
             match s {
@@ -356,9 +399,15 @@ impl Runner<'_> {
         let fits = loop {
             let jobs: Vec<FitJob> = ready
                 .iter()
-                .map(|(g, s)| FitJob { problem: &g.problem, start: s.clone() })
+                .map(|(g, s)| FitJob {
+                    problem: &g.problem,
+                    start: s.clone(),
+                })
                 .collect();
-            let res = guarded(|| self.backend.fit_batch(&jobs, &crate::progress::Progress::hidden()));
+            let res = guarded(|| {
+                self.backend
+                    .fit_batch(&jobs, &crate::progress::Progress::hidden())
+            });
             match res {
                 Ok(b) => break b.fits,
                 Err(e) if self.cfg.cpu_fallback && self.backend.is_gpu() => {
@@ -447,7 +496,10 @@ pub fn run(backend: Box<dyn Backend>, takes: &[TakeRef], cfg: &BatchConfig) -> R
         cfg,
         backend,
         log: Log::new(mine.len()),
-        report: BatchReport { takes: mine.len(), ..Default::default() },
+        report: BatchReport {
+            takes: mine.len(),
+            ..Default::default()
+        },
         stop: &stop,
     };
     // Skips and bad names first; the rest are read ahead and fitted.
@@ -470,8 +522,14 @@ pub fn run(backend: Box<dyn Backend>, takes: &[TakeRef], cfg: &BatchConfig) -> R
             let meta: Option<Value> = std::fs::read_to_string(path.with_extension("json"))
                 .ok()
                 .and_then(|s| serde_json::from_str(&s).ok());
-            l.frames = meta.as_ref().and_then(|m| m["frames"].as_u64()).map(|v| v as usize);
-            l.views = meta.as_ref().and_then(|m| m["views"].as_u64()).map(|v| v as usize);
+            l.frames = meta
+                .as_ref()
+                .and_then(|m| m["frames"].as_u64())
+                .map(|v| v as usize);
+            l.views = meta
+                .as_ref()
+                .and_then(|m| m["views"].as_u64())
+                .map(|v| v as usize);
             l.quality_passed = meta.as_ref().and_then(|m| m["quality"]["passed"].as_bool());
             r.record(l)?;
         } else {
@@ -493,7 +551,11 @@ pub fn run(backend: Box<dyn Backend>, takes: &[TakeRef], cfg: &BatchConfig) -> R
                     let cams = pipeline::camera_table(&take);
                     Ok((take, cams))
                 });
-                let read = Read { take: t, result, seconds: t0.elapsed().as_secs_f64() };
+                let read = Read {
+                    take: t,
+                    result,
+                    seconds: t0.elapsed().as_secs_f64(),
+                };
                 if tx.send(read).is_err() {
                     break;
                 }

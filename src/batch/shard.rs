@@ -29,7 +29,11 @@ impl Shard {
 
     /// Parses `I/N` (0 <= I < N).
     pub fn parse(s: &str) -> Result<Self> {
-        let bad = || Error::usage(format!("--shard: expected I/N with 0 <= I < N, found {s:?}"));
+        let bad = || {
+            Error::usage(format!(
+                "--shard: expected I/N with 0 <= I < N, found {s:?}"
+            ))
+        };
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let index: usize = i.trim().parse().map_err(|_| bad())?;
         let count: usize = n.trim().parse().map_err(|_| bad())?;
@@ -96,7 +100,11 @@ mod tests {
             let shards: Vec<Shard> = (0..n).map(|index| Shard { index, count: n }).collect();
             let mut sizes = vec![0; n];
             for name in &names {
-                let owners: Vec<usize> = shards.iter().filter(|s| s.owns(name)).map(|s| s.index).collect();
+                let owners: Vec<usize> = shards
+                    .iter()
+                    .filter(|s| s.owns(name))
+                    .map(|s| s.index)
+                    .collect();
                 assert_eq!(owners.len(), 1, "{name} in shards {owners:?} of {n}");
                 sizes[owners[0]] += 1;
             }
@@ -116,7 +124,11 @@ mod tests {
         };
         assert_eq!(Shard::from_slurm(env(&[])).unwrap(), None);
         assert_eq!(
-            Shard::from_slurm(env(&[("SLURM_ARRAY_TASK_ID", "2"), ("SLURM_ARRAY_TASK_COUNT", "4")])).unwrap(),
+            Shard::from_slurm(env(&[
+                ("SLURM_ARRAY_TASK_ID", "2"),
+                ("SLURM_ARRAY_TASK_COUNT", "4")
+            ]))
+            .unwrap(),
             Some(Shard { index: 2, count: 4 })
         );
         assert_eq!(
@@ -128,6 +140,10 @@ mod tests {
             .unwrap(),
             Some(Shard { index: 2, count: 4 })
         );
-        assert!(Shard::from_slurm(env(&[("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());
+        assert!(Shard::from_slurm(env(&[
+            ("SLURM_ARRAY_TASK_ID", "4"),
+            ("SLURM_ARRAY_TASK_COUNT", "4")
+        ]))
+        .is_err());
     }
 }

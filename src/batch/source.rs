@@ -104,7 +104,11 @@ pub fn from_manifest(file: &Path) -> Result<Vec<TakeRef>> {
             continue;
         }
         let p = Path::new(line);
-        let dir = if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
+        let dir = if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            base.join(p)
+        };
         let name = folder_name(&dir);
         if let Some(first) = seen.insert(name.clone(), i + 1) {
             return Err(Error::invalid(
@@ -119,7 +123,11 @@ pub fn from_manifest(file: &Path) -> Result<Vec<TakeRef>> {
         });
     }
     if out.is_empty() {
-        return Err(Error::invalid(file.display(), "lines", "at least one take folder"));
+        return Err(Error::invalid(
+            file.display(),
+            "lines",
+            "at least one take folder",
+        ));
     }
     Ok(out)
 }
@@ -181,7 +189,11 @@ pub fn from_egoexo(
     let mut seen = std::collections::HashSet::new();
     chosen.retain(|t| seen.insert(t.take_name.clone()));
     if chosen.is_empty() {
-        return Err(Error::invalid(file, "takes", "at least one take to fit (after the names and split)"));
+        return Err(Error::invalid(
+            file,
+            "takes",
+            "at least one take to fit (after the names and split)",
+        ));
     }
     Ok(chosen
         .into_iter()

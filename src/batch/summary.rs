@@ -62,7 +62,11 @@ impl Lock {
     fn acquire(path: PathBuf) -> Result<Self> {
         let start = SystemTime::now();
         loop {
-            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
                 Ok(mut f) => {
                     let _ = writeln!(f, "{}", std::process::id());
                     return Ok(Lock(path));
@@ -100,7 +104,8 @@ impl Drop for Lock {
 /// before the lock goes.
 pub fn append(dir: &Path, line: &Line) -> Result<()> {
     let path = dir.join(SUMMARY);
-    let mut text = serde_json::to_string(line).map_err(|e| Error::usage(format!("summary line: {e}")))?;
+    let mut text =
+        serde_json::to_string(line).map_err(|e| Error::usage(format!("summary line: {e}")))?;
     text.push('\n');
     let _lock = Lock::acquire(dir.join(format!("{SUMMARY}.lock")))?;
     let mut f = std::fs::OpenOptions::new()
@@ -108,7 +113,8 @@ pub fn append(dir: &Path, line: &Line) -> Result<()> {
         .append(true)
         .open(&path)
         .map_err(|e| Error::io(&path, e))?;
-    f.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e))?;
+    f.write_all(text.as_bytes())
+        .map_err(|e| Error::io(&path, e))?;
     f.sync_data().map_err(|e| Error::io(&path, e))?;
     Ok(())
 }
@@ -123,7 +129,11 @@ pub fn read(dir: &Path) -> Result<Vec<Line>> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             serde_json::from_str(l).map_err(|e| {
-                Error::invalid(path.display(), format!("line {}", i + 1), format!("a summary line ({e})"))
+                Error::invalid(
+                    path.display(),
+                    format!("line {}", i + 1),
+                    format!("a summary line ({e})"),
+                )
             })
         })
         .collect()
@@ -151,18 +161,31 @@ fn cause(line: &Line) -> String {
 pub fn table(lines: Vec<Line>) -> String {
     let latest = latest(lines);
     let count = |s: Status| latest.values().filter(|l| l.status == s).count();
-    let (ok, failed, skipped) = (count(Status::Ok), count(Status::Failed), count(Status::Skipped));
-    let done: Vec<&Line> = latest.values().filter(|l| l.status != Status::Failed).collect();
+    let (ok, failed, skipped) = (
+        count(Status::Ok),
+        count(Status::Failed),
+        count(Status::Skipped),
+    );
+    let done: Vec<&Line> = latest
+        .values()
+        .filter(|l| l.status != Status::Failed)
+        .collect();
     let frames: usize = done.iter().filter_map(|l| l.frames).sum();
     let fitted: Vec<&Line> = latest.values().filter(|l| l.status == Status::Ok).collect();
     let fit_frames: usize = fitted.iter().filter_map(|l| l.frames).sum();
     let fit_seconds: f64 = fitted.iter().map(|l| l.seconds).sum();
-    let passed = fitted.iter().filter(|l| l.quality_passed == Some(true)).count();
+    let passed = fitted
+        .iter()
+        .filter(|l| l.quality_passed == Some(true))
+        .count();
     let mut out = String::new();
     use std::fmt::Write as _;
     let _ = writeln!(out, "takes           {:>8}", latest.len());
     let _ = writeln!(out, "  ok            {ok:>8}   (quality passed: {passed})");
-    let _ = writeln!(out, "  skipped       {skipped:>8}   (outputs already there)");
+    let _ = writeln!(
+        out,
+        "  skipped       {skipped:>8}   (outputs already there)"
+    );
     let _ = writeln!(out, "  failed        {failed:>8}");
     let _ = writeln!(out, "frames          {frames:>8}   (ok and skipped takes)");
     if fit_seconds > 0.0 {
@@ -173,10 +196,15 @@ pub fn table(lines: Vec<Line>) -> String {
         );
     }
     let mpjpe = |f: fn(&Line) -> Option<f64>| {
-        let v: Vec<f64> = fitted.iter().filter_map(|l| f(l)).filter(|x| x.is_finite()).collect();
+        let v: Vec<f64> = fitted
+            .iter()
+            .filter_map(|l| f(l))
+            .filter(|x| x.is_finite())
+            .collect();
         (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64, v.len()))
     };
-    if let (Some((b, nb)), Some((h, _))) = (mpjpe(|l| l.mpjpe_body_mm), mpjpe(|l| l.mpjpe_hands_mm)) {
+    if let (Some((b, nb)), Some((h, _))) = (mpjpe(|l| l.mpjpe_body_mm), mpjpe(|l| l.mpjpe_hands_mm))
+    {
         let _ = writeln!(out, "MPJPE           body {b:.1} mm, hands {h:.1} mm (mean over {nb} takes with ground truth)");
     }
     if failed > 0 {
@@ -189,8 +217,17 @@ pub fn table(lines: Vec<Line>) -> String {
         let _ = writeln!(out, "failures by cause:");
         for (c, takes) in causes {
             let shown: Vec<&str> = takes.iter().take(5).copied().collect();
-            let more = if takes.len() > 5 { format!(", ... ({} more)", takes.len() - 5) } else { String::new() };
-            let _ = writeln!(out, "  {:>5}  {c}\n         takes: {}{more}", takes.len(), shown.join(", "));
+            let more = if takes.len() > 5 {
+                format!(", ... ({} more)", takes.len() - 5)
+            } else {
+                String::new()
+            };
+            let _ = writeln!(
+                out,
+                "  {:>5}  {c}\n         takes: {}{more}",
+                takes.len(),
+                shown.join(", ")
+            );
         }
     }
     out
@@ -246,7 +283,12 @@ mod tests {
         let lock = dir.path().join("summary.jsonl.lock");
         std::fs::write(&lock, "1").unwrap();
         let old = SystemTime::now() - 2 * STALE_LOCK;
-        std::fs::File::options().write(true).open(&lock).unwrap().set_modified(old).unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&lock)
+            .unwrap()
+            .set_modified(old)
+            .unwrap();
         append(dir.path(), &line("a", Status::Ok, None)).unwrap();
         assert_eq!(read(dir.path()).unwrap().len(), 1);
     }

@@ -64,10 +64,9 @@ impl TakeArgs {
     }
 
     fn open_with(&self, with_gt: bool) -> Result<Take> {
-        let name = self
-            .take
-            .as_deref()
-            .ok_or_else(|| Error::usage("--take is required (a take folder, or with --egoexo a take name)"))?;
+        let name = self.take.as_deref().ok_or_else(|| {
+            Error::usage("--take is required (a take folder, or with --egoexo a take name)")
+        })?;
         let take = match &self.egoexo {
             Some(root) => {
                 ehm_gpu::pipeline::open_egoexo_take_with(root, name, &self.keypoint_source()?)?

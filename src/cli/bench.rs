@@ -239,8 +239,15 @@ fn read(a: &BenchArgs, frames: usize) -> Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
     let total = best_read + best_select;
-    println!("{:<28} {:>9} {:>14} {:>14}", "step", "seconds", "files/s", "frames/s");
-    for (step, secs) in [("read files", best_read), ("wearer selection", best_select), ("open take (both)", total)] {
+    println!(
+        "{:<28} {:>9} {:>14} {:>14}",
+        "step", "seconds", "files/s", "frames/s"
+    );
+    for (step, secs) in [
+        ("read files", best_read),
+        ("wearer selection", best_select),
+        ("open take (both)", total),
+    ] {
         println!(
             "{step:<28} {secs:>9.3} {:>14.0} {:>14.0}",
             n_files as f64 / secs.max(1e-12),

@@ -32,10 +32,22 @@ pub struct ExportArgs {
 /// Parses `A:B` against `n` frames.
 fn frame_range(spec: Option<&str>, n: usize) -> Result<std::ops::Range<usize>> {
     let Some(spec) = spec else { return Ok(0..n) };
-    let bad = || Error::usage(format!("--frames: expected A:B with 0 <= A < B <= {n}, found {spec:?}"));
+    let bad = || {
+        Error::usage(format!(
+            "--frames: expected A:B with 0 <= A < B <= {n}, found {spec:?}"
+        ))
+    };
     let (a, b) = spec.split_once(':').ok_or_else(bad)?;
-    let a: usize = if a.trim().is_empty() { 0 } else { a.trim().parse().map_err(|_| bad())? };
-    let b: usize = if b.trim().is_empty() { n } else { b.trim().parse().map_err(|_| bad())? };
+    let a: usize = if a.trim().is_empty() {
+        0
+    } else {
+        a.trim().parse().map_err(|_| bad())?
+    };
+    let b: usize = if b.trim().is_empty() {
+        n
+    } else {
+        b.trim().parse().map_err(|_| bad())?
+    };
     if a >= b || b > n {
         return Err(bad());
     }
@@ -47,14 +59,28 @@ pub fn run(a: &ExportArgs) -> Result<()> {
     let motion = Motion::load(&a.fit)?;
     let frames = frame_range(a.frames.as_deref(), motion.frames())?;
     let n = frames.len();
-    let bvh = a.out.extension().is_some_and(|e| e.eq_ignore_ascii_case("bvh"));
+    let bvh = a
+        .out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("bvh"));
     if bvh {
         if a.correctives {
-            return Err(Error::usage("--correctives needs a mesh: export .glb or .gltf"));
+            return Err(Error::usage(
+                "--correctives needs a mesh: export .glb or .gltf",
+            ));
         }
         ehm_gpu::io::bvh::write(&a.out, &model, &motion, frames, a.fps)?;
     } else {
-        gltf::write(&a.out, &model, &motion, &ExportOptions { frames, fps: a.fps, correctives: a.correctives })?;
+        gltf::write(
+            &a.out,
+            &model,
+            &motion,
+            &ExportOptions {
+                frames,
+                fps: a.fps,
+                correctives: a.correctives,
+            },
+        )?;
     }
     println!(
         "wrote {}: {} joints, {} vertices, {n} frames at {} fps (Y-up, metres)",

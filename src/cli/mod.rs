@@ -118,7 +118,10 @@ pub fn run() -> Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Export(a) => export::run(&a),
         Command::BatchSummary { dir } => {
-            print!("{}", ehm_gpu::batch::summary::table(ehm_gpu::batch::summary::read(&dir)?));
+            print!(
+                "{}",
+                ehm_gpu::batch::summary::table(ehm_gpu::batch::summary::read(&dir)?)
+            );
             Ok(())
         }
     }

@@ -28,7 +28,11 @@ pub struct TriangulateArgs {
 }
 
 pub fn run(a: &TriangulateArgs) -> Result<()> {
-    let take = if a.compare { a.take.open()? } else { a.take.open_inputs()? };
+    let take = if a.compare {
+        a.take.open()?
+    } else {
+        a.take.open_inputs()?
+    };
     let backend = a.backend.open()?;
     let cams = pipeline::camera_table(&take);
     let progress = if take.frames >= 2000 {

@@ -272,7 +272,11 @@ impl FitOptions {
                 self.stages.len()
             )));
         }
-        if self.stages.iter().any(|s| s.max_iters == 0 || s.max_iters > 10_000) {
+        if self
+            .stages
+            .iter()
+            .any(|s| s.max_iters == 0 || s.max_iters > 10_000)
+        {
             return Err(Error::usage(
                 "fit options: every stage needs max_iters between 1 and 10000",
             ));

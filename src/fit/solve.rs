@@ -272,7 +272,11 @@ pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec
     let active = sys.active;
     let (n, nb) = (active.n(), active.nb());
     let t_n = sys.frames.len();
-    assert!(buf.frames() >= t_n, "solve buffers for {} frames, system of {t_n}", buf.frames());
+    assert!(
+        buf.frames() >= t_n,
+        "solve buffers for {} frames, system of {t_n}",
+        buf.frames()
+    );
     let diag_pairs: Vec<usize> = (0..active.blocks)
         .map(|b| sys.pattern.pair(b, b).expect("diagonal blocks are stored"))
         .collect();
@@ -285,7 +289,9 @@ pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec
                 .collect()
         })
         .collect();
-    let beta_scale = (0..nb).map(|a| damp(sys.hbb[(a, a)], lambda).sqrt()).collect();
+    let beta_scale = (0..nb)
+        .map(|a| damp(sys.hbb[(a, a)], lambda).sqrt())
+        .collect();
     let dmp = Damped {
         sys,
         active,

@@ -66,7 +66,10 @@ struct Assembly<'a> {
 impl Assembly<'_> {
     /// Adds `m` to the block of rows `bi`, columns `bj` (a stored pair in either order).
     fn add_block(&mut self, bi: usize, bj: usize, m: &Matrix3<f64>) {
-        let p = self.pattern.pair(bi, bj).expect("block pair in the pattern");
+        let p = self
+            .pattern
+            .pair(bi, bj)
+            .expect("block pair in the pattern");
         let dst = &mut self.fb.h[9 * p..9 * p + 9];
         for r in 0..3 {
             for c in 0..3 {
@@ -450,7 +453,11 @@ fn frame_blocks(
     active: &Active,
     terms: Terms,
     mut fb: FrameBlocks,
-) -> (FrameBlocks, SMatrix<f64, BETA_DIM, BETA_DIM>, nalgebra::SVector<f64, BETA_DIM>) {
+) -> (
+    FrameBlocks,
+    SMatrix<f64, BETA_DIM, BETA_DIM>,
+    nalgebra::SVector<f64, BETA_DIM>,
+) {
     let pat = &*p.pattern;
     fb.clear();
     let mut asm = Assembly {

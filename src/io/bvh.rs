@@ -30,7 +30,12 @@ pub fn euler_zyx(r: &Matrix3<f64>) -> [f64; 3] {
 }
 
 /// The BVH text of frames `range` of `motion` on `model` at `fps`.
-pub fn to_bvh(model: &SmplhModel, motion: &Motion, range: Range<usize>, fps: f64) -> Result<String> {
+pub fn to_bvh(
+    model: &SmplhModel,
+    motion: &Motion,
+    range: Range<usize>,
+    fps: f64,
+) -> Result<String> {
     let t_n = motion.frames();
     if range.start >= range.end || range.end > t_n {
         return Err(Error::usage(format!(
@@ -39,7 +44,9 @@ pub fn to_bvh(model: &SmplhModel, motion: &Motion, range: Range<usize>, fps: f64
         )));
     }
     if !(fps.is_finite() && fps > 0.0) {
-        return Err(Error::usage(format!("export: fps must be positive, got {fps}")));
+        return Err(Error::usage(format!(
+            "export: fps must be positive, got {fps}"
+        )));
     }
     let w = z_up_to_y_up();
     let rest = model.rest_joints(&motion.betas_at(range.start));
@@ -66,14 +73,20 @@ pub fn to_bvh(model: &SmplhModel, motion: &Motion, range: Range<usize>, fps: f64
         let _ = writeln!(out, "{pad}{kind} {}\n{pad}{{", JOINT_NAMES[j]);
         let _ = writeln!(out, "{pad}  OFFSET {:.6} {:.6} {:.6}", off.x, off.y, off.z);
         if j == 0 {
-            let _ = writeln!(out, "{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation");
+            let _ = writeln!(
+                out,
+                "{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+            );
         } else {
             let _ = writeln!(out, "{pad}  CHANNELS 3 Zrotation Yrotation Xrotation");
         }
         order.push(j);
         let kids = children(j);
         if kids.is_empty() {
-            let _ = writeln!(out, "{pad}  End Site\n{pad}  {{\n{pad}    OFFSET 0.000000 0.000000 0.000000\n{pad}  }}");
+            let _ = writeln!(
+                out,
+                "{pad}  End Site\n{pad}  {{\n{pad}    OFFSET 0.000000 0.000000 0.000000\n{pad}  }}"
+            );
         }
         for c in kids {
             emit(c, depth + 1, out, order, rest, children);
@@ -82,14 +95,20 @@ pub fn to_bvh(model: &SmplhModel, motion: &Motion, range: Range<usize>, fps: f64
     }
     let kids = |j: usize| children(j).collect::<Vec<_>>();
     emit(0, 0, &mut out, &mut order, &rest, &kids);
-    let _ = writeln!(out, "MOTION\nFrames: {}\nFrame Time: {:.8}", range.len(), 1.0 / fps);
+    let _ = writeln!(
+        out,
+        "MOTION\nFrames: {}\nFrame Time: {:.8}",
+        range.len(),
+        1.0 / fps
+    );
     for t in range {
         let pose = motion.full_pose(t);
         let tr = motion.trans_at(t);
         let mut line = String::new();
         for &j in &order {
             if j == 0 {
-                let p = w * Vector3::new(rest[0][0] + tr[0], rest[0][1] + tr[1], rest[0][2] + tr[2]);
+                let p =
+                    w * Vector3::new(rest[0][0] + tr[0], rest[0][1] + tr[1], rest[0][2] + tr[2]);
                 let _ = write!(line, "{:.6} {:.6} {:.6} ", p.x, p.y, p.z);
             }
             let local = exp_so3_slice(&pose[3 * j..3 * j + 3]);
@@ -120,7 +139,12 @@ mod tests {
 
     #[test]
     fn euler_zyx_round_trips() {
-        for (z, y, x) in [(0.3, -0.7, 1.2), (-2.5, 0.2, -0.4), (0.0, 0.0, 0.0), (1.0, 1.4, -3.0)] {
+        for (z, y, x) in [
+            (0.3, -0.7, 1.2),
+            (-2.5, 0.2, -0.4),
+            (0.0, 0.0, 0.0),
+            (1.0, 1.4, -3.0),
+        ] {
             let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), z)
                 * nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), y)
                 * nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), x);

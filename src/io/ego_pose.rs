@@ -262,7 +262,10 @@ mod fast {
     }
 
     /// An item's 3D joints and per-camera 2D joints.
-    pub(super) type ItemParts<'a> = (Option<Joints<'a, J3>>, Option<BTreeMap<String, Joints<'a, J2>>>);
+    pub(super) type ItemParts<'a> = (
+        Option<Joints<'a, J3>>,
+        Option<BTreeMap<String, Joints<'a, J2>>>,
+    );
 
     /// What [`read`] takes from an item.
     pub(super) trait Parts<'a> {
@@ -308,7 +311,10 @@ mod fast {
         }
     }
 
-    pub(super) fn read<'a, T: Deserialize<'a> + Parts<'a>>(text: &'a str, part: Part) -> Option<Annotation> {
+    pub(super) fn read<'a, T: Deserialize<'a> + Parts<'a>>(
+        text: &'a str,
+        part: Part,
+    ) -> Option<Annotation> {
         let frames: Frames<T> = serde_json::from_str(text).ok()?;
         let names = Names::new(part);
         let mut out = Annotation::new(part);
@@ -317,7 +323,9 @@ mod fast {
                 return None;
             }
             let frame: usize = key.parse().ok()?;
-            let Some(item) = items.into_iter().next() else { continue };
+            let Some(item) = items.into_iter().next() else {
+                continue;
+            };
             let (a3, a2) = item.parts();
             let mut fa = FrameAnnotation {
                 joints3d: vec![None; part.joints()],
@@ -330,11 +338,16 @@ mod fast {
                 };
                 let Some(j) = j else { continue };
                 let num_views = match j.num_views_for_3d {
-                    Some(n) if n >= 0.0 && n.fract() == 0.0 && n < 1e15 => Some(u32::try_from(n as u64).unwrap_or(u32::MAX)),
+                    Some(n) if n >= 0.0 && n.fract() == 0.0 && n < 1e15 => {
+                        Some(u32::try_from(n as u64).unwrap_or(u32::MAX))
+                    }
                     Some(_) => return None,
                     None => None,
                 };
-                fa.joints3d[i] = Some(Joint3d { position: [j.x, j.y, j.z], num_views });
+                fa.joints3d[i] = Some(Joint3d {
+                    position: [j.x, j.y, j.z],
+                    num_views,
+                });
             }
             for (cam, joints) in a2.into_iter().flatten() {
                 let mut v = vec![None; part.joints()];
@@ -344,7 +357,10 @@ mod fast {
                         continue;
                     };
                     if let Some(j) = j {
-                        v[i] = Some(Joint2d { xy: [j.x, j.y], placement: j.placement });
+                        v[i] = Some(Joint2d {
+                            xy: [j.x, j.y],
+                            placement: j.placement,
+                        });
                     }
                 }
                 fa.joints2d.insert(cam, v);
@@ -486,12 +502,22 @@ mod tests {
             };
             for j in 0..BODY_JOINTS {
                 if (j + f) % 5 != 0 {
-                    fa.joints3d[j] = Some(Joint3d { position: [j as f64, f as f64, 0.5], num_views: Some(3) });
+                    fa.joints3d[j] = Some(Joint3d {
+                        position: [j as f64, f as f64, 0.5],
+                        num_views: Some(3),
+                    });
                 }
             }
             fa.joints2d.insert(
                 "cam01".into(),
-                (0..BODY_JOINTS).map(|j| Some(Joint2d { xy: [j as f64, 1.0], placement: Some("auto".into()) })).collect(),
+                (0..BODY_JOINTS)
+                    .map(|j| {
+                        Some(Joint2d {
+                            xy: [j as f64, 1.0],
+                            placement: Some("auto".into()),
+                        })
+                    })
+                    .collect(),
             );
             a.frames.insert(f, fa);
         }
@@ -506,7 +532,11 @@ mod tests {
         }
         // A NaN token (as some exporters write) sends the file down the tree path: same 3D.
         let text = std::fs::read_to_string(&p).unwrap();
-        let nan = text.replacen("\"placement\":\"auto\",\"x\":0.0", "\"placement\":\"auto\",\"x\":NaN", 1);
+        let nan = text.replacen(
+            "\"placement\":\"auto\",\"x\":0.0",
+            "\"placement\":\"auto\",\"x\":NaN",
+            1,
+        );
         assert_ne!(nan, text);
         std::fs::write(&p, nan).unwrap();
         let e = Annotation::read(&p, Part::Body).unwrap_err().to_string();

@@ -11,9 +11,9 @@
 //! `quality_passed` (0-d).
 
 use crate::error::Result;
+use crate::fit::FitRun;
 use crate::geometry::camera::{CameraTable, Distortion};
 use crate::io::npz::NpzOut;
-use crate::fit::FitRun;
 use crate::triangulate::TriOutput;
 use ndarray::{arr0, Array1, Array2, Array3, Array4, Axis};
 use std::path::Path;

@@ -87,7 +87,9 @@ impl Builder {
     /// An accessor over u16 or u32 integers.
     fn ints(&mut self, data: &[u32], kind: &str, u16s: bool, target: Option<u32>) -> usize {
         let bytes: Vec<u8> = if u16s {
-            data.iter().flat_map(|&x| (x as u16).to_le_bytes()).collect()
+            data.iter()
+                .flat_map(|&x| (x as u16).to_le_bytes())
+                .collect()
         } else {
             data.iter().flat_map(|x| x.to_le_bytes()).collect()
         };
@@ -117,7 +119,11 @@ fn quat(r: &Matrix3<f64>) -> [f32; 4] {
 }
 
 /// The glTF JSON and binary buffer of `motion` on `model`.
-pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Result<(Value, Vec<u8>)> {
+pub fn build(
+    model: &SmplhModel,
+    motion: &Motion,
+    opts: &ExportOptions,
+) -> Result<(Value, Vec<u8>)> {
     let t_n = motion.frames();
     let range = opts.frames.clone();
     if range.start >= range.end || range.end > t_n {
@@ -127,12 +133,19 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
         )));
     }
     if !(opts.fps.is_finite() && opts.fps > 0.0) {
-        return Err(Error::usage(format!("export: fps must be positive, got {}", opts.fps)));
+        return Err(Error::usage(format!(
+            "export: fps must be positive, got {}",
+            opts.fps
+        )));
     }
     let betas = motion.betas_at(range.start);
     let rest = model.rest_joints(&betas);
     let nv = model.num_vertices();
-    let mut b = Builder { bin: Vec::new(), views: Vec::new(), accessors: Vec::new() };
+    let mut b = Builder {
+        bin: Vec::new(),
+        views: Vec::new(),
+        accessors: Vec::new(),
+    };
 
     // The mesh: shaped rest vertices, triangles, skinning sets of 4 influences.
     let positions: Vec<f32> = (0..nv)
@@ -149,7 +162,12 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
             w
         })
         .collect();
-    let sets = influences.iter().map(|w| w.len().div_ceil(4)).max().unwrap_or(1).max(1);
+    let sets = influences
+        .iter()
+        .map(|w| w.len().div_ceil(4))
+        .max()
+        .unwrap_or(1)
+        .max(1);
     let mut attributes = json!({ "POSITION": pos });
     for s in 0..sets {
         let (mut joints, mut weights) = (Vec::with_capacity(4 * nv), Vec::with_capacity(4 * nv));
@@ -208,14 +226,23 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
 
     // The animation: times, the root translation, every joint's rotation.
     let w = z_up_to_y_up();
-    let times: Vec<f32> = (0..range.len()).map(|i| (i as f64 / opts.fps) as f32).collect();
+    let times: Vec<f32> = (0..range.len())
+        .map(|i| (i as f64 / opts.fps) as f32)
+        .collect();
     let input = b.floats(&times, "SCALAR", None, true);
     let mut trans = Vec::with_capacity(3 * range.len());
-    let mut weights = Vec::with_capacity(if opts.correctives { NUM_POSE_DIRS * range.len() } else { 0 });
-    let mut rots: Vec<Vec<f32>> = (0..NUM_JOINTS).map(|_| Vec::with_capacity(4 * range.len())).collect();
+    let mut weights = Vec::with_capacity(if opts.correctives {
+        NUM_POSE_DIRS * range.len()
+    } else {
+        0
+    });
+    let mut rots: Vec<Vec<f32>> = (0..NUM_JOINTS)
+        .map(|_| Vec::with_capacity(4 * range.len()))
+        .collect();
     for t in range.clone() {
         let tr = motion.trans_at(t);
-        let root = w * nalgebra::Vector3::new(rest[0][0] + tr[0], rest[0][1] + tr[1], rest[0][2] + tr[2]);
+        let root =
+            w * nalgebra::Vector3::new(rest[0][0] + tr[0], rest[0][1] + tr[1], rest[0][2] + tr[2]);
         trans.extend([root.x as f32, root.y as f32, root.z as f32]);
         let pose = motion.full_pose(t);
         for (j, r) in rots.iter_mut().enumerate() {
@@ -234,7 +261,8 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
     let mut channels = vec![];
     let out = b.floats(&trans, "VEC3", None, false);
     samplers.push(json!({ "input": input, "output": out, "interpolation": "LINEAR" }));
-    channels.push(json!({ "sampler": 0, "target": { "node": joint_node(0), "path": "translation" } }));
+    channels
+        .push(json!({ "sampler": 0, "target": { "node": joint_node(0), "path": "translation" } }));
     for (j, r) in rots.iter().enumerate() {
         let out = b.floats(r, "VEC4", None, false);
         samplers.push(json!({ "input": input, "output": out, "interpolation": "LINEAR" }));
@@ -273,19 +301,31 @@ pub fn build(model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Resul
 
 /// Writes `motion` on `model` to `path` (`.glb` or `.gltf` with `<name>.bin` beside it),
 /// atomically.
-pub fn write(path: impl AsRef<Path>, model: &SmplhModel, motion: &Motion, opts: &ExportOptions) -> Result<()> {
+pub fn write(
+    path: impl AsRef<Path>,
+    model: &SmplhModel,
+    motion: &Motion,
+    opts: &ExportOptions,
+) -> Result<()> {
     let path = path.as_ref();
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     let (mut doc, bin) = build(model, motion, opts)?;
     match ext.as_deref() {
         Some("glb") => {
-            let mut text = serde_json::to_vec(&doc).map_err(|e| Error::usage(format!("glTF JSON: {e}")))?;
+            let mut text =
+                serde_json::to_vec(&doc).map_err(|e| Error::usage(format!("glTF JSON: {e}")))?;
             while text.len() % 4 != 0 {
                 text.push(b' ');
             }
             let total = 12 + 8 + text.len() + 8 + bin.len();
-            let total = u32::try_from(total)
-                .map_err(|_| Error::usage(format!("export: {total} bytes is past glb's 4 GB; export fewer frames")))?;
+            let total = u32::try_from(total).map_err(|_| {
+                Error::usage(format!(
+                    "export: {total} bytes is past glb's 4 GB; export fewer frames"
+                ))
+            })?;
             let mut out = Vec::with_capacity(total as usize);
             out.extend(0x4654_6C67u32.to_le_bytes());
             out.extend(2u32.to_le_bytes());
@@ -300,12 +340,20 @@ pub fn write(path: impl AsRef<Path>, model: &SmplhModel, motion: &Motion, opts: 
         }
         Some("gltf") => {
             let bin_path = path.with_extension("bin");
-            let name = bin_path.file_name().and_then(|n| n.to_str()).unwrap_or("take.bin").to_string();
+            let name = bin_path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("take.bin")
+                .to_string();
             doc["buffers"][0]["uri"] = json!(name);
             crate::io::atomic::write_bytes(&bin_path, &bin)?;
-            let text = serde_json::to_string_pretty(&doc).map_err(|e| Error::usage(format!("glTF JSON: {e}")))?;
+            let text = serde_json::to_string_pretty(&doc)
+                .map_err(|e| Error::usage(format!("glTF JSON: {e}")))?;
             crate::io::atomic::write_string(path, &text)
         }
-        _ => Err(Error::usage(format!("{}: export writes .glb or .gltf", path.display()))),
+        _ => Err(Error::usage(format!(
+            "{}: export writes .glb or .gltf",
+            path.display()
+        ))),
     }
 }

@@ -126,9 +126,16 @@ struct Blocks {
 }
 
 /// One person in the 67-point layout from its arrays (the layouts of the module docs).
-fn person_from(b: &Blocks, sanitized: &mut usize) -> std::result::Result<Keypoints67, (&'static str, &'static [usize], BlockError)> {
+fn person_from(
+    b: &Blocks,
+    sanitized: &mut usize,
+) -> std::result::Result<Keypoints67, (&'static str, &'static [usize], BlockError)> {
     let mut k = EMPTY;
-    let block = |key: &'static str, vals: &[f64], lens: &'static [usize], out: &mut [[f64; 3]], sanitized: &mut usize| {
+    let block = |key: &'static str,
+                 vals: &[f64],
+                 lens: &'static [usize],
+                 out: &mut [[f64; 3]],
+                 sanitized: &mut usize| {
         fill_block(vals, lens, out, sanitized).map_err(|e| (key, lens, e))
     };
     if b.pose.len() == 3 * NUM_KEYPOINTS {
@@ -142,14 +149,36 @@ fn person_from(b: &Blocks, sanitized: &mut usize) -> std::result::Result<Keypoin
             k[i] = *c;
         }
     } else {
-        block("pose_keypoints_2d", &b.pose, &[75, 54, 201], &mut k[..25], sanitized)?;
+        block(
+            "pose_keypoints_2d",
+            &b.pose,
+            &[75, 54, 201],
+            &mut k[..25],
+            sanitized,
+        )?;
     }
-    block("hand_left_keypoints_2d", &b.left, &[63], &mut k[kp::LEFT_HAND..kp::LEFT_HAND + 21], sanitized)?;
-    block("hand_right_keypoints_2d", &b.right, &[63], &mut k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21], sanitized)?;
+    block(
+        "hand_left_keypoints_2d",
+        &b.left,
+        &[63],
+        &mut k[kp::LEFT_HAND..kp::LEFT_HAND + 21],
+        sanitized,
+    )?;
+    block(
+        "hand_right_keypoints_2d",
+        &b.right,
+        &[63],
+        &mut k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21],
+        sanitized,
+    )?;
     Ok(k)
 }
 
-const BLOCK_KEYS: [&str; 3] = ["pose_keypoints_2d", "hand_left_keypoints_2d", "hand_right_keypoints_2d"];
+const BLOCK_KEYS: [&str; 3] = [
+    "pose_keypoints_2d",
+    "hand_left_keypoints_2d",
+    "hand_right_keypoints_2d",
+];
 
 /// A person read through the JSON tree, with errors naming the JSON path.
 fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
@@ -198,7 +227,11 @@ struct FastPerson {
 fn parse_fast(text: &str) -> Option<(Vec<Keypoints67>, usize)> {
     let f: FastFile = serde_json::from_str(text).ok()?;
     let vals = |v: &Option<Vec<Option<f64>>>| -> Vec<f64> {
-        v.as_deref().unwrap_or(&[]).iter().map(|x| x.unwrap_or(f64::NAN)).collect()
+        v.as_deref()
+            .unwrap_or(&[])
+            .iter()
+            .map(|x| x.unwrap_or(f64::NAN))
+            .collect()
     };
     let mut sanitized = 0;
     let mut people = Vec::with_capacity(f.people.len());
@@ -381,7 +414,15 @@ mod tests {
     fn fast_and_tree_paths_agree() {
         let mut k = EMPTY;
         for (i, p) in k.iter_mut().enumerate() {
-            *p = [10.0 + i as f64, 20.5 - i as f64, if i % 7 == 0 { 0.0 } else { 0.5 + 0.001 * i as f64 }];
+            *p = [
+                10.0 + i as f64,
+                20.5 - i as f64,
+                if i % 7 == 0 {
+                    0.0
+                } else {
+                    0.5 + 0.001 * i as f64
+                },
+            ];
         }
         for layout in [Layout::Hm67, Layout::Standard] {
             let text = to_json(&[k, EMPTY], layout).to_string();
@@ -405,7 +446,14 @@ mod tests {
         // null and out-of-range confidences: sanitised alike on both paths.
         let text = r#"{"people": [{"pose_keypoints_2d": [1, 2, null, 3, 4, 1.5, 5, 6, 0.5]}]}"#
             .replace("[1, 2, null, 3, 4, 1.5, 5, 6, 0.5]", &{
-                let mut v: Vec<String> = vec!["1".into(), "2".into(), "null".into(), "3".into(), "4".into(), "1.5".into()];
+                let mut v: Vec<String> = vec![
+                    "1".into(),
+                    "2".into(),
+                    "null".into(),
+                    "3".into(),
+                    "4".into(),
+                    "1.5".into(),
+                ];
                 v.extend((2..25).flat_map(|i| [format!("{i}"), format!("{i}"), "0.5".into()]));
                 format!("[{}]", v.join(", "))
             });
@@ -418,6 +466,9 @@ mod tests {
         let bad = r#"{"people": [{"pose_keypoints_2d": [1, 2]}]}"#;
         assert!(parse_fast(bad).is_none());
         let e = parse_people(bad, "f").unwrap_err().to_string();
-        assert!(e.contains("pose_keypoints_2d") && e.contains("75 or 54 or 201"), "{e}");
+        assert!(
+            e.contains("pose_keypoints_2d") && e.contains("75 or 54 or 201"),
+            "{e}"
+        );
     }
 }

@@ -9,12 +9,12 @@
 //! agree among themselves, and nearly all the points must lie within reach of the Aria head, an
 //! upper-body one among them; frames without a head position keep the 2D test's pick.
 
-use crate::triangulate::cpu::{self, Prepared};
-use crate::triangulate::{Status, TriOptions};
 use crate::geometry::camera::Camera;
 use crate::io::openpose::Keypoints67;
 use crate::model::skeleton::{is_hand_keypoint, kp};
 use crate::model::NUM_KEYPOINTS;
+use crate::triangulate::cpu::{self, Prepared};
+use crate::triangulate::{Status, TriOptions};
 use nalgebra::{Vector2, Vector3};
 use rayon::prelude::*;
 

@@ -59,7 +59,6 @@ pub fn pick(people: &[Keypoints67], how: PersonSelect) -> Option<&Keypoints67> {
     }
 }
 
-
 /// Picks the person of every view and frame of `take` into `take.keypoints` (module docs); the
 /// take's warnings say where the head test had no head position and what the cross-view check
 /// changed.

@@ -72,7 +72,9 @@ fn missing(needs: &[Need]) -> Option<String> {
                     .map(|o| o.status.success() && !o.stdout.is_empty())
                     .unwrap_or(false);
                 if !up {
-                    return Some("no SLURM cluster (sinfo does not answer; .ci/run starts one)".into());
+                    return Some(
+                        "no SLURM cluster (sinfo does not answer; .ci/run starts one)".into(),
+                    );
                 }
             }
             Need::Shared(rel) => {
@@ -90,11 +92,7 @@ fn missing(needs: &[Need]) -> Option<String> {
 
 /// A trial running `f`: outside CI it is ignored (reported as such, with the reason on stderr)
 /// when something in `needs` is missing; under CI it runs and fails with the reason instead.
-pub fn trial(
-    name: impl Into<String>,
-    needs: &[Need],
-    f: impl FnOnce() + Send + 'static,
-) -> Trial {
+pub fn trial(name: impl Into<String>, needs: &[Need], f: impl FnOnce() + Send + 'static) -> Trial {
     let name = name.into();
     let why = missing(needs);
     let ignored = why.is_some() && !under_ci();
@@ -122,7 +120,11 @@ pub fn on_backends(
     let mut gneeds = needs.to_vec();
     gneeds.push(Need::Gpu);
     vec![
-        trial(format!("{name} [cpu]"), needs, move || f(&CpuBackend::new())),
+        trial(
+            format!("{name} [cpu]"),
+            needs,
+            move || f(&CpuBackend::new()),
+        ),
         trial(format!("{name} [gpu]"), &gneeds, move || {
             g(gpu().expect("checked").as_ref())
         }),

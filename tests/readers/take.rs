@@ -345,24 +345,39 @@ fn take_folder_errors_name_the_view() {
     let t = ehm_gpu::pipeline::open_take(dir).unwrap();
     assert_eq!((t.views.len(), t.frames), (1, 2));
     write(dir, "take.json", r#"{"views": ["cam03"]}"#);
-    assert_err(ehm_gpu::pipeline::open_take(dir), &["cam03", "keypoint folder"]);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["cam03", "keypoint folder"],
+    );
     write(dir, "take.json", r#"{"views": ["cam01", "cam01"]}"#);
-    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "views", "twice"]);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["take.json", "views", "twice"],
+    );
     write(dir, "take.json", r#"{"view": ["cam01"]}"#);
-    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "view", "one of the keys"]);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["take.json", "view", "one of the keys"],
+    );
     write(
         dir,
         "take.json",
         r#"{"keypoint_space": {"undistorted": {"balance": 2}}}"#,
     );
-    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "keypoint_space", "balance"]);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["take.json", "keypoint_space", "balance"],
+    );
     write(dir, "take.json", r#"{"keypoint_space": "fisheye"}"#);
     assert_err(
         ehm_gpu::pipeline::open_take(dir),
         &["take.json", "keypoint_space", "unknown variant"],
     );
     write(dir, "take.json", r#"{"fps": -1}"#);
-    assert_err(ehm_gpu::pipeline::open_take(dir), &["take.json", "fps", "positive"]);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["take.json", "fps", "positive"],
+    );
     std::fs::remove_file(dir.join("take.json")).unwrap();
     write_view(&kp, "cam03", 2, |_| cams[2]);
     ehm_gpu::pipeline::open_take(dir).unwrap();
@@ -506,7 +521,12 @@ fn egoexo_release_layout() {
     }
     assert_eq!(take.ground_truth.as_ref().unwrap().frames(), vec![1]);
     // By name too; an unknown take names takes.json.
-    assert_eq!(ehm_gpu::pipeline::open_egoexo_take(root, name, &kp).unwrap().frames, frames);
+    assert_eq!(
+        ehm_gpu::pipeline::open_egoexo_take(root, name, &kp)
+            .unwrap()
+            .frames,
+        frames
+    );
     assert_err(
         ehm_gpu::pipeline::open_egoexo_take(root, "missing", &kp),
         &["takes.json", "missing"],

@@ -1,7 +1,7 @@
 //! Cameras packed for the WGSL camera library (shaders/lib/camera.wgsl), in a take-local frame.
 
-use crate::geometry::camera::{Camera, CameraTable, Distortion};
 use super::shared::Vec4;
+use crate::geometry::camera::{Camera, CameraTable, Distortion};
 use nalgebra::Vector3;
 
 crate::shared_struct! {

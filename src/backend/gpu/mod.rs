@@ -3,8 +3,8 @@
 pub mod camera;
 pub mod context;
 pub mod fit;
-pub mod shared;
 pub mod shaders;
+pub mod shared;
 pub mod skin;
 pub mod triangulate;
 

@@ -110,7 +110,10 @@ impl Source {
                 .labels()
                 .map(|(span, label)| (span, label.to_string()))
                 .collect();
-            Error::gpu(format!("{kernel}: {}", self.describe(spans, e.message().to_string())))
+            Error::gpu(format!(
+                "{kernel}: {}",
+                self.describe(spans, e.message().to_string())
+            ))
         })?;
         let info = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
@@ -185,10 +188,16 @@ mod tests {
             used.extend(source(k).unwrap().files);
         }
         for (path, _) in FILES {
-            assert!(used.iter().any(|p| p == path), "{path} is not used by any kernel");
+            assert!(
+                used.iter().any(|p| p == path),
+                "{path} is not used by any kernel"
+            );
         }
         for path in super::super::shared::GENERATED {
-            assert!(used.iter().any(|p| p == path), "{path} is not used by any kernel");
+            assert!(
+                used.iter().any(|p| p == path),
+                "{path} is not used by any kernel"
+            );
         }
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
         let mut stack = vec![root.clone()];
@@ -198,7 +207,11 @@ mod tests {
                 if p.is_dir() {
                     stack.push(p);
                 } else if p.extension().is_some_and(|x| x == "wgsl") {
-                    let rel = p.strip_prefix(&root).unwrap().to_string_lossy().replace('\\', "/");
+                    let rel = p
+                        .strip_prefix(&root)
+                        .unwrap()
+                        .to_string_lossy()
+                        .replace('\\', "/");
                     assert!(
                         FILES.iter().any(|(f, _)| *f == rel),
                         "shaders/{rel} is not listed in backend/gpu/shaders.rs"

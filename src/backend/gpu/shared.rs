@@ -229,9 +229,11 @@ mod tests {
         for (m, (name, _, offset)) in members.iter().zip(&fields) {
             assert_eq!(m.name.as_deref(), Some(*name));
             assert_eq!(
-                m.offset as usize, *offset,
+                m.offset as usize,
+                *offset,
                 "{}.{name}: WGSL offset {} vs Rust {offset}",
-                T::NAME, m.offset
+                T::NAME,
+                m.offset
             );
         }
     }
@@ -254,4 +256,3 @@ mod tests {
         check::<T>(true)
     }
 }
-

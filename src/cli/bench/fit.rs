@@ -171,7 +171,10 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
             let fit = fit?;
             if std::env::var_os("EHM_FIT_TRACE").is_some() {
                 for s in &fit.stages {
-                    eprintln!("  take {i} stage {:<5} {:>3} iterations, cost {:.6e} -> {:.6e}", s.scope, s.iterations, s.cost_start, s.cost_end);
+                    eprintln!(
+                        "  take {i} stage {:<5} {:>3} iterations, cost {:.6e} -> {:.6e}",
+                        s.scope, s.iterations, s.cost_start, s.cost_end
+                    );
                 }
                 eprintln!("  take {i} decisions {}", fit.lm.history_text());
             }
@@ -216,7 +219,12 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
 }
 
 fn print_runs(runs: &[Run]) {
-    let w = runs.iter().map(|r| r.backend.len()).max().unwrap_or(7).max(7);
+    let w = runs
+        .iter()
+        .map(|r| r.backend.len())
+        .max()
+        .unwrap_or(7)
+        .max(7);
     println!(
         "{:<w$} {:>9} {:>10} {:>6} {:>6} {:>10} {:>9} {:>9} {:>12} {:>12} {:>8} {:>8} {:>10} {:>7} {:>7}",
         "backend", "seconds", "frames/s", "LM it", "props", "disp/it", "subm/it", "waits/it",
@@ -249,7 +257,10 @@ fn print_runs(runs: &[Run]) {
             );
         }
         if r.compile_seconds > 0.05 {
-            println!("  ({}: kernels compiled in {:.2} s before the fit)", r.backend, r.compile_seconds);
+            println!(
+                "  ({}: kernels compiled in {:.2} s before the fit)",
+                r.backend, r.compile_seconds
+            );
         }
     }
     if let (Some(c), Some(g)) = (

@@ -54,13 +54,7 @@ pub const KERNELS: &[(&str, &[&str])] = &[
     ("fit/sums.wgsl", &["linearized", "candidate"]),
     (
         "fit/solve.wgsl",
-        &[
-            "sweep",
-            "middle",
-            "back",
-            "border_share",
-            "border",
-        ],
+        &["sweep", "middle", "back", "border_share", "border"],
     ),
     ("fit/step.wgsl", &["step", "copy"]),
     ("fit/cost.wgsl", &["main"]),
@@ -125,12 +119,17 @@ fn compatible(a: &FitProblem, b: &FitProblem) -> bool {
     a.model_id == b.model_id
         && a.opts == b.opts
         && a.pattern == b.pattern
-        && a.prior.as_ref().map(|p| (&p.mean, &p.factor)) == b.prior.as_ref().map(|p| (&p.mean, &p.factor))
+        && a.prior.as_ref().map(|p| (&p.mean, &p.factor))
+            == b.prior.as_ref().map(|p| (&p.mean, &p.factor))
 }
 
 /// Splits `jobs` into batches (runs of compatible jobs in order) within `budget` bytes and the
 /// device's binding limits; a job that cannot fit alone gets its error.
-fn plan(ctx: &GpuContext, jobs: &[FitJob], budget: u64) -> Vec<std::result::Result<Vec<usize>, (usize, Error)>> {
+fn plan(
+    ctx: &GpuContext,
+    jobs: &[FitJob],
+    budget: u64,
+) -> Vec<std::result::Result<Vec<usize>, (usize, Error)>> {
     let max_binding = ctx.max_binding();
     let mut out = Vec::new();
     let mut cur: Vec<usize> = Vec::new();
@@ -334,7 +333,9 @@ impl<'a> Engine<'a> {
             pack::pack_obs(p, &origins[i], &mut obs);
             cams.extend(pack::pack_cams(p, &origins[i]));
             if obs.len() > u32::MAX as usize {
-                return Err(Error::gpu("GPU fit: the batch's observations exceed 2^32 floats"));
+                return Err(Error::gpu(
+                    "GPU fit: the batch's observations exceed 2^32 floats",
+                ));
             }
         }
         let pat = &first.pattern;
@@ -431,7 +432,10 @@ impl<'a> Engine<'a> {
         }
         let mut args = vec![0u32; 18];
         let mut set = |slot: usize, groups: usize| {
-            let (x, y) = super::context::grid(groups as u32, ctx.limits.max_compute_workgroups_per_dimension);
+            let (x, y) = super::context::grid(
+                groups as u32,
+                ctx.limits.max_compute_workgroups_per_dimension,
+            );
             let (x, y) = if groups == 0 { (0, 1) } else { (x, y) };
             args[3 * slot..3 * slot + 3].copy_from_slice(&[x, y, 1]);
         };
@@ -452,7 +456,9 @@ impl<'a> Engine<'a> {
         let b_args = ctx.buffer(
             "fit dispatch arguments",
             (args.len() * 4) as u64,
-            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT | wgpu::BufferUsages::COPY_DST,
+            wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::INDIRECT
+                | wgpu::BufferUsages::COPY_DST,
         );
         ctx.write(&b_args, &args);
         let b_model = ctx.upload("fit model", &model);
@@ -506,50 +512,59 @@ impl<'a> Engine<'a> {
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         ctx.write(&b_steps, &step_data);
-        let pass = |shader: &str, entry: &str, bufs: Vec<&wgpu::Buffer>, groups: Groups| -> Result<Pass> {
-            let kernel = ctx.kernel(shader, entry)?;
-            let bind = ctx.bind(&kernel, &bufs);
-            Ok(Pass {
-                kernel,
-                bind,
-                groups,
-                steps: None,
-            })
-        };
+        let pass =
+            |shader: &str, entry: &str, bufs: Vec<&wgpu::Buffer>, groups: Groups| -> Result<Pass> {
+                let kernel = ctx.kernel(shader, entry)?;
+                let bind = ctx.bind(&kernel, &bufs);
+                Ok(Pass {
+                    kernel,
+                    bind,
+                    groups,
+                    steps: None,
+                })
+            };
         let stepped = |entry: &str, bufs: Vec<&wgpu::Buffer>| -> Result<Pass> {
             let mut p = pass("fit/solve.wgsl", entry, bufs, arg(A_SOLVE_UNITS))?;
             let layout = p.kernel.pipeline.get_bind_group_layout(1);
-            p.steps = Some((0..n_steps)
-                .map(|s| {
-                    ctx.bind_entries(
-                        &layout,
-                        &p.kernel.label,
-                        &[wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                buffer: &b_steps,
-                                offset: (s * stride) as u64,
-                                size: std::num::NonZeroU64::new(16),
-                            }),
-                        }],
-                    )
-                })
-                .collect());
+            p.steps = Some(
+                (0..n_steps)
+                    .map(|s| {
+                        ctx.bind_entries(
+                            &layout,
+                            &p.kernel.label,
+                            &[wgpu::BindGroupEntry {
+                                binding: 0,
+                                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                    buffer: &b_steps,
+                                    offset: (s * stride) as u64,
+                                    size: std::num::NonZeroU64::new(16),
+                                }),
+                            }],
+                        )
+                    })
+                    .collect(),
+            );
             Ok(p)
         };
-        let solve = with(&head, &[
-            &b_tables, &b_hsp, &b_hb, &b_grad, &b_off, &b_inv, &b_z, &b_partial, &b_takesum,
-            &b_fail, &b_state, &b_cand, &b_scale, &b_work,
-        ]);
+        let solve = with(
+            &head,
+            &[
+                &b_tables, &b_hsp, &b_hb, &b_grad, &b_off, &b_inv, &b_z, &b_partial, &b_takesum,
+                &b_fail, &b_state, &b_cand, &b_scale, &b_work,
+            ],
+        );
         let once = |p: Result<Pass>| p.map(Phase::Once);
         let passes = vec![
             once(pass(
                 "fit/linearize.wgsl",
                 "main",
-                with(&head, &[
-                    &b_model, &b_tables, &b_state, &b_obs, &b_cams, &b_jac, &b_hsp, &b_hb,
-                    &b_grad, &b_off, &b_partial,
-                ]),
+                with(
+                    &head,
+                    &[
+                        &b_model, &b_tables, &b_state, &b_obs, &b_cams, &b_jac, &b_hsp, &b_hb,
+                        &b_grad, &b_off, &b_partial,
+                    ],
+                ),
                 arg(A_LIN_FRAMES),
             ))?,
             once(pass(
@@ -559,20 +574,40 @@ impl<'a> Engine<'a> {
                 arg(A_LIN_TAKES),
             ))?,
             Phase::Steps(vec![stepped("sweep", solve.clone())?]),
-            once(pass("fit/solve.wgsl", "middle", solve.clone(), arg(A_SOLVE_TAKES)))?,
+            once(pass(
+                "fit/solve.wgsl",
+                "middle",
+                solve.clone(),
+                arg(A_SOLVE_TAKES),
+            ))?,
             Phase::Steps(vec![stepped("back", solve.clone())?]),
-            once(pass("fit/solve.wgsl", "border_share", solve.clone(), arg(A_SOLVE_FRAMES)))?,
+            once(pass(
+                "fit/solve.wgsl",
+                "border_share",
+                solve.clone(),
+                arg(A_SOLVE_FRAMES),
+            ))?,
             once(pass("fit/solve.wgsl", "border", solve, arg(A_SOLVE_TAKES)))?,
             once(pass(
                 "fit/step.wgsl",
                 "step",
-                with(&head, &[&b_z, &b_takesum, &b_state, &b_cand, &b_scale, &b_grad, &b_partial]),
+                with(
+                    &head,
+                    &[
+                        &b_z, &b_takesum, &b_state, &b_cand, &b_scale, &b_grad, &b_partial,
+                    ],
+                ),
                 arg(A_SOLVE_FRAMES),
             ))?,
             once(pass(
                 "fit/cost.wgsl",
                 "main",
-                with(&head, &[&b_model, &b_tables, &b_cand, &b_obs, &b_cams, &b_jac, &b_partial]),
+                with(
+                    &head,
+                    &[
+                        &b_model, &b_tables, &b_cand, &b_obs, &b_cams, &b_jac, &b_partial,
+                    ],
+                ),
                 arg(A_SOLVE_FRAMES),
             ))?,
             once(pass(
@@ -581,7 +616,12 @@ impl<'a> Engine<'a> {
                 with(&head, &[&b_cand, &b_partial, &b_takesum, &b_fail]),
                 arg(A_SOLVE_TAKES),
             ))?,
-            once(pass("fit/lm.wgsl", "main", with(&head, &[&b_args]), Groups::Direct(1)))?,
+            once(pass(
+                "fit/lm.wgsl",
+                "main",
+                with(&head, &[&b_args]),
+                Groups::Direct(1),
+            ))?,
             once(pass(
                 "fit/step.wgsl",
                 "copy",
@@ -739,23 +779,43 @@ impl<'a> Engine<'a> {
     /// Take `i`'s current state, or its last candidate (tests and diagnostics).
     pub fn download_state(&self, i: usize, candidate: bool) -> Result<FitState> {
         let n = (self.frames * FRAME_DIM + self.jobs.len() * BETA_DIM) as u64;
-        let buf = if candidate { &self.b.cand } else { &self.b.state };
+        let buf = if candidate {
+            &self.b.cand
+        } else {
+            &self.b.state
+        };
         let x: Vec<f32> = self.ctx.read(buf, 0, n)?;
         Ok(self.unpack_state(i, &x))
     }
 
     /// Take `i`'s normal equations at its last linearisation, as a CPU system (tests and
     /// diagnostics); `active` is the stage's.
-    pub fn download_system(&self, i: usize, active: crate::fit::layout::Active) -> Result<crate::fit::system::System> {
+    pub fn download_system(
+        &self,
+        i: usize,
+        active: crate::fit::layout::Active,
+    ) -> Result<crate::fit::system::System> {
         use crate::fit::system::{FrameBlocks, System};
         let p = self.jobs[i].problem;
         let (f0, t_n) = (self.frame0[i] as u64, p.frames as u64);
         let np = p.pattern.num_pairs() as u64;
         let hsp: Vec<f32> = self.ctx.read(&self.b.hsp, f0 * np * 9, t_n * np * 9)?;
-        let hb: Vec<f32> = self.ctx.read(&self.b.hb, f0 * (FRAME_DIM * BETA_DIM) as u64, t_n * (FRAME_DIM * BETA_DIM) as u64)?;
-        let g: Vec<f32> = self.ctx.read(&self.b.grad, f0 * FRAME_DIM as u64, t_n * FRAME_DIM as u64)?;
-        let off: Vec<f32> = self.ctx.read(&self.b.off, f0 * OFF_FLOATS as u64, t_n * OFF_FLOATS as u64)?;
-        let ts: Vec<f32> = self.ctx.read(&self.b.takesum, (i * TAKESUM_STRIDE) as u64, TAKESUM_STRIDE as u64)?;
+        let hb: Vec<f32> = self.ctx.read(
+            &self.b.hb,
+            f0 * (FRAME_DIM * BETA_DIM) as u64,
+            t_n * (FRAME_DIM * BETA_DIM) as u64,
+        )?;
+        let g: Vec<f32> =
+            self.ctx
+                .read(&self.b.grad, f0 * FRAME_DIM as u64, t_n * FRAME_DIM as u64)?;
+        let off: Vec<f32> =
+            self.ctx
+                .read(&self.b.off, f0 * OFF_FLOATS as u64, t_n * OFF_FLOATS as u64)?;
+        let ts: Vec<f32> = self.ctx.read(
+            &self.b.takesum,
+            (i * TAKESUM_STRIDE) as u64,
+            TAKESUM_STRIDE as u64,
+        )?;
         let d = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
         let npairs = p.pattern.pairs_below(active.blocks);
         let frames = (0..p.frames)
@@ -777,7 +837,9 @@ impl<'a> Engine<'a> {
         let offs = (0..p.frames.saturating_sub(1))
             .map(|t| {
                 std::array::from_fn(|b| {
-                    nalgebra::Matrix3::from_fn(|r, c| off[t * OFF_FLOATS + 9 * b + 3 * r + c] as f64)
+                    nalgebra::Matrix3::from_fn(|r, c| {
+                        off[t * OFF_FLOATS + 9 * b + 3 * r + c] as f64
+                    })
                 })
             })
             .collect();
@@ -851,7 +913,10 @@ impl<'a> Engine<'a> {
             let total = t0.elapsed().as_secs_f64();
             eprintln!("fit profile: {n} rounds in {total:.3} s");
             for (label, t, count) in &times {
-                eprintln!("  {label:<28} {t:>8.3} s  {count:>6} dispatches  {:>8.3} ms each", 1e3 * t / *count as f64);
+                eprintln!(
+                    "  {label:<28} {t:>8.3} s  {count:>6} dispatches  {:>8.3} ms each",
+                    1e3 * t / *count as f64
+                );
             }
         }
         let states = loop {
@@ -885,9 +950,17 @@ impl<'a> Engine<'a> {
         // The fitted states.
         let n_state = self.frames * FRAME_DIM + self.jobs.len() * BETA_DIM;
         let mut enc = self.ctx.encoder();
-        enc.copy_buffer_to_buffer(&self.b.state, 0, &self.b.state_staging, 0, (n_state * 4) as u64);
+        enc.copy_buffer_to_buffer(
+            &self.b.state,
+            0,
+            &self.b.state_staging,
+            0,
+            (n_state * 4) as u64,
+        );
         self.ctx.submit(enc);
-        let x: Vec<f32> = self.ctx.map_read(&self.b.state_staging, (n_state * 4) as u64)?;
+        let x: Vec<f32> = self
+            .ctx
+            .map_read(&self.b.state_staging, (n_state * 4) as u64)?;
         let end = self.ctx.stats();
         let mut outs = Vec::with_capacity(self.jobs.len());
         for (i, j) in self.jobs.iter().enumerate() {

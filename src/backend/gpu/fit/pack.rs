@@ -10,7 +10,9 @@ use crate::fit::lm;
 use crate::fit::pattern::Pattern;
 use crate::fit::points::{HEAD, NUM_POINTS};
 use crate::fit::{FitProblem, PointSet};
-use crate::model::{kp, NUM_BODY_JOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_MODEL_JOINTS, NUM_POSE_DIRS};
+use crate::model::{
+    kp, NUM_BODY_JOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_MODEL_JOINTS, NUM_POSE_DIRS,
+};
 use nalgebra::Vector3;
 
 /// Most skinning weights per vertex keypoint.
