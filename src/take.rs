@@ -166,8 +166,8 @@ struct Parts {
     camera_pose: Option<CameraPoses>,
     keypoints_dir: PathBuf,
     /// Keypoints given per view and frame instead of read from `keypoints_dir` (the release's
-    /// 2D pose annotations), with the number of annotated frames of the fullest view.
-    given: Option<(GivenKeypoints, usize)>,
+    /// 2D pose annotations).
+    given: Option<GivenKeypoints>,
     strict: bool,
     default_frames: Option<usize>,
     trajectory: Option<Trajectory>,
@@ -288,7 +288,7 @@ impl Parts {
     /// take.json's frame count, else the source's, else 1 + the largest keypoint file index;
     /// bounded by [`check_frame_count`] against the keypoint files present.
     fn frame_count(&self, names: &[String]) -> Result<usize> {
-        if let Some((g, annotated)) = &self.given {
+        if let Some(g) = &self.given {
             // Annotated frames (sparse for manual annotations) bound nothing: the release's own
             // frame count rules, within the maximum.
             let count = self
@@ -297,7 +297,7 @@ impl Parts {
                 .or(self.default_frames)
                 .unwrap_or_else(|| g.values().map(Vec::len).max().unwrap_or(0));
             let file = self.keypoints_dir.display().to_string();
-            check_frame_count(count, MAX_FRAMES.max(*annotated), &file, "frames")?;
+            check_frame_count(count, None, &file, "frames")?;
             return Ok(count);
         }
         let (mut last_file, mut files) = (None::<(usize, PathBuf)>, 0);
@@ -335,7 +335,7 @@ impl Parts {
                 "frames (of the cameras)".to_string(),
             ),
         };
-        check_frame_count(count, files, &file, &field)?;
+        check_frame_count(count, Some(files), &file, &field)?;
         Ok(count)
     }
 
@@ -503,10 +503,9 @@ pub const EGO_POSE_BALANCE: f64 = 0.8;
 type GivenKeypoints = BTreeMap<String, Vec<Vec<Keypoints67>>>;
 
 /// Per exo camera and frame, one person from the 2D annotations of a body and a hand file (the
-/// Aria camera left out), and the number of frames of the fullest camera.
-fn ego_pose_keypoints(body: Option<&Path>, hand: Option<&Path>) -> Result<(GivenKeypoints, usize)> {
+/// Aria camera left out).
+fn ego_pose_keypoints(body: Option<&Path>, hand: Option<&Path>) -> Result<GivenKeypoints> {
     let mut out: GivenKeypoints = BTreeMap::new();
-    let mut annotated: BTreeMap<String, usize> = BTreeMap::new();
     for (path, part) in [(body, Part::Body), (hand, Part::Hand)] {
         let Some(path) = path else { continue };
         let a = Annotation::read(path, part)?;
@@ -529,7 +528,6 @@ fn ego_pose_keypoints(body: Option<&Path>, hand: Option<&Path>) -> Result<(Given
                 }
                 if seq[f].is_empty() {
                     seq[f].push(crate::io::openpose::EMPTY);
-                    *annotated.entry(cam.clone()).or_default() += 1;
                 }
                 for (j, k) in joints.iter().zip(&map) {
                     if let Some(j) = j {
@@ -541,8 +539,7 @@ fn ego_pose_keypoints(body: Option<&Path>, hand: Option<&Path>) -> Result<(Given
             }
         }
     }
-    let fullest = annotated.values().copied().max().unwrap_or(0);
-    Ok((out, fullest))
+    Ok(out)
 }
 
 /// Most frames a take may have (about 39 hours at 30 fps).
@@ -553,15 +550,25 @@ pub const MAX_FRAMES: usize = 1 << 22;
 /// fullest view + 300, so missing frame files stay legal gaps (up to three quarters of a take,
 /// or 10 s at 30 fps) but a stray file name or count cannot make a reader allocate for frames
 /// that do not exist.
-pub fn check_frame_count(count: usize, files: usize, file: &str, field: &str) -> Result<()> {
-    let limit = (4 * files + 300).min(MAX_FRAMES);
+/// `files: None` (keypoints not read from files) leaves only the maximum.
+pub fn check_frame_count(
+    count: usize,
+    files: Option<usize>,
+    file: &str,
+    field: &str,
+) -> Result<()> {
+    let (limit, why) = match files {
+        Some(files) => (
+            (4 * files + 300).min(MAX_FRAMES),
+            format!("4 x the {files} keypoint files of the fullest view + 300, and at most {MAX_FRAMES}"),
+        ),
+        None => (MAX_FRAMES, "the most a take may have".to_string()),
+    };
     if count > limit {
         return Err(Error::invalid(
             file,
             field,
-            format!(
-                "a frame count of at most {limit} (4 x the {files} keypoint files of the fullest view + 300, and at most {MAX_FRAMES}), found {count}"
-            ),
+            format!("a frame count of at most {limit} ({why}), found {count}"),
         ));
     }
     Ok(())
@@ -913,7 +920,7 @@ impl Take {
 
     /// Picks the views, reads the keypoints and builds the head track.
     fn assemble(mut p: Parts) -> Result<Take> {
-        let kp_names = if let Some((g, _)) = &p.given {
+        let kp_names = if let Some(g) = &p.given {
             g.keys().cloned().collect()
         } else if p.keypoints_dir.is_dir() {
             subdirs(&p.keypoints_dir)?
@@ -945,7 +952,7 @@ impl Take {
         for n in &names {
             let view = p.view(n, frames, pose_only.contains(n))?;
             let seq = match &mut p.given {
-                Some((g, _)) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
+                Some(g) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
                 None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames))?,
             };
             views.push(view);

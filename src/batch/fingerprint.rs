@@ -71,14 +71,15 @@ pub fn fingerprint(
     }))
 }
 
-/// The fingerprint a finished fit recorded in its `fit.json` (next to `fit.npz`), if both exist.
-pub fn recorded(fit_npz: &Path) -> Option<Value> {
+/// The `fit.json` of a finished fit (beside `fit.npz`, both present) when it records
+/// `fingerprint`.
+pub fn finished_with(fit_npz: &Path, fingerprint: &Value) -> Option<Value> {
     if !fit_npz.is_file() {
         return None;
     }
     let text = std::fs::read_to_string(fit_npz.with_extension("json")).ok()?;
     let v: Value = serde_json::from_str(&text).ok()?;
-    v.get("fingerprint").cloned()
+    (v.get("fingerprint") == Some(fingerprint)).then_some(v)
 }
 
 #[cfg(test)]

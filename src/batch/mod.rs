@@ -517,20 +517,11 @@ pub fn run(backend: Box<dyn Backend>, takes: &[TakeRef], cfg: &BatchConfig) -> R
             }
         };
         let path = r.fit_path(&t.name);
-        if fingerprint::recorded(&path).as_ref() == Some(&fp) {
+        if let Some(meta) = fingerprint::finished_with(&path, &fp) {
             let mut l = r.line(&t.name, Status::Skipped);
-            let meta: Option<Value> = std::fs::read_to_string(path.with_extension("json"))
-                .ok()
-                .and_then(|s| serde_json::from_str(&s).ok());
-            l.frames = meta
-                .as_ref()
-                .and_then(|m| m["frames"].as_u64())
-                .map(|v| v as usize);
-            l.views = meta
-                .as_ref()
-                .and_then(|m| m["views"].as_u64())
-                .map(|v| v as usize);
-            l.quality_passed = meta.as_ref().and_then(|m| m["quality"]["passed"].as_bool());
+            l.frames = meta["frames"].as_u64().map(|v| v as usize);
+            l.views = meta["views"].as_u64().map(|v| v as usize);
+            l.quality_passed = meta["quality"]["passed"].as_bool();
             r.record(l)?;
         } else {
             todo.push(t.clone());

@@ -130,13 +130,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             }
         }
         What::Triangulate => {
-            let model = synth::model(0);
-            let opts = ehm_gpu::synth::SynthOptions {
-                frames,
-                views: a.views,
-                ..Default::default()
-            };
-            let take = ehm_gpu::synth::generate(&model, &opts)?;
+            let take = synthetic_take(frames, a.views)?;
             let cams = take.camera_table();
             let kp = take.wearer_keypoints();
             let input = ehm_gpu::triangulate::TriInput {
@@ -205,16 +199,20 @@ fn print_rows(rows: &[Row]) {
     }
 }
 
+/// The default synthetic take of `frames` frames and `views` views (model seed 0).
+fn synthetic_take(frames: usize, views: usize) -> Result<ehm_gpu::synth::SynthTake> {
+    let opts = ehm_gpu::synth::SynthOptions {
+        frames,
+        views,
+        ..Default::default()
+    };
+    ehm_gpu::synth::generate(&synth::model(0), &opts)
+}
+
 /// `bench --what read`: a synthetic take folder written to a temporary folder, then opened (the
 /// best of `repeat`): files and frames per second, reading and wearer selection apart.
 fn read(a: &BenchArgs, frames: usize) -> Result<()> {
-    let model = synth::model(0);
-    let opts = ehm_gpu::synth::SynthOptions {
-        frames,
-        views: a.views,
-        ..Default::default()
-    };
-    let take = ehm_gpu::synth::generate(&model, &opts)?;
+    let take = synthetic_take(frames, a.views)?;
     let dir = std::env::temp_dir().join(format!("ehm-gpu-bench-read-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let w = ehm_gpu::synth::write_take(&dir, &take, &ehm_gpu::synth::WriteOptions::default())?;

@@ -248,9 +248,14 @@ fn parse_fast(text: &str) -> Option<(Vec<Keypoints67>, usize)> {
 
 /// Parses every person of an OpenPose JSON text; `file` names it in errors.
 pub fn parse_people(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
-    if let Some(r) = parse_fast(text) {
-        return Ok(r);
+    match parse_fast(text) {
+        Some(r) => Ok(r),
+        None => parse_tree(text, file),
     }
+}
+
+/// The JSON-tree path of [`parse_people`], whose errors name the JSON path.
+fn parse_tree(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
     let v = parse_json(text, file)?;
     let root = At::root(file, &v);
     let mut people = vec![];
@@ -427,20 +432,7 @@ mod tests {
         for layout in [Layout::Hm67, Layout::Standard] {
             let text = to_json(&[k, EMPTY], layout).to_string();
             let fast = parse_fast(&text).expect("the fast path reads a well-formed file");
-            let tree = {
-                let v = parse_json(&text, "f").unwrap();
-                let root = At::root("f", &v);
-                let mut people = vec![];
-                let mut sanitized = 0;
-                root.key("people", |l| {
-                    l.each_item(|_, p| {
-                        people.push(read_person(p, &mut sanitized)?);
-                        Ok(())
-                    })
-                })
-                .unwrap();
-                (people, sanitized)
-            };
+            let tree = parse_tree(&text, "f").unwrap();
             assert_eq!(fast, tree);
         }
         // null and out-of-range confidences: sanitised alike on both paths.
