@@ -128,6 +128,8 @@ pub struct PartReport {
     /// Alignment groups (the body of a frame, a hand of a frame) with matched joints that were too
     /// few (< 3) or degenerate to align; their joints count in MPJPE only.
     pub pa_skipped_groups: usize,
+    /// Per evaluated frame: (take frame, its MPJPE in mm), in frame order.
+    pub per_frame_mpjpe_mm: Vec<(usize, f64)>,
 }
 
 impl PartReport {
@@ -281,9 +283,9 @@ pub fn evaluate_keypoints(pred: ArrayView3<f64>, gt: ArrayView3<f64>) -> Result<
     let body = ranges(&[0, kp::LEFT_HAND]);
     let hands = ranges(&[kp::LEFT_HAND, kp::RIGHT_HAND, NUM_KEYPOINTS]);
     let (mut b, mut h) = (Accum::default(), Accum::default());
-    for (p, g) in pred.outer_iter().zip(gt.outer_iter()) {
-        b.add_frame(&keypoint_groups(&p, &g, &body));
-        h.add_frame(&keypoint_groups(&p, &g, &hands));
+    for (t, (p, g)) in pred.outer_iter().zip(gt.outer_iter()).enumerate() {
+        b.add_frame(t, &keypoint_groups(&p, &g, &body));
+        h.add_frame(t, &keypoint_groups(&p, &g, &hands));
     }
     Ok(EvalReport {
         take: None,
@@ -375,7 +377,7 @@ fn evaluate_annotation(
                     .collect()
             })
             .collect();
-        acc.add_frame(&frame_groups);
+        acc.add_frame(frame, &frame_groups);
     }
     Ok(acc.report())
 }
@@ -395,14 +397,16 @@ fn valid_joint(j: Option<&Joint3d>, min_views: u32, acc: &mut Accum) -> Option<V
 #[derive(Default)]
 struct Frames {
     per_frame: Vec<f64>,
+    frame_ids: Vec<usize>,
     joints: usize,
 }
 
 impl Frames {
-    /// Adds a frame's joint errors (nothing when there are none).
-    fn push(&mut self, errors: &[f64]) {
+    /// Adds frame `frame`'s joint errors (nothing when there are none).
+    fn push(&mut self, frame: usize, errors: &[f64]) {
         if let Some(m) = mean(errors) {
             self.per_frame.push(m);
+            self.frame_ids.push(frame);
             self.joints += errors.len();
         }
     }
@@ -427,7 +431,7 @@ struct Accum {
 
 impl Accum {
     /// Adds one frame given as alignment groups of pairs.
-    fn add_frame(&mut self, groups: &[Vec<Pair>]) {
+    fn add_frame(&mut self, frame: usize, groups: &[Vec<Pair>]) {
         let n_gt: usize = groups.iter().map(Vec::len).sum();
         if n_gt == 0 {
             return;
@@ -453,14 +457,21 @@ impl Accum {
                 None => p.pa_skipped_groups += 1,
             }
         }
-        self.mpjpe.push(&global);
-        self.pa.push(&aligned);
+        self.mpjpe.push(frame, &global);
+        self.pa.push(frame, &aligned);
     }
 
     fn report(self) -> PartReport {
         PartReport {
             mpjpe: self.mpjpe.metric(),
             pa_mpjpe: self.pa.metric(),
+            per_frame_mpjpe_mm: self
+                .mpjpe
+                .frame_ids
+                .iter()
+                .copied()
+                .zip(self.mpjpe.per_frame.iter().copied())
+                .collect(),
             ..self.part
         }
     }

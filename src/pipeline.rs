@@ -180,6 +180,23 @@ pub fn fit_data<'a>(take: &'a Take, cams: &'a CameraTable, tri: &'a TriOutput) -
     }
 }
 
+/// The fit options for `take`: keypoints whose hips sit where COCO's do (BODY_25B files) get the
+/// hip adjustment; returns the options and a notice when they changed.
+pub fn options_for_take(opts: &FitOptions, take: &Take) -> (FitOptions, Option<String>) {
+    let mut o = opts.clone();
+    if take.body_layout == crate::io::openpose::BodyLayout::Body25b && !o.hip_adjust {
+        o.hip_adjust = true;
+        return (
+            o,
+            Some(format!(
+                "notice: {}: BODY_25B keypoints have COCO-style hips, so the fit's hip adjustment is on",
+                take.name
+            )),
+        );
+    }
+    (o, None)
+}
+
 /// Fits `take` from its triangulation, then applies the quality filter.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_take(

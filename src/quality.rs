@@ -232,6 +232,44 @@ pub fn check_quality(
     Ok(r)
 }
 
+/// Per view and frame (V, T), the median distance in pixels between the detections above
+/// `min_conf` and the reprojected `points` (NaN where a frame has no such detection with a 3D
+/// point in front of the camera): the per-frame reprojection error the `--plots` chart shows.
+pub fn reprojection_per_frame(
+    points: ArrayView3<f64>,
+    detections: ArrayView4<f32>,
+    cameras: &CameraTable,
+    min_conf: f64,
+) -> Result<ndarray::Array2<f64>> {
+    check_input(&points, &detections, cameras, 1.0)?;
+    let mut out = ndarray::Array2::from_elem((cameras.views, cameras.frames), f64::NAN);
+    let mut invalid = 0;
+    for v in 0..cameras.views {
+        for t in 0..cameras.frames {
+            let cam = cameras.get(v, t);
+            let mut errors: Vec<f64> = (0..NUM_KEYPOINTS)
+                .filter_map(|k| {
+                    let det = detections.slice(ndarray::s![v, t, k, ..]);
+                    let uv = sample(&det, min_conf, &mut invalid)?;
+                    let x = Vector3::new(points[[t, k, 0]], points[[t, k, 1]], points[[t, k, 2]]);
+                    x.iter().all(|c| c.is_finite()).then_some(())?;
+                    Some((cam.project(&x)? - uv).norm())
+                })
+                .collect();
+            if !errors.is_empty() {
+                errors.sort_by(f64::total_cmp);
+                let n = errors.len();
+                out[[v, t]] = if n % 2 == 1 {
+                    errors[n / 2]
+                } else {
+                    0.5 * (errors[n / 2 - 1] + errors[n / 2])
+                };
+            }
+        }
+    }
+    Ok(out)
+}
+
 fn check_input(
     points: &ArrayView3<f64>,
     detections: &ArrayView4<f32>,

@@ -135,6 +135,9 @@ pub struct Take {
     pub gt_motion: Option<Motion>,
     /// Things the user should know (skipped cameras, sanitised confidences, ...).
     pub warnings: Vec<String>,
+    /// The body layout the keypoint files were read in (BODY_25B: COCO-style hips, no neck or
+    /// mid-hip).
+    pub body_layout: openpose::BodyLayout,
 }
 
 /// A calibrated camera available to a take, before view selection.
@@ -175,6 +178,9 @@ struct Parts {
     ground_truth: Option<GroundTruth>,
     gt_motion: Option<Motion>,
     warnings: Vec<String>,
+    /// A take folder whose videos may tell the frame rate (`None`: an Ego-Exo4D release take,
+    /// whose frame-aligned videos all run at 30 fps).
+    frames_dir: Option<PathBuf>,
 }
 
 impl Parts {
@@ -303,11 +309,11 @@ impl Parts {
         let (mut last_file, mut files) = (None::<(usize, PathBuf)>, 0);
         for v in names {
             let dir = self.keypoints_dir.join(v);
-            let present = openpose::list_frames(&dir)?;
+            let present = openpose::frame_files(&dir)?;
             files = files.max(present.len());
-            if let Some(&last) = present.last() {
-                if last_file.as_ref().is_none_or(|(l, _)| last >= *l) {
-                    last_file = Some((last, dir.join(openpose::frame_file_name(last))));
+            if let Some((last, path)) = present.last() {
+                if last_file.as_ref().is_none_or(|(l, _)| last >= l) {
+                    last_file = Some((*last, path.clone()));
                 }
             }
         }
@@ -401,6 +407,102 @@ fn gopro_sources(path: &Path, warnings: &mut Vec<String>) -> Result<(Vec<Source>
         })
         .collect();
     Ok((sources, g.skipped))
+}
+
+/// The one `Calib*.toml` in `dir` or `dir/calibration` (Pose2Sim's places), if any; several
+/// are an error (take.json `calibration` picks one).
+fn find_calib_toml(dir: &Path) -> Result<Option<PathBuf>> {
+    let mut found = vec![];
+    for d in [dir.to_path_buf(), dir.join("calibration")] {
+        let Ok(rd) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("Calib") && name.to_ascii_lowercase().ends_with(".toml") {
+                found.push(e.path());
+            }
+        }
+    }
+    found.sort();
+    match found.len() {
+        0 => Ok(None),
+        1 => Ok(found.pop()),
+        _ => Err(Error::invalid(
+            dir.display(),
+            "cameras",
+            format!(
+                "one Calib*.toml (take.json `calibration` picks one), found {}",
+                found
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )),
+    }
+}
+
+/// A view name reduced for matching calibration names to keypoint folders: lower case, a
+/// trailing `_json` (Pose2Sim's `cam01_json` folders) and every non-alphanumeric dropped
+/// (`cam_01` and `cam01` match).
+pub fn view_key(name: &str) -> String {
+    let n = name.to_ascii_lowercase();
+    let n = n.strip_suffix("_json").unwrap_or(&n);
+    n.chars().filter(|c| c.is_ascii_alphanumeric()).collect()
+}
+
+/// Views from a Pose2Sim calibration: each camera named after the keypoint folder it matches
+/// ([`view_key`]); when names do not match but the counts do, in sorted order (as Pose2Sim
+/// pairs them), with a warning.
+fn pose2sim_sources(
+    path: &Path,
+    kp_names: &[String],
+    warnings: &mut Vec<String>,
+) -> Result<Vec<Source>> {
+    let cams = crate::io::pose2sim_calib::read_pose2sim_calib(path)?;
+    let matched: Vec<Option<&String>> = cams
+        .iter()
+        .map(|(n, _)| {
+            let mut m = kp_names.iter().filter(|k| view_key(k) == view_key(n));
+            match (m.next(), m.next()) {
+                (Some(k), None) => Some(k),
+                _ => None,
+            }
+        })
+        .collect();
+    let names: Vec<String> = if matched.iter().all(Option::is_some) || kp_names.len() != cams.len()
+    {
+        cams.iter()
+            .zip(&matched)
+            .map(|((n, _), m)| m.map_or_else(|| n.clone(), |k| k.clone()))
+            .collect()
+    } else {
+        let mut sorted: Vec<&String> = kp_names.iter().collect();
+        sorted.sort();
+        warnings.push(format!(
+            "{}: camera names [{}] do not match the keypoint folders [{}]; pairing them in sorted order",
+            path.display(),
+            cams.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", "),
+            kp_names.join(", ")
+        ));
+        let mut order: Vec<usize> = (0..cams.len()).collect();
+        order.sort_by(|&a, &b| cams[a].0.cmp(&cams[b].0));
+        let mut names = vec![String::new(); cams.len()];
+        for (slot, &i) in order.iter().enumerate() {
+            names[i] = sorted[slot].clone();
+        }
+        names
+    };
+    Ok(cams
+        .into_iter()
+        .zip(names)
+        .map(|((_, calib), name)| Source {
+            name,
+            calib,
+            per_frame: None,
+        })
+        .collect())
 }
 
 /// Views from cameras.npz; names from the file, else the sorted keypoint folders (same count).
@@ -682,9 +784,49 @@ impl Take {
         } else {
             vec![]
         };
-        let calib_csv = dir.join("trajectory").join("gopro_calibs.csv");
-        let npz = dir.join("cameras.npz");
-        let (sources, skipped, default_frames) = if calib_csv.is_file() {
+        let named = manifest.calibration.as_ref().map(|c| dir.join(c));
+        if let Some(p) = named.as_ref().filter(|p| !p.is_file()) {
+            return Err(Error::invalid(
+                "take.json",
+                "calibration",
+                format!("an existing file, {} is none", p.display()),
+            ));
+        }
+        let ext = |p: &Path, e: &str| p.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+        if let Some(p) = named
+            .as_ref()
+            .filter(|p| !["toml", "csv", "npz"].iter().any(|e| ext(p, e)))
+        {
+            return Err(Error::invalid(
+                "take.json",
+                "calibration",
+                format!(
+                    "a .toml (Pose2Sim), .csv (gopro_calibs) or .npz (cameras) file, found {}",
+                    p.display()
+                ),
+            ));
+        }
+        let calib_csv = named
+            .clone()
+            .filter(|p| ext(p, "csv"))
+            .unwrap_or_else(|| dir.join("trajectory").join("gopro_calibs.csv"));
+        let npz = named
+            .clone()
+            .filter(|p| ext(p, "npz"))
+            .unwrap_or_else(|| dir.join("cameras.npz"));
+        let toml = match &named {
+            Some(p) if ext(p, "toml") => Some(p.clone()),
+            Some(_) => None,
+            None if calib_csv.is_file() || npz.is_file() => None,
+            None => find_calib_toml(dir)?,
+        };
+        let (sources, skipped, default_frames) = if let Some(t) = toml {
+            (
+                pose2sim_sources(&t, &kp_names, &mut warnings)?,
+                vec![],
+                None,
+            )
+        } else if calib_csv.is_file() && named.as_ref().is_none_or(|n| *n == calib_csv) {
             if npz.is_file() {
                 warnings.push(format!(
                     "{}: both gopro_calibs.csv and cameras.npz; using gopro_calibs.csv",
@@ -701,7 +843,7 @@ impl Take {
             return Err(Error::invalid(
                 dir.display(),
                 "cameras",
-                "trajectory/gopro_calibs.csv or cameras.npz in the take folder",
+                "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml (or take.json `calibration`)",
             ));
         };
         let ann = dir.join("annotations");
@@ -762,6 +904,7 @@ impl Take {
             gt_motion: gt_motion?,
             manifest,
             warnings,
+            frames_dir: Some(dir.to_path_buf()),
         })
     }
 
@@ -915,6 +1058,7 @@ impl Take {
             gt_motion: None,
             manifest,
             warnings,
+            frames_dir: None,
         })
     }
 
@@ -931,7 +1075,27 @@ impl Take {
         let names = p.select_views(&kp_names)?;
         let frames = p.frame_count(&names)?;
         let person = p.manifest.person.unwrap_or_default();
-        let fps = p.manifest.fps.unwrap_or(DEFAULT_FPS);
+        let fps = match (p.manifest.fps, &p.frames_dir) {
+            (Some(f), _) => f,
+            (None, None) => DEFAULT_FPS,
+            (None, Some(dir)) => {
+                let from_video = names.iter().find_map(|n| {
+                    let src = crate::io::frames::FrameSource::find(dir, n)?;
+                    let fps = src.info().ok()?.fps?;
+                    Some((fps, src.path().display().to_string()))
+                });
+                match from_video {
+                    Some((f, _)) => f,
+                    None => {
+                        p.warnings.push(format!(
+                            "no fps in take.json and no video that tells it: assuming {DEFAULT_FPS} fps"
+                        ));
+                        DEFAULT_FPS
+                    }
+                }
+            }
+        };
+        let body_layout = p.manifest.keypoint_layout.unwrap_or_default();
         let head = match p.trajectory.take() {
             Some(traj) => {
                 let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
@@ -953,7 +1117,7 @@ impl Take {
             let view = p.view(n, frames, pose_only.contains(n))?;
             let seq = match &mut p.given {
                 Some(g) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
-                None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames))?,
+                None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout)?,
             };
             views.push(view);
             if seq.sanitized > 0 {
@@ -991,7 +1155,18 @@ impl Take {
             ground_truth: p.ground_truth,
             gt_motion: p.gt_motion,
             warnings: p.warnings,
+            body_layout,
         })
+    }
+
+    /// This take without view `h` (its camera, keypoints and people), for holding it out.
+    pub fn without_view(&self, h: usize) -> Take {
+        let keep: Vec<usize> = (0..self.views.len()).filter(|&v| v != h).collect();
+        let mut t = self.clone();
+        t.views = keep.iter().map(|&v| self.views[v].clone()).collect();
+        t.people = keep.iter().map(|&v| self.people[v].clone()).collect();
+        t.keypoints = self.keypoints.select(ndarray::Axis(0), &keep);
+        t
     }
 
     /// Sets the selected person of `view` at `frame` (all confidences 0 for nobody).

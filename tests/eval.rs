@@ -408,6 +408,7 @@ fn take_reports_carry_the_name_and_check_frames() {
         ground_truth: Some(body_gt(full_frames(Part::Body, &[1]))),
         gt_motion: None,
         warnings: vec![],
+        body_layout: Default::default(),
     };
     let pred = predict(2, &[Part::Body], |t, _, j| Some(joint_pos(t, j)));
     let r = evaluate_take(&take, pred.view(), &EvalOptions::default()).unwrap();

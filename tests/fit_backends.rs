@@ -79,6 +79,18 @@ fn fit_and_check(b: &dyn Backend) -> (FitRun, f64, f64) {
         b.name()
     );
     assert!(run.quality.passed, "{}: {}", b.name(), run.quality.text());
+    // The per-iteration cost trace (fit.json `stages[].costs`): it starts at the stage's first
+    // cost, ends at its last, has one value per kept step, and never rises.
+    for s in &run.stages {
+        assert_eq!(s.costs.len(), s.iterations + 1, "{}: {s:?}", b.name());
+        assert_eq!(s.costs[0], s.cost_start, "{}: {s:?}", b.name());
+        assert_eq!(*s.costs.last().unwrap(), s.cost_end, "{}: {s:?}", b.name());
+        assert!(
+            s.costs.windows(2).all(|w| w[1] <= w[0]),
+            "{}: {s:?}",
+            b.name()
+        );
+    }
     (run, body, hands)
 }
 
@@ -122,4 +134,10 @@ fn gpu_fit_agrees_with_the_cpu() {
         g.stages.last().unwrap().cost_end,
     );
     assert!((cc - gc).abs() < 1e-3 * cc, "final cost cpu {cc} gpu {gc}");
+    // The first stage's trace is the same on both (its decisions agree).
+    let (c0, g0) = (&c.stages[0].costs, &g.stages[0].costs);
+    assert_eq!(c0.len(), g0.len(), "cpu {c0:?} gpu {g0:?}");
+    for (x, y) in c0.iter().zip(g0) {
+        assert!((x - y).abs() < 1e-3 * x.abs(), "cpu {c0:?} gpu {g0:?}");
+    }
 }

@@ -331,8 +331,10 @@ fn counters_meet_the_targets() {
             c.lm_iterations
         );
         assert_eq!((c.buffers_created, c.bind_groups_created), (0, 0));
-        // Every wait reads the rule states back, plus the final state once.
-        let state_bytes = ((frames * FRAME_DIM + 16) * 4) as u64;
+        // Every wait reads the rule states back, plus the final state and the take's cost
+        // trace once.
+        let state_bytes = ((frames * FRAME_DIM + 16 + ehm_gpu::fit::lm::HISTORY_LEN) * 4) as u64;
+        assert_eq!(c.result_bytes_read_back, state_bytes);
         assert_eq!((c.bytes_read_back - state_bytes) % (c.host_waits - 1), 0);
         per_wait.push((c.bytes_read_back - state_bytes) / (c.host_waits - 1));
         assert!(

@@ -817,17 +817,17 @@ fn openpose_folder_with_gaps() {
     std::fs::remove_file(d.path().join("000001_keypoints.json")).unwrap();
     write(d.path(), "000005_keypoints.json", r#"{"people": []}"#);
     write(d.path(), "notes.txt", "ignored");
-    let s = openpose::read_dir(d.path(), None).unwrap();
+    let s = openpose::read_dir(d.path(), None, Default::default()).unwrap();
     assert_eq!(s.people.len(), 6);
     assert_eq!(s.missing, 3);
     assert_eq!(s.people[0], vec![frames[0]]);
     assert_eq!(s.people[2], vec![frames[2]]);
     assert!(s.people[5].is_empty());
-    let s = openpose::read_dir(d.path(), Some(2)).unwrap();
+    let s = openpose::read_dir(d.path(), Some(2), Default::default()).unwrap();
     assert_eq!((s.people.len(), s.beyond), (2, 2));
     write(d.path(), "000004_keypoints.json", "{");
     assert_err(
-        openpose::read_dir(d.path(), None),
+        openpose::read_dir(d.path(), None, Default::default()),
         &["000004_keypoints.json", "valid JSON"],
     );
 }

@@ -13,13 +13,19 @@
 @group(0) @binding(3) var<storage, read_write> lm: array<LmState>;
 @group(0) @binding(4) var<storage, read_write> lists: array<u32>;
 @group(0) @binding(5) var<storage, read_write> args: array<u32>;
+// Per take, the cost after each recorded decision (HISTORY_LEN floats per take).
+@group(0) @binding(6) var<storage, read_write> costs: array<f32>;
 
 const WG_L: u32 = 256u;
 
 // Take k decides on its candidate (lm[k].candidate).
 fn decide_take(k: u32) {
     let s = lm[k];
-    lm[k] = decide(s, stages[s.stage], params.stages);
+    let d = decide(s, stages[s.stage], params.stages);
+    if (s.history_len < d.history_len) {
+        costs[k * HISTORY_LEN + s.history_len] = d.cost;
+    }
+    lm[k] = d;
 }
 
 // Indirect arguments for `groups` workgroups, split over x and y within the device's limit.

@@ -219,3 +219,59 @@ impl FitArgs {
             .transpose()
     }
 }
+
+/// Parses `A:B` against `n` frames.
+pub fn frame_range(spec: Option<&str>, n: usize) -> Result<std::ops::Range<usize>> {
+    let Some(spec) = spec else { return Ok(0..n) };
+    let bad = || {
+        Error::usage(format!(
+            "--frames: expected A:B with 0 <= A < B <= {n}, found {spec:?}"
+        ))
+    };
+    let (a, b) = spec.split_once(':').ok_or_else(bad)?;
+    let a: usize = if a.trim().is_empty() {
+        0
+    } else {
+        a.trim().parse().map_err(|_| bad())?
+    };
+    let b: usize = if b.trim().is_empty() {
+        n
+    } else {
+        b.trim().parse().map_err(|_| bad())?
+    };
+    if a >= b || b > n {
+        return Err(bad());
+    }
+    Ok(a..b)
+}
+
+/// Decoding a released fit's PCA hands.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct HandPcaArgs {
+    /// A hand PCA basis (an npz with hands_componentsl/r and hands_meanl/r, such as SMPL-X's
+    /// model file) to turn a released fit's PCA `hand_pose` into axis-angle hands.
+    #[arg(long)]
+    pub hand_pca: Option<PathBuf>,
+    /// With --hand-pca: the coefficients already include the mean (fitted with smplx's
+    /// flat_hand_mean=True), so it is not added.
+    #[arg(long, requires = "hand_pca")]
+    pub hand_pca_flat_mean: bool,
+}
+
+impl HandPcaArgs {
+    /// Loads a motion file, decoding PCA hands with the basis (a warning without one).
+    pub fn load_motion(&self, path: &std::path::Path) -> Result<ehm_gpu::model::Motion> {
+        let basis = match &self.hand_pca {
+            Some(p) => Some(ehm_gpu::model::hand_pca::HandPca::load(p)?),
+            None => None,
+        };
+        let (motion, warning) = ehm_gpu::io::released::load_motion(
+            path,
+            basis.as_ref().map(|b| (b, !self.hand_pca_flat_mean)),
+        )?;
+        if let Some(w) = warning {
+            eprintln!("warning: {w}");
+        }
+        Ok(motion)
+    }
+}

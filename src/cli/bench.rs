@@ -19,6 +19,9 @@ pub enum What {
     Fit,
     /// Opening a take folder: reading its OpenPose files, then the wearer selection.
     Read,
+    /// Overlay rendering (GPU render pipeline, PNG per view and frame) of a fitted synthetic
+    /// take, beside the CPU time of fitting that take.
+    Render,
 }
 
 /// Arguments of `bench`.
@@ -48,6 +51,9 @@ pub struct BenchArgs {
     /// Device memory one GPU fit batch may use, GB.
     #[arg(long, default_value_t = 4.0)]
     pub gpu_memory: f64,
+    /// Render: output size as a fraction of the 3840x2160 cameras (0.25: 960x540).
+    #[arg(long, default_value_t = 0.25)]
+    pub scale: f64,
 }
 
 /// One measured row.
@@ -99,6 +105,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         What::Triangulate => 10000,
         What::Fit => 1000,
         What::Read => 3000,
+        What::Render => 300,
     });
     match a.what {
         What::Skin => {
@@ -160,6 +167,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
         What::Fit => return fit::run(a, &bs, frames),
         What::Read => return read(a, frames),
+        What::Render => return render(a, frames),
     }
     print_rows(&rows);
     Ok(())
@@ -253,4 +261,98 @@ fn read(a: &BenchArgs, frames: usize) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `bench --what render`: a synthetic take written to a temporary folder, fitted on the CPU
+/// (timed: triangulation and fit), then its fit rendered over every view and frame on the GPU
+/// (timed: skinning, drawing, reading back, PNG encoding and writing; no mp4).
+fn render(a: &BenchArgs, frames: usize) -> Result<()> {
+    use ehm_gpu::pipeline;
+    use ehm_gpu::progress::Progress;
+    let model = synth::model(0);
+    let st = synthetic_take(frames, a.views)?;
+    let dir = std::env::temp_dir().join(format!("ehm-gpu-bench-render-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    ehm_gpu::synth::write_take(
+        &dir.join("take"),
+        &st,
+        &ehm_gpu::synth::WriteOptions::default(),
+    )?;
+    let result = (|| {
+        let take = pipeline::open_take_inputs(dir.join("take"))?;
+        let cpu = ehm_gpu::backend::CpuBackend::new();
+        let cams = pipeline::camera_table(&take);
+        let t0 = Instant::now();
+        let tri = pipeline::triangulate_take(
+            &cpu,
+            &take,
+            &cams,
+            &Default::default(),
+            &Progress::hidden(),
+        )?;
+        let run = pipeline::fit_take(
+            &cpu,
+            &model,
+            &take,
+            &cams,
+            &tri,
+            &Default::default(),
+            None,
+            &Default::default(),
+            &Progress::hidden(),
+        )?;
+        let t_fit = t0.elapsed().as_secs_f64();
+        let gpu = ehm_gpu::backend::GpuBackend::new(
+            &ehm_gpu::backend::gpu::AdapterRequest::from_env(true)?,
+        )?;
+        let size = ehm_gpu::render::target_size(&take.views[0].calib.intrinsics, a.scale);
+        println!(
+            "render: synthetic take, {frames} frames x {} views at {}x{} (scale {}), PNG per image; the fit of the same take on the CPU beside it",
+            a.views, size.0, size.1, a.scale
+        );
+        let mut best = f64::INFINITY;
+        let mut images = 0;
+        for _ in 0..a.repeat.max(1) {
+            let out = dir.join("render");
+            let _ = std::fs::remove_dir_all(&out);
+            let r = ehm_gpu::render::render_take(
+                &gpu,
+                &model,
+                &take,
+                &dir.join("take"),
+                &run.motion,
+                None,
+                &ehm_gpu::render::RenderOptions {
+                    views: vec![],
+                    frames: 0..frames,
+                    scale: a.scale,
+                    detections: None,
+                    png: true,
+                    video: false,
+                    grid: vec![],
+                    fps: take.fps,
+                    style: Default::default(),
+                },
+                &out,
+                &Progress::hidden(),
+            )?;
+            best = best.min(r.seconds);
+            images = r.images;
+        }
+        println!("{:<60} {:>9} {:>14}", "step", "seconds", "throughput");
+        println!(
+            "{:<60} {t_fit:>9.3} {:>10.1} frames/s",
+            format!("fit ({}, triangulation included)", cpu.name()),
+            frames as f64 / t_fit
+        );
+        println!(
+            "{:<60} {best:>9.3} {:>10.1} images/s",
+            format!("render ({})", gpu.ctx.describe()),
+            images as f64 / best
+        );
+        println!("render / fit time: {:.2}", best / t_fit);
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
 }

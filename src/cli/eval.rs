@@ -1,6 +1,7 @@
 //! `ehm-gpu eval`: MPJPE and PA-MPJPE of a fit against ground truth.
 
-use super::args::TakeArgs;
+use super::args::{FitArgs, ModelArgs, TakeArgs, TriArgs};
+use super::BackendArgs;
 use ehm_gpu::eval::{self, EvalOptions};
 use ehm_gpu::io::ego_pose::{Annotation, GroundTruth, Part};
 use ehm_gpu::io::npz::NpzIn;
@@ -11,9 +12,24 @@ use std::path::PathBuf;
 /// Arguments of `eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
-    /// A fit.npz (its `joints3d` are evaluated) or a tri.npz (its `points3d`).
-    #[arg(long)]
-    fit: PathBuf,
+    /// A fit.npz (its `joints3d` are evaluated) or a tri.npz (its `points3d`); not used with
+    /// --leave-one-out.
+    #[arg(long, required_unless_present = "leave_one_out")]
+    fit: Option<PathBuf>,
+    /// Evaluation without ground truth: hold each view of --take out in turn, triangulate and fit
+    /// the others (with the fit and triangulation options below), and compare the held-out
+    /// detections above --min-conf with the projections of the fit, of the triangulation and of
+    /// a plain confidence-weighted DLT.
+    #[arg(long, requires = "take", conflicts_with = "fit")]
+    leave_one_out: bool,
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    tri_opts: TriArgs,
+    #[command(flatten)]
+    fit_opts: FitArgs,
+    #[command(flatten)]
+    backend: BackendArgs,
     /// The take whose ground truth to use.
     #[arg(long, conflicts_with_all = ["gt", "gt_body", "gt_hand"])]
     take: Option<String>,
@@ -33,6 +49,9 @@ pub struct EvalArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also write the per-frame MPJPE chart beside the JSON (JSON.mpjpe.png; needs --json).
+    #[arg(long, requires = "json")]
+    plots: bool,
 }
 
 /// Reads predicted keypoints (T, 67, 3) from a fit.npz or tri.npz.
@@ -58,8 +77,52 @@ pub fn read_prediction(path: &PathBuf) -> Result<ndarray::Array3<f64>> {
     Ok(a.into_dimensionality::<Ix3>().expect("checked rank"))
 }
 
+/// `eval --leave-one-out`.
+fn leave_one_out(a: &EvalArgs) -> Result<()> {
+    let take = TakeArgs {
+        take: a.take.clone(),
+        egoexo: None,
+        keypoints: None,
+        keypoints_from: None,
+    }
+    .open_inputs()?;
+    let model = a.model.load()?;
+    let (opts, notice) = ehm_gpu::pipeline::options_for_take(&a.fit_opts.options()?, &take);
+    if let Some(n) = notice {
+        eprintln!("{n}");
+    }
+    let prior = a.fit_opts.prior()?;
+    let backend = a.backend.open()?;
+    let tri_opts = a.tri_opts.options();
+    let progress = ehm_gpu::progress::Progress::bar(take.views.len() as u64, "hold out");
+    let report = ehm_gpu::holdout::leave_one_out(
+        backend.as_ref(),
+        &model,
+        &take,
+        &tri_opts,
+        &opts,
+        prior.as_ref(),
+        tri_opts.min_conf,
+        &progress,
+    )?;
+    progress.finish();
+    print!("{}", report.text());
+    if let Some(j) = &a.json {
+        report.write_json(j)?;
+        println!("wrote {}", j.display());
+    }
+    Ok(())
+}
+
 pub fn run(a: &EvalArgs) -> Result<()> {
-    let pred = read_prediction(&a.fit)?;
+    if a.leave_one_out {
+        return leave_one_out(a);
+    }
+    let fit = a
+        .fit
+        .as_ref()
+        .ok_or_else(|| Error::usage("eval needs --fit FILE (or --leave-one-out)"))?;
+    let pred = read_prediction(fit)?;
     let opts = EvalOptions {
         min_views: a.min_views,
     };
@@ -113,6 +176,11 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     if let Some(j) = &a.json {
         report.write_json(j)?;
         println!("wrote {}", j.display());
+        if a.plots {
+            let p = ehm_gpu::plots::beside(j, "mpjpe.png");
+            ehm_gpu::io::plot::write(&p, &ehm_gpu::plots::mpjpe_chart(&report))?;
+            println!("wrote {}", p.display());
+        }
     }
     Ok(())
 }

@@ -1,8 +1,7 @@
 //! `ehm-gpu export`: a fit (or any motion) as an animated, skinned glTF 2.0 file.
 
-use super::args::ModelArgs;
+use super::args::{frame_range, HandPcaArgs, ModelArgs};
 use ehm_gpu::io::gltf::{self, ExportOptions};
-use ehm_gpu::model::Motion;
 use ehm_gpu::{Error, Result};
 use std::path::PathBuf;
 
@@ -14,6 +13,8 @@ pub struct ExportArgs {
     fit: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
+    #[command(flatten)]
+    hands: HandPcaArgs,
     /// take.glb (one binary file), take.gltf (JSON with take.bin beside it), or take.bvh (the
     /// skeleton and its motion only).
     #[arg(long)]
@@ -29,34 +30,9 @@ pub struct ExportArgs {
     correctives: bool,
 }
 
-/// Parses `A:B` against `n` frames.
-fn frame_range(spec: Option<&str>, n: usize) -> Result<std::ops::Range<usize>> {
-    let Some(spec) = spec else { return Ok(0..n) };
-    let bad = || {
-        Error::usage(format!(
-            "--frames: expected A:B with 0 <= A < B <= {n}, found {spec:?}"
-        ))
-    };
-    let (a, b) = spec.split_once(':').ok_or_else(bad)?;
-    let a: usize = if a.trim().is_empty() {
-        0
-    } else {
-        a.trim().parse().map_err(|_| bad())?
-    };
-    let b: usize = if b.trim().is_empty() {
-        n
-    } else {
-        b.trim().parse().map_err(|_| bad())?
-    };
-    if a >= b || b > n {
-        return Err(bad());
-    }
-    Ok(a..b)
-}
-
 pub fn run(a: &ExportArgs) -> Result<()> {
     let model = a.model.load()?;
-    let motion = Motion::load(&a.fit)?;
+    let motion = a.hands.load_motion(&a.fit)?;
     let frames = frame_range(a.frames.as_deref(), motion.frames())?;
     let n = frames.len();
     let bvh = a

@@ -49,6 +49,10 @@ pub struct FitCmdArgs {
     fit: FitArgs,
     #[command(flatten)]
     backend: BackendArgs,
+    /// Also write charts beside the JSON: OUT.cost.png (the cost of every iteration, per stage)
+    /// and OUT.reprojection.png (per-frame reprojection error per view).
+    #[arg(long, conflicts_with = "batch")]
+    plots: bool,
 }
 
 /// The JSON summary path beside an output file: OUT.json for OUT.npz.
@@ -66,7 +70,10 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
     let take = a.take.open_inputs()?;
     let model = a.model.load()?;
-    let opts = fit_options(a)?;
+    let (opts, notice) = pipeline::options_for_take(&fit_options(a)?, &take);
+    if let Some(n) = notice {
+        eprintln!("{n}");
+    }
     let prior = a.fit.prior()?;
     let backend = a.backend.open()?;
     let cams = pipeline::camera_table(&take);
@@ -136,6 +143,19 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         out.display(),
         summary_path(out).display()
     );
+    if a.plots {
+        let charts = ehm_gpu::plots::write_fit_charts(
+            out,
+            &take,
+            &run.stages,
+            run.keypoints.view(),
+            &cams,
+            QualityOptions::default().min_conf,
+        )?;
+        for c in charts {
+            println!("wrote {}", c.display());
+        }
+    }
     Ok(())
 }
 

@@ -1,9 +1,10 @@
 //! `ehm-gpu mesh`: skin a motion file.
 
+use super::args::HandPcaArgs;
 use super::BackendArgs;
 use ehm_gpu::backend::SkinOutput;
 use ehm_gpu::io::{mesh, npz::NpzOut};
-use ehm_gpu::model::{Motion, SmplhModel, NUM_KEYPOINTS, OPENPOSE_MAP};
+use ehm_gpu::model::{SmplhModel, NUM_KEYPOINTS, OPENPOSE_MAP};
 use ehm_gpu::{Error, Result};
 use ndarray::Array3;
 use std::path::PathBuf;
@@ -25,6 +26,8 @@ pub struct MeshArgs {
     #[arg(long, default_value_t = 0)]
     frame: usize,
     #[command(flatten)]
+    hands: HandPcaArgs,
+    #[command(flatten)]
     backend: BackendArgs,
 }
 
@@ -38,7 +41,7 @@ pub fn keypoints(joints: &Array3<f32>) -> Array3<f32> {
 
 pub fn run(a: &MeshArgs) -> Result<()> {
     let model = SmplhModel::load(&a.model)?;
-    let motion = Motion::load(&a.motion)?;
+    let motion = a.hands.load_motion(&a.motion)?;
     let backend = a.backend.open()?;
     let ext = a
         .out

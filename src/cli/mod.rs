@@ -8,6 +8,7 @@ mod export;
 mod fit;
 mod info;
 mod mesh;
+mod render;
 mod synth;
 mod triangulate;
 
@@ -83,11 +84,14 @@ enum Command {
     /// Stage 3: fits SMPL-H to a whole take to fit.npz, with the quality filter.
     Fit(Box<fit::FitCmdArgs>),
     /// MPJPE and PA-MPJPE of a fit (or triangulation) against ground truth.
-    Eval(eval::EvalArgs),
+    Eval(Box<eval::EvalArgs>),
     /// Measures CPU and GPU throughput side by side on the same work.
     Bench(bench::BenchArgs),
     /// Writes a fit as an animated, skinned glTF 2.0 file (.glb or .gltf).
     Export(export::ExportArgs),
+    /// Draws the fitted mesh over each view's frames (GPU render pipeline, real camera models):
+    /// PNG frames, one mp4 per view, a grid of all views.
+    Render(Box<render::RenderArgs>),
     /// Summarises a `fit --batch` output folder: takes ok / failed / skipped, frames, speed,
     /// failures by cause (each take's latest line of DIR/summary.jsonl).
     BatchSummary {
@@ -117,6 +121,7 @@ pub fn run() -> Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Export(a) => export::run(&a),
+        Command::Render(a) => render::run(&a),
         Command::BatchSummary { dir } => {
             print!(
                 "{}",

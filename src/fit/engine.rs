@@ -27,6 +27,8 @@ pub struct StageLog {
     pub cost_start: f64,
     /// Cost after the stage.
     pub cost_end: f64,
+    /// Cost at the start and after every step the stage kept (`iterations + 1` values).
+    pub costs: Vec<f64>,
 }
 
 /// A finished fit of one take.
@@ -102,6 +104,7 @@ pub struct FitBatch {
 
 /// The stage logs of a finished rule.
 pub fn stage_logs(problem: &FitProblem, lm: &Lm) -> Vec<StageLog> {
+    let mut costs = lm.stage_costs(&stage_rules(problem)).into_iter();
     problem
         .opts
         .stages
@@ -112,6 +115,7 @@ pub fn stage_logs(problem: &FitProblem, lm: &Lm) -> Vec<StageLog> {
             iterations: it as usize,
             cost_start: c0,
             cost_end: c1,
+            costs: costs.next().unwrap_or_default(),
         })
         .collect()
 }

@@ -147,6 +147,8 @@ pub struct Lm {
     /// Per recorded decision, what it was made on: (relative decrease, relative promise, the
     /// stage's tolerance). Kept by the CPU engine; empty for a fit read back from the GPU.
     pub margins: Vec<(f64, f64, f64)>,
+    /// Per recorded decision, the state's cost after it (both engines).
+    pub costs: Vec<f64>,
 }
 
 impl Lm {
@@ -164,6 +166,7 @@ impl Lm {
             stages: Vec::new(),
             history: Vec::new(),
             margins: Vec::new(),
+            costs: Vec::new(),
         }
     }
 
@@ -214,6 +217,9 @@ impl Lm {
                 s.2 = candidate;
             }
         }
+        if self.costs.len() < self.history.len() {
+            self.costs.push(self.cost);
+        }
         let end = match decision {
             Decision::Accept => {
                 // The gain ratio: how much of its promise the step kept.
@@ -249,6 +255,44 @@ impl Lm {
                 self.flags |= NEED_LIN | STAGE_START;
             }
         }
+    }
+
+    /// Per stage, the cost at its start and after each step it kept, replayed from the recorded
+    /// decisions and costs with the stages' rules (complete while the fit made at most
+    /// [`HISTORY_LEN`] decisions; later steps are not recorded).
+    pub fn stage_costs(&self, rules: &[StageRule]) -> Vec<Vec<f64>> {
+        let mut out: Vec<Vec<f64>> = self.stages.iter().map(|s| vec![s.1]).collect();
+        let (mut stage, mut iteration, mut proposals) = (0usize, 0u32, 0u32);
+        for (d, &c) in self.history.iter().zip(&self.costs) {
+            let (Some(costs), Some(rule)) = (out.get_mut(stage), rules.get(stage)) else {
+                break;
+            };
+            let before = *costs.last().expect("a stage starts with its cost");
+            let end = match d {
+                Decision::Accept => {
+                    costs.push(c);
+                    iteration += 1;
+                    proposals = 0;
+                    iteration >= rule.max_iters
+                }
+                Decision::Stall => {
+                    if c != before {
+                        costs.push(c);
+                    }
+                    true
+                }
+                Decision::Reject => {
+                    proposals += 1;
+                    proposals >= MAX_PROPOSALS
+                }
+            };
+            if end {
+                stage += 1;
+                iteration = 0;
+                proposals = 0;
+            }
+        }
+        out
     }
 
     /// Whether recorded decision `i` was made on a value within `slack` (relative) of one of the

@@ -26,6 +26,11 @@
 //!   column `<aria>_214-1_capture_timestamp_ns`; `aria` defaults to the file's only Aria camera).
 //! - `image_size`: the image size of cameras that carry none (`cameras.npz` without
 //!   `image_size`, camera_pose-only views).
+//! - `keypoint_layout`: `"body25"` (default) or `"body25b"` (OpenPose BODY_25B, Pose2Sim's
+//!   default): how 25-point `pose_keypoints_2d` arrays are ordered, which their length cannot
+//!   tell.
+//! - `calibration`: the cameras' file relative to the take folder: a Pose2Sim `Calib*.toml`
+//!   ([`crate::io::pose2sim_calib`]), a `gopro_calibs.csv` or a `cameras.npz`.
 
 use crate::error::{Error, Result};
 use crate::io::camera_pose::check_k;
@@ -111,9 +116,16 @@ pub struct TakeManifest {
     /// Image size (width, height) for cameras that carry none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub image_size: Option<[u32; 2]>,
+    /// The body layout of 25-point OpenPose arrays (default BODY_25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keypoint_layout: Option<crate::io::openpose::BodyLayout>,
+    /// The calibration file, relative to the take folder (a Pose2Sim `.toml`, a
+    /// `gopro_calibs.csv` or a `cameras.npz`; default: the usual places).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<String>,
 }
 
-const KEYS: [&str; 11] = [
+const KEYS: [&str; 13] = [
     "name",
     "fps",
     "frames",
@@ -125,6 +137,8 @@ const KEYS: [&str; 11] = [
     "head_timestamps_ns",
     "timesync",
     "image_size",
+    "keypoint_layout",
+    "calibration",
 ];
 
 fn check_space(s: &SpaceSpec, at: &At) -> Result<()> {
@@ -204,6 +218,14 @@ impl TakeManifest {
                 let s: [u32; 2] = a.de()?;
                 if s[0] == 0 || s[1] == 0 {
                     return Err(a.wrong("a positive [width, height]"));
+                }
+                Ok(s)
+            })?,
+            keypoint_layout: root.opt("keypoint_layout", |a| a.de())?,
+            calibration: root.opt("calibration", |a| {
+                let s: String = a.de()?;
+                if s.trim().is_empty() {
+                    return Err(a.wrong("a file name"));
                 }
                 Ok(s)
             })?,

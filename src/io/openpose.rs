@@ -271,9 +271,75 @@ fn parse_tree(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
 
 /// Reads every person of one frame file, and the number of confidences fixed.
 pub fn read_people(path: impl AsRef<Path>) -> Result<(Vec<Keypoints67>, usize)> {
+    read_people_as(path, BodyLayout::default())
+}
+
+/// [`read_people`] with the body layout of 25-point pose arrays declared.
+pub fn read_people_as(
+    path: impl AsRef<Path>,
+    layout: BodyLayout,
+) -> Result<(Vec<Keypoints67>, usize)> {
     let path = path.as_ref();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    parse_people(&text, &path.display().to_string())
+    let (mut people, fixed) = parse_people(&text, &path.display().to_string())?;
+    if layout == BodyLayout::Body25b {
+        people.iter_mut().for_each(body25b_to_body25);
+    }
+    Ok((people, fixed))
+}
+
+/// The body layout of 75-value `pose_keypoints_2d` arrays, which the count cannot tell apart
+/// (take.json `keypoint_layout`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BodyLayout {
+    /// OpenPose BODY_25 (also the 67-point and 18-point COCO arrays, told apart by length).
+    #[default]
+    Body25,
+    /// OpenPose BODY_25B (Pose2Sim's default): COCO-17 order, then UpperNeck, HeadTop and the
+    /// six foot points; trained on COCO, so its hips sit where COCO's do.
+    Body25b,
+}
+
+/// BODY_25 index of each BODY_25B keypoint (`None`: UpperNeck and HeadTop have no counterpart;
+/// BODY_25's Neck and MidHip stay missing).
+const BODY25B_TO_BODY25: [Option<usize>; 25] = [
+    Some(0),  // nose
+    Some(16), // left eye
+    Some(15), // right eye
+    Some(18), // left ear
+    Some(17), // right ear
+    Some(5),  // left shoulder
+    Some(2),  // right shoulder
+    Some(6),  // left elbow
+    Some(3),  // right elbow
+    Some(7),  // left wrist
+    Some(4),  // right wrist
+    Some(12), // left hip
+    Some(9),  // right hip
+    Some(13), // left knee
+    Some(10), // right knee
+    Some(14), // left ankle
+    Some(11), // right ankle
+    None,     // upper neck
+    None,     // head top
+    Some(19), // left big toe
+    Some(20), // left small toe
+    Some(21), // left heel
+    Some(22), // right big toe
+    Some(23), // right small toe
+    Some(24), // right heel
+];
+
+/// Reorders the 25 body points of a person read as BODY_25 from a BODY_25B array.
+fn body25b_to_body25(k: &mut Keypoints67) {
+    let src: [[f64; 3]; 25] = k[..25].try_into().expect("25 body points");
+    k[..25].iter_mut().for_each(|p| *p = [0.0; 3]);
+    for (b, to) in BODY25B_TO_BODY25.iter().enumerate() {
+        if let Some(i) = to {
+            k[*i] = src[b];
+        }
+    }
 }
 
 /// The file name of frame `frame` (0-based): `%06d_keypoints.json`.
@@ -281,10 +347,21 @@ pub fn frame_file_name(frame: usize) -> String {
     format!("{frame:06}_keypoints.json")
 }
 
-/// The frame index of a `<digits>_keypoints.json` name.
+/// The frame index of a frame file name: `<digits>_keypoints.json` (ehm-gpu, Ego-Exo4D-HM),
+/// `<video>_<digits>_keypoints.json` (OpenPose's own naming) or `<prefix>.<digits>.json`
+/// (Pose2Sim's, e.g. `Static_cam_01.00005.json`); the digits are the 0-based frame.
 pub fn parse_frame_file_name(name: &str) -> Option<usize> {
-    let digits = name.strip_suffix("_keypoints.json")?;
-    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+    let stem = name.strip_suffix(".json")?;
+    let stem = stem.strip_suffix("_keypoints").unwrap_or(stem);
+    let start = stem
+        .bytes()
+        .rposition(|b| !b.is_ascii_digit())
+        .map_or(0, |i| i + 1);
+    let digits = &stem[start..];
+    let ok_before = start == 0 || matches!(stem.as_bytes()[start - 1], b'_' | b'.');
+    // Plain `<digits>.json` is no frame file (it could be anything).
+    let named = name.ends_with("_keypoints.json") || start > 0;
+    if digits.is_empty() || digits.len() > 18 || !ok_before || !named {
         return None;
     }
     digits.parse().ok()
@@ -305,27 +382,49 @@ pub struct KeypointSequence {
     pub beyond: usize,
 }
 
-/// The frame indices of the `%06d_keypoints.json` files in `dir`, ascending.
+/// The frame indices of the frame files in `dir` ([`parse_frame_file_name`]), ascending.
 pub fn list_frames(dir: impl AsRef<Path>) -> Result<Vec<usize>> {
+    Ok(frame_files(dir)?.into_iter().map(|(i, _)| i).collect())
+}
+
+/// The frame files in `dir` with their frame indices, ascending; two files of one frame (two
+/// naming schemes in one folder) are an error naming both.
+pub fn frame_files(dir: impl AsRef<Path>) -> Result<Vec<(usize, std::path::PathBuf)>> {
     let dir = dir.as_ref();
     let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut out = vec![];
     for e in rd {
         let e = e.map_err(|e| Error::io(dir, e))?;
         if let Some(i) = e.file_name().to_str().and_then(parse_frame_file_name) {
-            out.push(i);
+            out.push((i, e.path()));
         }
     }
     out.sort_unstable();
+    if let Some(w) = out.windows(2).find(|w| w[0].0 == w[1].0) {
+        return Err(Error::invalid(
+            dir.display(),
+            "frame files",
+            format!(
+                "one file per frame, found {} and {} for frame {}",
+                w[0].1.display(),
+                w[1].1.display(),
+                w[0].0
+            ),
+        ));
+    }
     Ok(out)
 }
 
 /// Every person of every frame file of `dir`, frames `0..frames` (default: up to the largest
 /// file index); a missing file is a frame with nobody.
-pub fn read_dir(dir: impl AsRef<Path>, frames: Option<usize>) -> Result<KeypointSequence> {
+pub fn read_dir(
+    dir: impl AsRef<Path>,
+    frames: Option<usize>,
+    layout: BodyLayout,
+) -> Result<KeypointSequence> {
     let dir = dir.as_ref();
-    let present = list_frames(dir)?;
-    let n = frames.unwrap_or_else(|| present.last().map_or(0, |&i| i + 1));
+    let files = frame_files(dir)?;
+    let n = frames.unwrap_or_else(|| files.last().map_or(0, |&(i, _)| i + 1));
     let mut seq = KeypointSequence {
         people: vec![Vec::new(); n],
         missing: n,
@@ -334,14 +433,14 @@ pub fn read_dir(dir: impl AsRef<Path>, frames: Option<usize>) -> Result<Keypoint
         beyond: 0,
     };
     use rayon::prelude::*;
-    let (inside, beyond): (Vec<usize>, Vec<usize>) = present.into_iter().partition(|&i| i < n);
+    let (inside, beyond): (Vec<_>, Vec<_>) = files.into_iter().partition(|(i, _)| *i < n);
     seq.beyond = beyond.len();
     // Files in parallel; the first error in frame order is the one reported.
     let read: Vec<Result<(Vec<Keypoints67>, usize)>> = inside
         .par_iter()
-        .map(|&i| read_people(dir.join(frame_file_name(i))))
+        .map(|(_, p)| read_people_as(p, layout))
         .collect();
-    for (i, r) in inside.into_iter().zip(read) {
+    for ((i, _), r) in inside.into_iter().zip(read) {
         let (people, sanitized) = r?;
         seq.multi_person += usize::from(people.len() > 1);
         seq.sanitized += sanitized;
@@ -412,6 +511,64 @@ pub fn write_dir(dir: impl AsRef<Path>, frames: &[Keypoints67], layout: Layout) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_file_names_of_every_naming() {
+        for (name, want) in [
+            ("000012_keypoints.json", Some(12)),
+            ("video_000000000012_keypoints.json", Some(12)),
+            ("Static_cam_01.00005.json", Some(5)),
+            ("cam01.json", None),
+            ("12.json", None),
+            ("take.json", None),
+            ("x_keypoints.json", None),
+            ("000012_keypoints.json.tmp", None),
+            ("Static_cam_01.000050000000000000000000.json", None),
+        ] {
+            assert_eq!(parse_frame_file_name(name), want, "{name}");
+        }
+    }
+
+    #[test]
+    fn two_namings_of_one_frame_are_an_error() {
+        let dir = std::env::temp_dir().join(format!("ehm-gpu-op-names-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for n in ["000003_keypoints.json", "x.00003.json", "x.00004.json"] {
+            std::fs::write(dir.join(n), "{\"people\": []}").unwrap();
+        }
+        let e = frame_files(&dir).unwrap_err().to_string();
+        std::fs::remove_file(dir.join("000003_keypoints.json")).unwrap();
+        let ok = list_frames(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(e.contains("frame 3"), "{e}");
+        assert_eq!(ok, vec![3, 4]);
+    }
+
+    /// BODY_25B's points land on their BODY_25 names; UpperNeck and HeadTop are dropped and
+    /// BODY_25's Neck and MidHip stay missing.
+    #[test]
+    fn body25b_reorders_into_body25() {
+        let mut k = EMPTY;
+        for (i, p) in k.iter_mut().take(25).enumerate() {
+            *p = [i as f64, 100.0 + i as f64, 0.9];
+        }
+        body25b_to_body25(&mut k);
+        let x = |i: usize| k[i][0] as usize;
+        // BODY_25: 2 RShoulder <- B 6, 5 LShoulder <- B 5, 9 RHip <- B 12, 12 LHip <- B 11,
+        // 15 REye <- B 2, 16 LEye <- B 1, 11 RAnkle <- B 16, 24 RHeel <- B 24.
+        assert_eq!(
+            (x(2), x(5), x(9), x(12), x(15), x(16), x(11), x(24)),
+            (6, 5, 12, 11, 2, 1, 16, 24)
+        );
+        assert_eq!(k[1][2], 0.0, "no neck");
+        assert_eq!(k[8][2], 0.0, "no mid-hip");
+        let kept: Vec<usize> = (0..25).filter(|&i| k[i][2] > 0.0).map(x).collect();
+        assert!(
+            !kept.contains(&17) && !kept.contains(&18),
+            "UpperNeck and HeadTop dropped"
+        );
+        assert_eq!(kept.len(), 23);
+    }
 
     /// The typed fast path and the JSON-tree path read the same people (the tree path is what
     /// a file with NaN tokens or an error takes).

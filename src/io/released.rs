@@ -137,6 +137,47 @@ pub fn read_released(path: impl AsRef<Path>) -> Result<Released> {
     })
 }
 
+/// A motion file (any layout [`Motion::load`] reads) with its hands decoded: a file that holds
+/// the release's PCA `hand_pose` and no axis-angle `pose_hand` gets its hands from `pca` (see
+/// [`crate::model::hand_pca`]), or flat hands and a warning without a basis. Returns the motion
+/// and the warning, if any.
+pub fn load_motion(
+    path: impl AsRef<Path>,
+    pca: Option<(&crate::model::hand_pca::HandPca, bool)>,
+) -> Result<(Motion, Option<String>)> {
+    let path = path.as_ref();
+    let mut motion = Motion::load(path)?;
+    let mut npz = NpzIn::open(path)?;
+    if npz.has("pose_hand") || npz.has("poses") || !npz.has("hand_pose") {
+        return Ok((motion, None));
+    }
+    let t = motion.frames();
+    let coeffs = rank::<Ix2>(
+        batched(&mut npz, "hand_pose", &[Some(t), None])?,
+        &path.display().to_string(),
+        "hand_pose",
+    )?;
+    match pca {
+        Some((basis, add_mean)) => {
+            motion.pose_hand = basis
+                .to_axis_angle(coeffs.view(), add_mean)
+                .map_err(|e| Error::invalid(path.display(), "hand_pose", e.to_string()))?;
+            motion.validate(&path.display().to_string())?;
+            Ok((motion, None))
+        }
+        None => Ok((
+            motion,
+            Some(format!(
+                "{}: the hands are PCA coefficients (hand_pose, {} per frame) and cannot be converted \
+                 to axis-angle without a basis: the hands are flat (give --hand-pca FILE with \
+                 hands_componentsl/r and hands_meanl/r, e.g. an SMPL-X model npz)",
+                path.display(),
+                coeffs.ncols()
+            )),
+        )),
+    }
+}
+
 /// Writes a result npz in the released layout (float32, leading batch axis of 1; the motion's
 /// axis-angle hands as `pose_hand`; `valid` as int8).
 pub fn write_released(path: impl AsRef<Path>, r: &Released) -> Result<()> {

@@ -1,6 +1,7 @@
 //! The SMPL-H body model: loading and validation, the skeleton constants, linear blend skinning
 //! (the CPU reference), motion parameters, and a synthetic model generator.
 
+pub mod hand_pca;
 pub mod lbs;
 pub mod limits;
 mod load;

@@ -54,6 +54,10 @@ pub enum Need {
     Shared(&'static str),
     /// A running SLURM cluster (`sinfo` answers; CI starts a single-node one).
     Slurm,
+    /// `ffmpeg` and `ffprobe` on PATH (CI installs Debian's).
+    Ffmpeg,
+    /// Blender (`blender` on PATH or `EHM_BLENDER`) with numpy for its glTF importer.
+    Blender,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -75,6 +79,30 @@ fn missing(needs: &[Need]) -> Option<String> {
                     return Some(
                         "no SLURM cluster (sinfo does not answer; .ci/run starts one)".into(),
                     );
+                }
+            }
+            Need::Ffmpeg => {
+                let runs = |p: &str| {
+                    std::process::Command::new(p)
+                        .arg("-version")
+                        .output()
+                        .is_ok_and(|o| o.status.success())
+                };
+                if !(runs("ffmpeg") && runs("ffprobe")) {
+                    return Some("no ffmpeg/ffprobe on PATH (.ci/run installs them)".into());
+                }
+            }
+            Need::Blender => {
+                let b = std::env::var("EHM_BLENDER").unwrap_or_else(|_| "blender".into());
+                let runs = std::process::Command::new(&b)
+                    .args(["-b", "--factory-startup", "--python-expr", "import numpy"])
+                    .args(["--python-exit-code", "1"])
+                    .output()
+                    .is_ok_and(|o| o.status.success());
+                if !runs {
+                    return Some(format!(
+                        "no Blender with numpy ({b}; .ci/run installs Debian's blender and python3-numpy)"
+                    ));
                 }
             }
             Need::Shared(rel) => {

@@ -241,6 +241,8 @@ fn undistorted_take_folder_with_manifest() {
         ]),
         timesync: None,
         image_size: None,
+        keypoint_layout: None,
+        calibration: None,
     };
     m.write(dir.join("take.json")).unwrap();
     assert_eq!(TakeManifest::read(dir.join("take.json")).unwrap(), m);

@@ -384,6 +384,11 @@ impl GpuContext {
         bump(&self.stats.dispatches, n);
     }
 
+    /// Counts `n` bytes read back outside [`GpuContext::map_read`].
+    pub fn count_read_back(&self, n: u64) {
+        bump(&self.stats.read_back, n);
+    }
+
     /// A buffer of `bytes` bytes (rounded up to 4) with `usage`, zeroed.
     pub fn buffer(&self, label: &str, bytes: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
         let size = bytes.max(4).div_ceil(4) * 4;

@@ -3,6 +3,7 @@
 pub mod camera;
 pub mod context;
 pub mod fit;
+pub mod render;
 pub mod shaders;
 pub mod shared;
 pub mod skin;

@@ -47,13 +47,18 @@ shader_files!(
     "fit/rule.wgsl",
     "fit/lm.wgsl",
     "fit/lm_check.wgsl",
+    "render/overlay.wgsl",
 );
 
-/// The kernels: the files with a compute entry point.
+/// The kernels: the files with a compute, vertex or fragment entry point.
 pub fn kernels() -> impl Iterator<Item = &'static str> {
     FILES
         .iter()
-        .filter(|(_, src)| src.contains("@compute"))
+        .filter(|(_, src)| {
+            ["@compute", "@vertex", "@fragment"]
+                .iter()
+                .any(|e| src.contains(e))
+        })
         .map(|(p, _)| *p)
 }
 

@@ -153,6 +153,7 @@ pub fn generated(path: &str) -> Option<String> {
         "gen/skin.wgsl" => super::skin::wgsl(),
         "gen/tri.wgsl" => super::triangulate::wgsl(),
         "gen/fit.wgsl" => super::fit::wgsl(),
+        "gen/render.wgsl" => super::render::wgsl(),
         _ => return None,
     };
     Some(text)
@@ -165,6 +166,7 @@ pub const GENERATED: &[&str] = &[
     "gen/skin.wgsl",
     "gen/tri.wgsl",
     "gen/fit.wgsl",
+    "gen/render.wgsl",
 ];
 
 /// SMPL-H constants: the kinematic tree and the vertex keypoint ids (spec/smplh.md 1.3 and 2).
@@ -243,6 +245,7 @@ mod tests {
         check::<super::super::camera::Cam>(false);
         check::<super::super::skin::SkinParams>(true);
         check::<super::super::triangulate::TriParams>(true);
+        check::<super::super::render::RenderStyle>(true);
         for p in GENERATED {
             assert!(generated(p).is_some(), "{p}");
         }

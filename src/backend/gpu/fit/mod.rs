@@ -37,6 +37,7 @@ use super::context::{GpuContext, Kernel};
 use crate::error::{Error, Result};
 use crate::fit::engine::{stage_logs, Counters, FitBatch, FitJob, FitOutcome};
 use crate::fit::layout::{BETA_DIM, FRAME_DIM, PACKED_DIM};
+use crate::fit::lm::HISTORY_LEN;
 use crate::fit::{FitProblem, FitState};
 use crate::progress::Progress;
 use nalgebra::Vector3;
@@ -253,6 +254,7 @@ struct Buffers {
     z: wgpu::Buffer,
     fail: wgpu::Buffer,
     args: wgpu::Buffer,
+    costs: wgpu::Buffer,
     lm_staging: wgpu::Buffer,
     state_staging: wgpu::Buffer,
 }
@@ -479,6 +481,7 @@ impl<'a> Engine<'a> {
         let b_work = storage("fit inverse scratch", 2 * k_n * PACKED_DIM);
         let b_takesum = storage("fit take sums", k_n * TAKESUM_STRIDE);
         let b_fail = storage("fit failures", k_n * FAIL_SLOTS);
+        let b_costs = storage("fit cost trace", k_n * HISTORY_LEN);
         let lm_bytes = (k_n * std::mem::size_of::<LmState>()) as u64;
         let lm_staging = ctx.buffer(
             "fit rule readback",
@@ -487,7 +490,7 @@ impl<'a> Engine<'a> {
         );
         let state_staging = ctx.buffer(
             "fit state readback",
-            f32s(n_state),
+            f32s(n_state + k_n * HISTORY_LEN),
             wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         );
 
@@ -619,7 +622,7 @@ impl<'a> Engine<'a> {
             once(pass(
                 "fit/lm.wgsl",
                 "main",
-                with(&head, &[&b_args]),
+                with(&head, &[&b_args, &b_costs]),
                 Groups::Direct(1),
             ))?,
             once(pass(
@@ -652,6 +655,7 @@ impl<'a> Engine<'a> {
                 z: b_z,
                 fail: b_fail,
                 args: b_args,
+                costs: b_costs,
                 lm_staging,
                 state_staging,
             },
@@ -957,15 +961,27 @@ impl<'a> Engine<'a> {
             0,
             (n_state * 4) as u64,
         );
+        let n_costs = self.jobs.len() * HISTORY_LEN;
+        enc.copy_buffer_to_buffer(
+            &self.b.costs,
+            0,
+            &self.b.state_staging,
+            (n_state * 4) as u64,
+            (n_costs * 4) as u64,
+        );
         self.ctx.submit(enc);
-        let x: Vec<f32> = self
+        let mut x: Vec<f32> = self
             .ctx
-            .map_read(&self.b.state_staging, (n_state * 4) as u64)?;
+            .map_read(&self.b.state_staging, ((n_state + n_costs) * 4) as u64)?;
+        let costs = x.split_off(n_state);
         let end = self.ctx.stats();
         let mut outs = Vec::with_capacity(self.jobs.len());
         for (i, j) in self.jobs.iter().enumerate() {
             let p = j.problem;
-            let lm = states[i].to_lm(p.opts.stages.len());
+            let lm = states[i].to_lm_with_costs(
+                p.opts.stages.len(),
+                &costs[i * HISTORY_LEN..(i + 1) * HISTORY_LEN],
+            );
             outs.push(FitOutcome {
                 state: self.unpack_state(i, &x),
                 stages: stage_logs(p, &lm),
@@ -984,7 +1000,7 @@ impl<'a> Engine<'a> {
             bytes_uploaded: total.uploaded,
             bytes_read_back: total.read_back,
             setup_bytes_uploaded: (self.setup - self.start).uploaded,
-            result_bytes_read_back: (n_state * 4) as u64,
+            result_bytes_read_back: ((n_state + n_costs) * 4) as u64,
             setup_buffers: (self.setup - self.start).buffers,
             buffers_created: after.buffers,
             bind_groups_created: after.bind_groups,

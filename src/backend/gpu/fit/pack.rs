@@ -250,8 +250,14 @@ impl LmState {
         }
     }
 
-    /// As the CPU rule's state (f64).
+    /// As the CPU rule's state (f64), without the cost trace (see [`LmState::to_lm_with_costs`]).
     pub fn to_lm(&self, stages: usize) -> lm::Lm {
+        self.to_lm_with_costs(stages, &[])
+    }
+
+    /// As the CPU rule's state (f64), with the take's slice of the cost trace buffer (the cost
+    /// after each recorded decision).
+    pub fn to_lm_with_costs(&self, stages: usize, costs: &[f32]) -> lm::Lm {
         let n = (self.stage as usize).min(stages);
         let done = self.flags & lm::DONE != 0;
         let started = if done { stages } else { n + 1 }.min(stages);
@@ -277,6 +283,11 @@ impl LmState {
                 .map(|i| lm::Decision::from_code((self.history[i / 16] >> (2 * (i % 16))) & 3))
                 .collect(),
             margins: Vec::new(),
+            costs: costs
+                .iter()
+                .take((self.history_len as usize).min(lm::HISTORY_LEN))
+                .map(|&c| c as f64)
+                .collect(),
         }
     }
 }

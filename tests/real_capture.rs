@@ -1,0 +1,269 @@
+//! The real 4-camera capture in ../shared/data/pose2sim_static (Pose2Sim's demo static trial):
+//! opened as a take folder in its own formats (Pose2Sim's TOML calibration, OpenPose BODY_25B
+//! files named `Static_cam_01.00005.json` in `cam01_json` folders, the videos), triangulated
+//! against Pose2Sim's own triangulation, and measured by leaving one camera out.
+
+mod common;
+
+use common::Need;
+use ehm_gpu::backend::CpuBackend;
+use ehm_gpu::model::synth;
+use ehm_gpu::progress::Progress;
+use std::path::{Path, PathBuf};
+
+const DATA: &str = "data/pose2sim_static";
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+/// A take folder made of the capture's files as Pose2Sim lays them out, plus a take.json that
+/// declares the BODY_25B layout (the frame rate comes from the videos).
+fn take_dir() -> (tempfile::TempDir, PathBuf) {
+    let src = common::shared_path(DATA);
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("static");
+    for c in 1..=4 {
+        copy_dir(
+            &src.join(format!("pose-associated/cam0{c}_json")),
+            &take.join(format!("keypoints2d/cam0{c}_json")),
+        );
+    }
+    copy_dir(&src.join("videos"), &take.join("videos"));
+    std::fs::copy(
+        src.join("Calib_qualisys.toml"),
+        take.join("Calib_qualisys.toml"),
+    )
+    .unwrap();
+    std::fs::write(take.join("take.json"), r#"{"keypoint_layout": "body25b"}"#).unwrap();
+    (dir, take)
+}
+
+/// Pose2Sim's triangulated markers (the raw .trc): name -> per frame world (Z-up) position.
+fn read_trc(path: &Path) -> Vec<(String, Vec<[f64; 3]>)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let names: Vec<String> = lines[3]
+        .split('\t')
+        .skip(2)
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().to_string())
+        .collect();
+    let mut out: Vec<(String, Vec<[f64; 3]>)> = names.into_iter().map(|n| (n, vec![])).collect();
+    for l in &lines[5..] {
+        let v: Vec<f64> = l
+            .split('\t')
+            .filter_map(|x| x.trim().parse().ok())
+            .collect();
+        if v.len() < 2 + 3 * out.len() {
+            continue;
+        }
+        for (m, (_, pts)) in out.iter_mut().enumerate() {
+            let (x, y, z) = (v[2 + 3 * m], v[3 + 3 * m], v[4 + 3 * m]);
+            pts.push([z, x, y]); // Y-up trc to the Z-up world
+        }
+    }
+    out
+}
+
+fn opens_in_its_own_formats() {
+    let (_d, dir) = take_dir();
+    let take = ehm_gpu::pipeline::open_take(&dir).unwrap();
+    assert_eq!(take.views.len(), 4);
+    assert_eq!(take.frames, 12);
+    assert!(
+        (take.fps - 60.0).abs() < 0.5,
+        "fps {} (from the videos)",
+        take.fps
+    );
+    assert_eq!(
+        take.views[0].name, "cam01_json",
+        "the calibration's cam_01 matched its folder"
+    );
+    let i = &take.views[0].calib.intrinsics;
+    assert_eq!((i.width, i.height), (1088, 1920));
+    // BODY_25B: the nose, shoulders and hips are there; BODY_25's neck and mid-hip are not.
+    let k = take
+        .keypoints
+        .slice(ndarray::s![0usize, 5usize, .., 2usize]);
+    for p in [0usize, 2, 5, 9, 12] {
+        assert!(k[p] > 0.0, "keypoint {p} missing");
+    }
+    assert_eq!((k[1], k[8]), (0.0, 0.0));
+}
+
+/// Triangulated from the same detections, ehm-gpu's points and Pose2Sim's (its raw .trc) agree
+/// to a few centimetres, and ehm-gpu's reproject closer to the detections.
+fn triangulation_agrees_with_pose2sim() {
+    let (_d, dir) = take_dir();
+    let take = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
+    let cams = ehm_gpu::pipeline::camera_table(&take);
+    let tri = ehm_gpu::pipeline::triangulate_take(
+        &CpuBackend::new(),
+        &take,
+        &cams,
+        &Default::default(),
+        &Progress::hidden(),
+    )
+    .unwrap();
+    let trc = read_trc(&common::shared_path(DATA).join("pose-3d/S00_P00_T00_StaticTrial_0-12.trc"));
+    // BODY_25 index of the markers both have.
+    let pairs: [(&str, usize); 17] = [
+        ("RHip", 9),
+        ("RKnee", 10),
+        ("RAnkle", 11),
+        ("LHip", 12),
+        ("LKnee", 13),
+        ("LAnkle", 14),
+        ("Nose", 0),
+        ("RShoulder", 2),
+        ("RElbow", 3),
+        ("RWrist", 4),
+        ("LShoulder", 5),
+        ("LElbow", 6),
+        ("LWrist", 7),
+        ("RBigToe", 22),
+        ("LBigToe", 19),
+        ("RHeel", 24),
+        ("LHeel", 21),
+    ];
+    let mut d = Vec::new();
+    let mut reproj: Vec<(f64, f64)> = Vec::new();
+    for (name, k) in pairs {
+        let before = d.len();
+        let (_, pts) = trc
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("{name}"));
+        for (t, p) in pts.iter().enumerate().take(take.frames) {
+            let q = tri.points.slice(ndarray::s![t, k, ..]);
+            if q.iter().all(|x| x.is_finite()) {
+                let e = ((q[0] as f64 - p[0]).powi(2)
+                    + (q[1] as f64 - p[1]).powi(2)
+                    + (q[2] as f64 - p[2]).powi(2))
+                .sqrt();
+                d.push(e);
+                for v in 0..take.views.len() {
+                    let det = take.keypoints.slice(ndarray::s![v, t, k, ..]);
+                    if det[2] > 0.5 {
+                        let cam = take.camera(v, t);
+                        let uv = nalgebra::Vector2::new(det[0] as f64, det[1] as f64);
+                        let a = cam
+                            .project(&nalgebra::Vector3::new(
+                                q[0] as f64,
+                                q[1] as f64,
+                                q[2] as f64,
+                            ))
+                            .unwrap();
+                        let b = cam
+                            .project(&nalgebra::Vector3::new(p[0], p[1], p[2]))
+                            .unwrap();
+                        reproj.push(((a - uv).norm(), (b - uv).norm()));
+                    }
+                }
+            }
+        }
+        let mut mine: Vec<f64> = d[before..].to_vec();
+        mine.sort_by(f64::total_cmp);
+        if let Some(m) = mine.get(mine.len() / 2) {
+            eprintln!(
+                "  {name:<10} median {:.1} mm over {} frames",
+                1e3 * m,
+                mine.len()
+            );
+        }
+    }
+    d.sort_by(f64::total_cmp);
+    let median = d[d.len() / 2];
+    let mut ra: Vec<f64> = reproj.iter().map(|r| r.0).collect();
+    let mut rb: Vec<f64> = reproj.iter().map(|r| r.1).collect();
+    ra.sort_by(f64::total_cmp);
+    rb.sort_by(f64::total_cmp);
+    eprintln!(
+        "reprojection median: ours {:.2} px, Pose2Sim's {:.2} px",
+        ra[ra.len() / 2],
+        rb[rb.len() / 2]
+    );
+    eprintln!(
+        "{} points; ehm-gpu vs Pose2Sim: median {:.1} mm, max {:.1} mm",
+        d.len(),
+        1e3 * median,
+        1e3 * d[d.len() - 1]
+    );
+    assert!(d.len() >= 150, "only {} points compared", d.len());
+    // The same body to a few centimetres (a systematic 2-3 cm shift: Pose2Sim's file was not
+    // made from exactly these files), and ehm-gpu's points closer to the detections through
+    // this calibration than Pose2Sim's own.
+    assert!(median < 0.05, "median {median} m");
+    assert!(
+        ra[ra.len() / 2] < rb[rb.len() / 2],
+        "ours {} px, Pose2Sim's {} px",
+        ra[ra.len() / 2],
+        rb[rb.len() / 2]
+    );
+    assert!(ra[ra.len() / 2] < 6.0);
+}
+
+/// Leave one camera out: every held-out view measured; the fit's pooled median is no worse than
+/// a plain weighted DLT's (README: the numbers).
+fn leave_one_out_on_the_real_capture() {
+    let (_d, dir) = take_dir();
+    let take = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
+    let (opts, notice) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
+    assert!(
+        notice.is_some() && opts.hip_adjust,
+        "BODY_25B turns the hip adjustment on"
+    );
+    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
+    let r = ehm_gpu::holdout::leave_one_out(
+        &CpuBackend::new(),
+        &synth::model(0),
+        &take,
+        &tri_opts,
+        &opts,
+        None,
+        tri_opts.min_conf,
+        &Progress::hidden(),
+    )
+    .unwrap();
+    eprintln!("{}", r.text());
+    assert_eq!(r.views.len(), 4);
+    assert_eq!(
+        r.overall.samples,
+        r.views.iter().map(|v| v.samples).sum::<usize>()
+    );
+    for v in &r.views {
+        assert!(v.samples > 100 && v.fit_coverage == 1.0, "{v:?}");
+        assert!(
+            v.fit_px.unwrap() < 40.0 && v.dlt_px.unwrap() < 40.0,
+            "{v:?}"
+        );
+    }
+    let (fit, dlt) = (r.overall.fit_px.unwrap(), r.overall.dlt_px.unwrap());
+    assert!(fit <= dlt, "fit {fit} px, DLT {dlt} px");
+}
+
+fn main() {
+    let needs = [Need::Shared(DATA), Need::Ffmpeg];
+    common::run(vec![
+        common::trial(
+            "real_capture_opens_in_its_own_formats",
+            &needs,
+            opens_in_its_own_formats,
+        ),
+        common::trial(
+            "real_capture_triangulation_agrees_with_pose2sim",
+            &needs,
+            triangulation_agrees_with_pose2sim,
+        ),
+        common::trial(
+            "real_capture_leave_one_out",
+            &needs,
+            leave_one_out_on_the_real_capture,
+        ),
+    ])
+}
