@@ -23,19 +23,40 @@ fn main() {
         &[Need::Gpu],
         gpu_fit_agrees_with_the_cpu,
     ));
+    // A 64-camera dome (the views limit): the whole pipeline, wearer check included, on both.
+    trials.push(common::trial(
+        "a_64_view_take_fits_alike_on_both_backends",
+        &[Need::Gpu],
+        || {
+            let (c, cb, ch) = fit_views(&ehm_gpu::backend::CpuBackend::new(), 10, 64);
+            let (g, gb, gh) = fit_views(common::gpu().unwrap().as_ref(), 10, 64);
+            println!("64 views: cpu {cb:.2}/{ch:.2} mm, gpu {gb:.2}/{gh:.2} mm");
+            assert!(cb < 3.0 && ch < 3.0, "cpu {cb}/{ch}");
+            assert!(
+                (cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1,
+                "gpu {gb}/{gh}"
+            );
+            assert!(c.quality.passed && g.quality.passed);
+        },
+    ));
     common::run(trials)
 }
 
 /// Writes a synthetic 24-frame, 4-view take with the default corruption, reads it back, and fits it
 /// on `b`: the fit and the take's MPJPE (body, hands) against its ground truth.
 fn fit_take(b: &dyn Backend) -> (FitRun, f64, f64) {
+    fit_views(b, 24, 4)
+}
+
+/// [`fit_take`] with `frames` frames and `views` views.
+fn fit_views(b: &dyn Backend, frames: usize, views: usize) -> (FitRun, f64, f64) {
     let model = synth::model(0);
     let dir = tempfile::tempdir().unwrap();
     let st = ehm_gpu::synth::generate(
         &model,
         &ehm_gpu::synth::SynthOptions {
-            frames: 24,
-            views: 4,
+            frames,
+            views,
             seed: 7,
             ..Default::default()
         },

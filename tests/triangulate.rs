@@ -48,6 +48,13 @@ fn main() {
             ransac_beats_plain_dlt_and_the_released_method,
         ),
     ];
+    for views in [31usize, 64] {
+        trials.push(common::trial(
+            format!("many_views_{views}_capped_pairs_match_exhaustive_on_both_backends"),
+            &[Need::Gpu],
+            move || many_views(views),
+        ));
+    }
     trials.extend(common::on_backends(
         "degenerate_input",
         &[],
@@ -96,6 +103,75 @@ fn accuracy_and_parity_across_backends() {
         assert!(worst < 1e-3, "{name}: points differ by {worst} m");
         assert_eq!(cpu.counts.bad_observations, gpu.counts.bad_observations);
     }
+}
+
+/// A ring of `views` cameras (31, as CMU Panoptic's HD dome; 64, the limit: masks of two words), 10%
+/// outliers: RANSAC over the capped pair list ([`triangulate::ransac_pairs`], 256 pairs) is as
+/// accurate as over every pair on the CPU, and the GPU agrees with the CPU, inliers above view 32
+/// included.
+fn many_views(views: usize) {
+    let (cams, kp, gt) = common::tri_scene(8, views, 4.0, 0.1, 21);
+    let capped = TriOptions::default();
+    let every = TriOptions {
+        max_pairs: usize::MAX,
+        ..TriOptions::default()
+    };
+    let pairs = triangulate::ransac_pairs(&cams, capped.max_pairs);
+    assert!(
+        pairs.len() < views * (views - 1) / 2
+            && pairs.len() >= capped.max_pairs.min(views * (views - 1) / 2) / 2
+    );
+    for v in 0..views {
+        assert!(
+            pairs.iter().any(|&(i, j)| i == v || j == v),
+            "view {v} in no pair"
+        );
+    }
+    let cpu = ehm_gpu::backend::CpuBackend::new();
+    let a = run(&cpu, &cams, &kp, &capped);
+    let b = run(&cpu, &cams, &kp, &every);
+    let (ma, pa, na) = baselines::error_stats(&a.points.view(), &gt.view());
+    let (mb, pb, nb) = baselines::error_stats(&b.points.view(), &gt.view());
+    println!(
+        "{views} views, {} of {} pairs: median {ma:.2} / p95 {pa:.2} mm on {na} points; every pair: {mb:.2} / {pb:.2} mm on {nb}",
+        pairs.len(),
+        views * (views - 1) / 2
+    );
+    assert!(na >= nb && ma <= 1.05 * mb + 0.05 && pa <= 1.05 * pb + 0.1);
+    let gpu = run(common::gpu().unwrap().as_ref(), &cams, &kp, &capped);
+    let (mut same, mut worst, mut high) = (0usize, 0.0f64, 0usize);
+    for t in 0..8 {
+        for k in 0..67 {
+            let x = a.inliers.slice(ndarray::s![t, k, ..]);
+            let y = gpu.inliers.slice(ndarray::s![t, k, ..]);
+            if x == y && a.status[[t, k]] == gpu.status[[t, k]] {
+                same += 1;
+                if a.status[[t, k]] == 0 {
+                    high += usize::from(views > 32 && y[views - 1] == 1);
+                    for c in 0..3 {
+                        worst =
+                            worst.max((a.points[[t, k, c]] - gpu.points[[t, k, c]]).abs() as f64);
+                    }
+                }
+            }
+        }
+    }
+    let share = same as f64 / (8.0 * 67.0);
+    println!(
+        "gpu: same inliers and status on {:.1}%, worst {:.3} mm",
+        100.0 * share,
+        1e3 * worst
+    );
+    assert!(share >= 0.99 && worst < 1e-3, "share {share} worst {worst}");
+    assert!(
+        views <= 32 || high > 100,
+        "view {} an inlier of only {high} points",
+        views - 1
+    );
+    assert_eq!(
+        a.num_views.iter().map(|&n| n as usize).max().unwrap() > 32,
+        views > 32
+    );
 }
 
 fn ransac_beats_plain_dlt_and_the_released_method() {

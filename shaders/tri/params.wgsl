@@ -5,4 +5,6 @@
 const OBS_UNUSED: f32 = 0.0;
 const OBS_OK: f32 = 1.0;
 const OBS_BAD: f32 = 2.0;
-const NO_HYPOTHESIS: u32 = 0xffffffffu;
+// A hypothesis slot's last word (HYP_STRIDE words per slot: mask lo, mask hi, cost, this).
+const HYP_NONE: u32 = 0u;
+const HYP_SOME: u32 = 1u;

@@ -2,6 +2,20 @@
 // triangulation, the well-posedness test, inlier scoring and Gauss-Newton refinement (twins of
 // triangulate/cpu.rs). Uses the including kernel's `params`, `cams` and `obs` bindings.
 
+// View sets are 64-bit masks (MAX_VIEWS views): x holds views 0..31, y views 32..63.
+fn m_has(m: vec2<u32>, v: u32) -> bool {
+    return (m[v >> 5u] & (1u << (v & 31u))) != 0u;
+}
+
+fn m_bit(v: u32) -> vec2<u32> {
+    let b = 1u << (v & 31u);
+    return select(vec2<u32>(b, 0u), vec2<u32>(0u, b), v >= 32u);
+}
+
+fn m_count(m: vec2<u32>) -> u32 {
+    return countOneBits(m.x) + countOneBits(m.y);
+}
+
 fn cam_at(v: u32, t: u32) -> Cam {
     if (params.per_frame != 0u) {
         return cams[v * params.frames + t];
@@ -34,11 +48,11 @@ struct Solved {
 }
 
 // Weighted inhomogeneous DLT over the views in `mask`.
-fn dlt(t: u32, k: u32, mask: u32) -> Solved {
+fn dlt(t: u32, k: u32, mask: vec2<u32>) -> Solved {
     var m = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     var b = vec3<f32>(0.0);
     for (var v = 0u; v < params.views; v++) {
-        if ((mask & (1u << v)) == 0u) {
+        if (!m_has(mask, v)) {
             continue;
         }
         let c = cam_at(v, t);
@@ -61,11 +75,11 @@ fn dlt(t: u32, k: u32, mask: u32) -> Solved {
 }
 
 // In front of every camera of `mask`, and seen under enough parallax from some pair.
-fn well_posed(t: u32, k: u32, x: vec3<f32>, mask: u32) -> bool {
-    var dirs: array<vec3<f32>, 16>;
+fn well_posed(t: u32, k: u32, x: vec3<f32>, mask: vec2<u32>) -> bool {
+    var dirs: array<vec3<f32>, MAX_VIEWS>;
     var n = 0u;
     for (var v = 0u; v < params.views; v++) {
-        if ((mask & (1u << v)) == 0u) {
+        if (!m_has(mask, v)) {
             continue;
         }
         let c = cam_at(v, t);
@@ -86,13 +100,13 @@ fn well_posed(t: u32, k: u32, x: vec3<f32>, mask: u32) -> bool {
 }
 
 struct Score {
-    mask: u32,
+    mask: vec2<u32>,
     cost: f32,
 }
 
 // Inlier mask and truncated squared cost of `x` over every usable view.
 fn score(t: u32, k: u32, x: vec3<f32>) -> Score {
-    var mask = 0u;
+    var mask = vec2<u32>(0u);
     var cost = 0.0;
     for (var v = 0u; v < params.views; v++) {
         if (!obs_ok(t, k, v)) {
@@ -105,7 +119,7 @@ fn score(t: u32, k: u32, x: vec3<f32>) -> Score {
             let d = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
             let e2 = dot(d, d);
             if (e2 < thr2) {
-                mask |= 1u << v;
+                mask |= m_bit(v);
             }
             cost += min(e2, thr2);
         } else {
@@ -116,13 +130,13 @@ fn score(t: u32, k: u32, x: vec3<f32>) -> Score {
 }
 
 // Gauss-Newton on the pixel reprojection error of the views in `mask`.
-fn refine(t: u32, k: u32, x0: vec3<f32>, mask: u32) -> Solved {
+fn refine(t: u32, k: u32, x0: vec3<f32>, mask: vec2<u32>) -> Solved {
     var x = x0;
     for (var it = 0u; it < params.refine_iters; it++) {
         var h = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
         var g = vec3<f32>(0.0);
         for (var v = 0u; v < params.views; v++) {
-            if ((mask & (1u << v)) == 0u) {
+            if (!m_has(mask, v)) {
                 continue;
             }
             let c = cam_at(v, t);

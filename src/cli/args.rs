@@ -130,6 +130,10 @@ pub struct TriArgs {
     /// Huber scale of the refinement, pixels at 3840 px width (default: plain least squares).
     #[arg(long)]
     pub huber_px: Option<f64>,
+    /// Most view pairs RANSAC tries per point: all pairs up to this many, else each view's
+    /// best-placed partners (many-camera domes).
+    #[arg(long, default_value_t = ehm_gpu::triangulate::DEFAULT_MAX_PAIRS)]
+    pub max_pairs: usize,
 }
 
 impl TriArgs {
@@ -140,6 +144,7 @@ impl TriArgs {
             threshold_px: self.threshold_px,
             ransac: self.ransac,
             huber_px: self.huber_px,
+            max_pairs: self.max_pairs,
             ..TriOptions::default()
         }
     }

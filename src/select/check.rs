@@ -37,6 +37,12 @@ const REACH_SHARE: f64 = 0.9;
 const UPPER_REACH_M: f64 = 0.75;
 /// Rounds of decisions per frame (a corrected view helps the others in the next round).
 const ROUNDS: usize = 2;
+/// Above this many views one consensus of every view's pick (RANSAC rejects a wrong pick among
+/// that many) stands for each view's consensus of the others, and RANSAC draws from at most
+/// [`MANY_VIEW_PAIRS`] pairs, so that the check grows linearly with the views.
+const SHARED_CONSENSUS_VIEWS: usize = 16;
+/// RANSAC's pair cap in the many-view check.
+const MANY_VIEW_PAIRS: usize = 64;
 
 /// The head keypoints: nose, eyes, ears.
 const HEAD: [usize; 5] = [kp::NOSE, kp::R_EYE, kp::L_EYE, kp::R_EAR, kp::L_EAR];
@@ -122,9 +128,22 @@ fn check_frame(
     opts: &TriOptions,
 ) -> (Vec<Option<usize>>, usize, usize) {
     let mut pick = first.clone();
+    let many = ranked.len() > SHARED_CONSENSUS_VIEWS;
+    let pairs = if many {
+        let table = crate::geometry::camera::CameraTable::fixed(cams.to_vec(), 1);
+        crate::triangulate::ransac_pairs(&table, MANY_VIEW_PAIRS)
+    } else {
+        crate::triangulate::all_pairs(ranked.len())
+    };
     for _ in 0..ROUNDS {
+        let shared = many.then(|| {
+            let all: Vec<(usize, &Keypoints67)> = (0..ranked.len())
+                .filter_map(|w| pick[w].map(|i| (w, &ranked[w][i])))
+                .collect();
+            head.and_then(|h| consensus(&all, cams, h, opts, &pairs))
+        });
         let next: Vec<Option<usize>> = (0..ranked.len())
-            .map(|v| decide(v, ranked, cams, &pick, head, opts))
+            .map(|v| decide(v, ranked, cams, &pick, head, opts, &pairs, shared.as_ref()))
             .collect();
         if next == pick {
             break;
@@ -144,7 +163,9 @@ fn check_frame(
     (pick, switched, dropped)
 }
 
-/// View `v`'s pick given the other views' current picks.
+/// View `v`'s pick given the other views' current picks (their consensus, or `shared`, the
+/// many-view check's consensus of every view, when given).
+#[allow(clippy::too_many_arguments)]
 fn decide(
     v: usize,
     ranked: &[&Ranked],
@@ -152,6 +173,8 @@ fn decide(
     pick: &[Option<usize>],
     head: Option<[f64; 3]>,
     opts: &TriOptions,
+    pairs: &[(usize, usize)],
+    shared: Option<&Option<Vec<Option<Vector3<f64>>>>>,
 ) -> Option<usize> {
     let current = pick[v];
     if ranked[v].is_empty() {
@@ -164,14 +187,22 @@ fn decide(
     if others.len() < 2 {
         return current;
     }
-    let Some(points) = head.and_then(|h| consensus(&others, cams, h, opts)) else {
+    let own;
+    let points = match shared {
+        Some(s) => s.as_ref(),
+        None => {
+            own = head.and_then(|h| consensus(&others, cams, h, opts, pairs));
+            own.as_ref()
+        }
+    };
+    let Some(points) = points else {
         return current;
     };
     let cam = &cams[v];
     let thr = opts.threshold_for(cam.intrinsics.width);
     let scores: Vec<Option<f64>> = ranked[v]
         .iter()
-        .map(|c| agreement(c, &points, cam, thr))
+        .map(|c| agreement(c, points, cam, thr))
         .collect();
     let best = scores
         .iter()
@@ -205,6 +236,7 @@ fn consensus(
     cams: &[Camera],
     head: [f64; 3],
     opts: &TriOptions,
+    pairs: &[(usize, usize)],
 ) -> Option<Vec<Option<Vector3<f64>>>> {
     let mut points = vec![None; NUM_KEYPOINTS];
     let (mut attempted, mut valid) = (0usize, 0usize);
@@ -223,7 +255,7 @@ fn consensus(
             continue;
         }
         attempted += 1;
-        let r = cpu::point(&obs, true, opts);
+        let r = cpu::point(&obs, true, pairs, opts);
         if r.status == Status::Valid {
             *p = Some(r.x);
             valid += 1;

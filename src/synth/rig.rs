@@ -99,22 +99,50 @@ fn draw(rng: &mut ChaCha8Rng, r: (f64, f64)) -> f64 {
     }
 }
 
+/// Cameras per ring of a dome-like rig (takes with more views stack rings).
+pub const RING: usize = 8;
+
 /// `views` GoPro-like cameras named `cam01`, `cam02`, ...: KB4 fisheye, roughly evenly spaced
-/// in azimuth around the working area, at the given distances and heights, aiming at it.
+/// in azimuth around the working area, at the given distances and heights, aiming at it. With
+/// more than [`RING`] views they form a dome: `ceil(views / RING)` rings at heights spread over
+/// the elevation range (each ring's azimuths offset by half a step), up to
+/// [`crate::triangulate::MAX_VIEWS`].
 pub fn gopro_rig(views: usize, seed: u64, opts: &RigOptions) -> Result<Vec<(String, Camera)>> {
     opts.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let scale = opts.width as f64 / 3840.0;
     let az0 = rng.random_range(0.0..2.0 * PI);
+    if views > crate::triangulate::MAX_VIEWS {
+        return Err(crate::error::Error::usage(format!(
+            "a rig of {views} views: at most {}",
+            crate::triangulate::MAX_VIEWS
+        )));
+    }
+    let rings = views.div_ceil(RING);
     let mut out = Vec::with_capacity(views);
     for v in 0..views {
         let j = opts.azimuth_jitter;
-        let az = az0 + 2.0 * PI * v as f64 / views as f64 + draw(&mut rng, (-j, j));
+        let (az, height) = if rings == 1 {
+            let az = az0 + 2.0 * PI * v as f64 / views as f64 + draw(&mut rng, (-j, j));
+            (az, None)
+        } else {
+            // Dome: views spread over the rings, ring r at the r-th height step.
+            let (ring, slot) = (v % rings, v / rings);
+            let per = views.div_ceil(rings);
+            let offset = if ring % 2 == 1 { PI / per as f64 } else { 0.0 };
+            let az = az0 + 2.0 * PI * slot as f64 / per as f64 + offset + draw(&mut rng, (-j, j));
+            let (lo, hi) = opts.elevation;
+            (
+                az,
+                Some(lo + (hi - lo) * (ring as f64 + 0.5) / rings as f64),
+            )
+        };
         let dist = draw(&mut rng, opts.distance);
+        let elevation = draw(&mut rng, opts.elevation);
         let eye = Vector3::new(
             opts.center[0] + dist * az.cos(),
             opts.center[1] + dist * az.sin(),
-            draw(&mut rng, opts.elevation),
+            height.unwrap_or(elevation),
         );
         let a = opts.aim_jitter;
         let target = Vector3::new(

@@ -113,8 +113,8 @@ fn well_posed(x: &Vector3<f64>, obs: &[Obs], min_cos: f64) -> bool {
 
 /// Inlier bit mask (over indices into `obs`), truncated squared cost and per-observation squared
 /// errors (infinite behind the camera) of point `x`.
-fn score(x: &Vector3<f64>, obs: &[Obs]) -> (u32, f64, [f64; MAX_VIEWS]) {
-    let mut mask = 0u32;
+fn score(x: &Vector3<f64>, obs: &[Obs]) -> (u64, f64, [f64; MAX_VIEWS]) {
+    let mut mask = 0u64;
     let mut cost = 0.0;
     let mut errs = [f64::INFINITY; MAX_VIEWS];
     for (i, o) in obs.iter().enumerate() {
@@ -133,7 +133,7 @@ fn score(x: &Vector3<f64>, obs: &[Obs]) -> (u32, f64, [f64; MAX_VIEWS]) {
     (mask, cost, errs)
 }
 
-fn subset<'a>(obs: &'a [Obs<'a>], mask: u32) -> impl Iterator<Item = &'a Obs<'a>> {
+fn subset<'a>(obs: &'a [Obs<'a>], mask: u64) -> impl Iterator<Item = &'a Obs<'a>> {
     obs.iter()
         .enumerate()
         .filter(move |(i, _)| mask & (1 << i) != 0)
@@ -141,7 +141,7 @@ fn subset<'a>(obs: &'a [Obs<'a>], mask: u32) -> impl Iterator<Item = &'a Obs<'a>
 }
 
 /// Gauss-Newton on the pixel reprojection error of the observations in `mask`.
-fn refine(mut x: Vector3<f64>, obs: &[Obs], mask: u32, opts: &TriOptions) -> Option<Vector3<f64>> {
+fn refine(mut x: Vector3<f64>, obs: &[Obs], mask: u64, opts: &TriOptions) -> Option<Vector3<f64>> {
     for _ in 0..opts.refine_iters {
         let mut h = Matrix3::zeros();
         let mut g = Vector3::zeros();
@@ -177,7 +177,7 @@ pub struct PointResult {
     /// World position.
     pub x: Vector3<f64>,
     /// Inlier views, as a bit mask over view indices.
-    pub views: u32,
+    pub views: u64,
     /// Mean reprojection error over the inliers, pixels.
     pub err: f64,
 }
@@ -193,18 +193,33 @@ impl PointResult {
     }
 }
 
-/// Triangulates one point from its usable observations (at most [`MAX_VIEWS`]).
-pub fn point(obs: &[Obs], ransac: bool, opts: &TriOptions) -> PointResult {
+/// Triangulates one point from its usable observations (at most [`MAX_VIEWS`], in view order),
+/// drawing RANSAC hypotheses from the view pairs `pairs` ([`super::ransac_pairs`]).
+pub fn point(
+    obs: &[Obs],
+    ransac: bool,
+    pairs: &[(usize, usize)],
+    opts: &TriOptions,
+) -> PointResult {
     let n = obs.len();
     if n < 2 {
         return PointResult::missing(Status::TooFewViews);
     }
     let min_cos = opts.min_parallax_deg.to_radians().cos();
-    let all = (1u32 << n) - 1;
+    let all = if n >= 64 { u64::MAX } else { (1u64 << n) - 1 };
     let mask = if ransac {
-        let mut best: Option<(u32, f64)> = None;
-        'search: for i in 0..n {
-            for j in i + 1..n {
+        // The observation index of each view (usize::MAX where the view has none).
+        let mut slot = [usize::MAX; MAX_VIEWS];
+        for (i, o) in obs.iter().enumerate() {
+            slot[o.view] = i;
+        }
+        let mut best: Option<(u64, f64)> = None;
+        for &(vi, vj) in pairs {
+            let (i, j) = (slot[vi], slot[vj]);
+            if i == usize::MAX || j == usize::MAX {
+                continue;
+            }
+            {
                 let pair = [obs[i], obs[j]];
                 let Some(x) = dlt(pair.iter()) else { continue };
                 if !well_posed(&x, &pair, min_cos) {
@@ -221,7 +236,7 @@ pub fn point(obs: &[Obs], ransac: bool, opts: &TriOptions) -> PointResult {
                 if better {
                     best = Some((m, c));
                     if m == all {
-                        break 'search;
+                        break;
                     }
                 }
             }
@@ -257,7 +272,7 @@ pub fn point(obs: &[Obs], ransac: bool, opts: &TriOptions) -> PointResult {
         }
     }
     let mut err = 0.0;
-    let mut views = 0u32;
+    let mut views = 0u64;
     for (i, o) in obs.iter().enumerate() {
         if mask & (1 << i) == 0 {
             continue;
@@ -281,6 +296,7 @@ pub fn run(input: &TriInput, opts: &TriOptions, progress: &Progress) -> TriOutpu
     let cams = input.cameras;
     let (v_n, t_n) = (cams.views, cams.frames);
     let mut out = TriOutput::empty(t_n, v_n);
+    let pairs = super::ransac_pairs(cams, opts.max_pairs);
     let rows: Vec<(Vec<PointResult>, u64)> = (0..t_n)
         .into_par_iter()
         .map(|t| {
@@ -297,7 +313,7 @@ pub fn run(input: &TriInput, opts: &TriOptions, progress: &Progress) -> TriOutpu
                         Prepared::Unused => {}
                     }
                 }
-                res.push(point(&obs, opts.ransac.applies(k), opts));
+                res.push(point(&obs, opts.ransac.applies(k), &pairs, opts));
             }
             if t % 64 == 63 {
                 progress.inc(64);

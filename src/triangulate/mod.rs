@@ -18,8 +18,16 @@ use crate::geometry::camera::CameraTable;
 use crate::model::{is_hand_keypoint, kp, NUM_KEYPOINTS};
 use ndarray::{Array2, Array3, ArrayView4};
 
-/// Largest number of views a take may have.
-pub const MAX_VIEWS: usize = 16;
+/// Largest number of views a take may have (inlier sets are 64-bit masks on both backends).
+pub const MAX_VIEWS: usize = 64;
+
+/// Default cap on RANSAC's view pairs: every pair up to 22 views (231 pairs); beyond, the best
+/// pairs of each view ([`ransac_pairs`]).
+pub const DEFAULT_MAX_PAIRS: usize = 256;
+
+fn default_max_pairs() -> usize {
+    DEFAULT_MAX_PAIRS
+}
 
 /// Which keypoints get RANSAC over views; the others use all their confident views.
 #[derive(
@@ -64,6 +72,10 @@ pub struct TriOptions {
     /// Smallest angle between the two rays of a hypothesis, degrees (default 1): below it the pair
     /// is degenerate (a point on the baseline, cameras at one place).
     pub min_parallax_deg: f64,
+    /// Most view pairs RANSAC draws hypotheses from (default [`DEFAULT_MAX_PAIRS`]); a take with
+    /// more pairs uses the best-placed pairs of each view ([`ransac_pairs`]).
+    #[serde(default = "default_max_pairs")]
+    pub max_pairs: usize,
 }
 
 impl Default for TriOptions {
@@ -75,6 +87,7 @@ impl Default for TriOptions {
             huber_px: None,
             refine_iters: 8,
             min_parallax_deg: 1.0,
+            max_pairs: DEFAULT_MAX_PAIRS,
         }
     }
 }
@@ -95,6 +108,9 @@ impl TriOptions {
         if !(0.0..90.0).contains(&self.min_parallax_deg) {
             return bad("min_parallax_deg must lie in [0, 90)");
         }
+        if self.max_pairs == 0 {
+            return bad("max_pairs must be at least 1");
+        }
         Ok(())
     }
 
@@ -102,6 +118,75 @@ impl TriOptions {
     pub fn threshold_for(&self, width: u32) -> f64 {
         self.threshold_px * width as f64 / 3840.0
     }
+}
+
+/// Every view pair (i, j), i < j, in that order.
+pub fn all_pairs(views: usize) -> Vec<(usize, usize)> {
+    (0..views)
+        .flat_map(|i| (i + 1..views).map(move |j| (i, j)))
+        .collect()
+}
+
+/// The view pairs RANSAC draws its hypotheses from, in the order it tries them: every pair
+/// (i, j), i < j, in that order when there are at most `max_pairs`; otherwise, for each view,
+/// the partners that see the rig's working volume under the widest angle (up to 90 degrees;
+/// at least `2 max_pairs / views` partners each, rounded up), all of them ordered by that
+/// angle's sine, best first. A point whose inliers include two views of a good pair is found
+/// as by exhaustive search; the cap bounds the work at `max_pairs` hypotheses per point where
+/// exhaustive pairs grow with the square of the views (465 pairs at 31 views, 2,016 at 64).
+/// The working volume is the point nearest every camera's optical axis (least squares), from
+/// each view's first camera.
+pub fn ransac_pairs(cams: &CameraTable, max_pairs: usize) -> Vec<(usize, usize)> {
+    let v_n = cams.views;
+    let all = all_pairs(v_n);
+    if all.len() <= max_pairs.max(1) {
+        return all;
+    }
+    use nalgebra::{Matrix3, Vector3};
+    let first: Vec<&crate::geometry::camera::Camera> = (0..v_n).map(|v| cams.get(v, 0)).collect();
+    // The point nearest every optical axis: sum (I - a a^T) x = sum (I - a a^T) c.
+    let (mut m, mut b) = (Matrix3::zeros(), Vector3::zeros());
+    for c in &first {
+        let a = c.axis();
+        let p = Matrix3::identity() - a * a.transpose();
+        m += p;
+        b += p * c.center();
+    }
+    let focus = m
+        .try_inverse()
+        .map(|mi| mi * b)
+        .filter(|x| x.iter().all(|v| v.is_finite()))
+        .unwrap_or_else(|| first.iter().map(|c| c.center()).sum::<Vector3<f64>>() / v_n as f64);
+    let dirs: Vec<Vector3<f64>> = first
+        .iter()
+        .map(|c| {
+            (focus - c.center())
+                .try_normalize(1e-12)
+                .unwrap_or_else(Vector3::z)
+        })
+        .collect();
+    let sine = |i: usize, j: usize| dirs[i].cross(&dirs[j]).norm();
+    let per_view = (2 * max_pairs).div_ceil(v_n).max(1);
+    let mut chosen = vec![false; all.len()];
+    let index = |i: usize, j: usize| {
+        // Position of (i, j), i < j, in `all`.
+        i * v_n - i * (i + 1) / 2 + (j - i - 1)
+    };
+    for i in 0..v_n {
+        let mut partners: Vec<usize> = (0..v_n).filter(|&j| j != i).collect();
+        partners.sort_by(|&a, &b| sine(i, b).total_cmp(&sine(i, a)).then(a.cmp(&b)));
+        for &j in partners.iter().take(per_view) {
+            chosen[index(i.min(j), i.max(j))] = true;
+        }
+    }
+    let mut out: Vec<(usize, usize)> = all
+        .iter()
+        .zip(&chosen)
+        .filter(|(_, &c)| c)
+        .map(|(&p, _)| p)
+        .collect();
+    out.sort_by(|&(a, b), &(c, d)| sine(c, d).total_cmp(&sine(a, b)).then((a, b).cmp(&(c, d))));
+    out
 }
 
 /// Why a point is missing (stored per point; 0 is a valid point).

@@ -1,5 +1,6 @@
 //! GPU triangulation: per chunk of frames, three dispatches over (frame, keypoint, view),
-//! (frame, keypoint, view pair) and (frame, keypoint), in f32 in a take-local frame.
+//! (frame, keypoint, view pair of [`crate::triangulate::ransac_pairs`]) and (frame, keypoint), in
+//! f32 in a take-local frame; view sets are 64-bit masks (two words).
 
 use super::camera::GpuCamera;
 use super::context::GpuContext;
@@ -17,7 +18,7 @@ crate::shared_struct! {
         pub views: u32,
         /// Whether cameras are per (view, frame).
         pub per_frame: u32,
-        /// View pairs.
+        /// View pairs in the pair list.
         pub pairs: u32,
         /// Confidence threshold.
         pub min_conf: f32,
@@ -46,6 +47,8 @@ pub fn wgsl() -> String {
         .comment("Floats per prepared observation: uv (2), normalised (2), weight, squared threshold, state, pad.")
         .u("OBS_STRIDE", OBS_STRIDE)
         .u("RESULT_STRIDE", RESULT_STRIDE)
+        .comment("Words per RANSAC hypothesis: inlier mask (2), cost bits, HYP_SOME / HYP_NONE.")
+        .u("HYP_STRIDE", HYP_STRIDE)
         .u("NUM_KP", NUM_KEYPOINTS)
         .u("MAX_VIEWS", crate::triangulate::MAX_VIEWS)
         .comment("Point status codes (triangulate::Status).");
@@ -57,6 +60,7 @@ pub fn wgsl() -> String {
 
 const OBS_STRIDE: usize = 8;
 const RESULT_STRIDE: usize = 8;
+const HYP_STRIDE: usize = 4;
 
 /// Triangulates `input` on the GPU.
 pub fn run(
@@ -67,15 +71,19 @@ pub fn run(
 ) -> Result<TriOutput> {
     let cams = input.cameras;
     let (v_n, t_n) = (cams.views, cams.frames);
-    let pairs = (v_n * v_n.saturating_sub(1) / 2).max(1);
     let origin = cams.origin();
     let mut out = TriOutput::empty(t_n, v_n);
     if t_n == 0 || v_n == 0 {
         return Ok(out);
     }
+    let pair_list: Vec<u32> = crate::triangulate::ransac_pairs(cams, opts.max_pairs)
+        .into_iter()
+        .map(|(i, j)| i as u32 | (j as u32) << 16)
+        .collect();
+    let pairs = pair_list.len().max(1);
     // Frames per chunk: the observation buffer is the largest binding.
     let per_frame_bytes =
-        (NUM_KEYPOINTS * v_n * OBS_STRIDE * 4).max(NUM_KEYPOINTS * pairs * 8) as u64;
+        (NUM_KEYPOINTS * v_n * OBS_STRIDE * 4).max(NUM_KEYPOINTS * pairs * HYP_STRIDE * 4) as u64;
     let chunk = ((ctx.max_binding() / per_frame_bytes) as usize)
         .clamp(1, 16384)
         .min(t_n);
@@ -87,7 +95,11 @@ pub fn run(
         "observations",
         (chunk * NUM_KEYPOINTS * v_n * OBS_STRIDE * 4) as u64,
     );
-    let hyp_buf = ctx.storage("hypotheses", (chunk * NUM_KEYPOINTS * pairs * 8) as u64);
+    let hyp_buf = ctx.storage(
+        "hypotheses",
+        (chunk * NUM_KEYPOINTS * pairs * HYP_STRIDE * 4) as u64,
+    );
+    let pair_buf = ctx.upload("view pairs", &pair_list);
     let res_buf = ctx.storage(
         "results",
         (chunk * NUM_KEYPOINTS * RESULT_STRIDE * 4) as u64,
@@ -124,7 +136,7 @@ pub fn run(
                 frames: n as u32,
                 views: v_n as u32,
                 per_frame: cams.per_frame as u32,
-                pairs: pairs as u32,
+                pairs: pair_list.len() as u32,
                 min_conf: opts.min_conf as f32,
                 min_cos: opts.min_parallax_deg.to_radians().cos() as f32,
                 refine_iters: opts.refine_iters as u32,
@@ -148,8 +160,8 @@ pub fn run(
         ctx.dispatch(
             &mut enc,
             &k_hyp,
-            &[&params, cam_buf, &obs_buf, &hyp_buf],
-            (n * NUM_KEYPOINTS * pairs).div_ceil(64) as u32,
+            &[&params, cam_buf, &obs_buf, &hyp_buf, &pair_buf],
+            (n * NUM_KEYPOINTS * pair_list.len()).div_ceil(64) as u32,
         );
         ctx.dispatch(
             &mut enc,
@@ -158,18 +170,18 @@ pub fn run(
             (n * NUM_KEYPOINTS).div_ceil(64) as u32,
         );
         ctx.submit_wait(enc)?;
-        let res: Vec<f32> = ctx.read(&res_buf, 0, (n * NUM_KEYPOINTS * RESULT_STRIDE) as u64)?;
+        let res: Vec<u32> = ctx.read(&res_buf, 0, (n * NUM_KEYPOINTS * RESULT_STRIDE) as u64)?;
         for (i, r) in res.chunks_exact(RESULT_STRIDE).enumerate() {
             let (t, k) = (start + i / NUM_KEYPOINTS, i % NUM_KEYPOINTS);
             let status = r[4] as u8;
             out.status[[t, k]] = status;
-            out.counts.bad_observations += r[6] as u64;
+            out.counts.bad_observations += r[7] as u64;
             if status == Status::Valid as u8 {
                 for c in 0..3 {
-                    out.points[[t, k, c]] = (r[c] as f64 + origin[c]) as f32;
+                    out.points[[t, k, c]] = (f32::from_bits(r[c]) as f64 + origin[c]) as f32;
                 }
-                out.reproj_px[[t, k]] = r[3];
-                let views = r[5] as u32;
+                out.reproj_px[[t, k]] = f32::from_bits(r[3]);
+                let views = r[5] as u64 | (r[6] as u64) << 32;
                 out.num_views[[t, k]] = views.count_ones() as u8;
                 for v in 0..v_n {
                     out.inliers[[t, k, v]] = ((views >> v) & 1) as u8;
