@@ -3,6 +3,7 @@
 
 pub mod backend;
 pub mod batch;
+pub mod confidence;
 pub mod error;
 pub mod eval;
 pub mod fit;

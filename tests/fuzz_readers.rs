@@ -198,7 +198,42 @@ fn readers_survive_mutated_inputs() {
         .join("keypoints2d")
         .join(&opened.views[0].name)
         .join("000001_keypoints.json");
+    // A Pose2Sim calibration (two cameras, one fisheye) and a hand PCA basis.
+    let toml = root.join("Calib_test.toml");
+    std::fs::write(
+        &toml,
+        "[cam_01]\nname = \"cam_01\"\nsize = [ 1088.0, 1920.0]\n\
+         matrix = [ [ 1681.2, 0.0, 532.9], [ 0.0, 1681.0, 948.1], [ 0.0, 0.0, 1.0]]\n\
+         distortions = [ -0.0007, 0.0021, 9.5e-06, 1.07e-05]\nrotation = [ 1.688, 1.048, -0.419]\n\
+         translation = [ 0.321, 0.956, 2.890]\nfisheye = false\n\n[cam_02]\nsize = [ 3840, 2160]\n\
+         matrix = [ [ 1800.0, 0.0, 1920.0], [ 0.0, 1800.0, 1080.0], [ 0.0, 0.0, 1.0]]\n\
+         distortions = [ 0.04, -0.01, 0.002, -0.0004]\nrotation = [ 0.1, -2.0, 0.3]\n\
+         translation = [ 0.5, 1.0, 3.0]\nfisheye = true\n\n[metadata]\nadjusted = false\nerror = 0.0\n",
+    )
+    .unwrap();
+    let pca = root.join("hand_pca.npz");
+    {
+        let mut out = io::npz::NpzOut::create(&pca).unwrap();
+        let c =
+            ndarray::Array2::<f64>::from_shape_fn((45, 45), |(i, j)| f64::from(u8::from(i == j)));
+        let m = ndarray::Array1::<f64>::from_elem(45, 0.1);
+        out.add("hands_componentsl", &c).unwrap();
+        out.add("hands_componentsr", &c).unwrap();
+        out.add("hands_meanl", &m).unwrap();
+        out.add("hands_meanr", &m).unwrap();
+        out.finish().unwrap();
+    }
     let readers: Vec<(&str, PathBuf, Reader)> = vec![
+        (
+            "pose2sim_calib",
+            toml,
+            Box::new(|p| io::pose2sim_calib::read_pose2sim_calib(p).is_ok()),
+        ),
+        (
+            "hand_pca",
+            pca,
+            Box::new(|p| ehm_gpu::model::hand_pca::HandPca::load(p).is_ok()),
+        ),
         (
             "openpose",
             kp,

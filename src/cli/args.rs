@@ -118,9 +118,13 @@ impl ModelArgs {
 /// Triangulation settings.
 #[derive(clap::Args, Clone, Debug)]
 pub struct TriArgs {
-    /// Observations need a confidence above this.
-    #[arg(long, default_value_t = 0.6)]
-    pub min_conf: f64,
+    /// Which detector made the keypoints: sets the confidence thresholds of triangulation, fit
+    /// and quality filter (auto: from the take's confidences; see the README).
+    #[arg(long, value_enum, default_value_t = ehm_gpu::confidence::Detector::Auto)]
+    pub detector: ehm_gpu::confidence::Detector,
+    /// Observations need a confidence above this (default: the detector's, 0.6 for the paper's).
+    #[arg(long)]
+    pub min_conf: Option<f64>,
     /// RANSAC inlier threshold, pixels at 3840 px image width (scaled with each view's width).
     #[arg(long, default_value_t = 35.0)]
     pub threshold_px: f64,
@@ -137,10 +141,25 @@ pub struct TriArgs {
 }
 
 impl TriArgs {
-    /// The options.
+    /// The detector's thresholds for `take`, printing what was chosen.
+    pub fn thresholds(&self, take: &Take) -> ehm_gpu::confidence::Thresholds {
+        let (_, th, line) = ehm_gpu::confidence::resolve(self.detector, take);
+        eprintln!("{line}");
+        th
+    }
+
+    /// The options for a take whose detector thresholds are `th`.
+    pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> TriOptions {
+        TriOptions {
+            min_conf: self.min_conf.unwrap_or(th.tri),
+            ..self.options()
+        }
+    }
+
+    /// The options with the paper's thresholds (batch mode, where takes share one set).
     pub fn options(&self) -> TriOptions {
         TriOptions {
-            min_conf: self.min_conf,
+            min_conf: self.min_conf.unwrap_or(self.detector.thresholds().tri),
             threshold_px: self.threshold_px,
             ransac: self.ransac,
             huber_px: self.huber_px,
@@ -212,6 +231,28 @@ impl FitArgs {
             o.sigma_betas = s;
         }
         o.hip_adjust |= self.hip_adjust;
+        o.validate()?;
+        Ok(o)
+    }
+
+    /// The options with the detector's thresholds `th` for what the fit-options file does not
+    /// set itself.
+    pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> Result<FitOptions> {
+        let mut o = self.options()?;
+        let named = |key: &str| -> Result<bool> {
+            let Some(p) = &self.fit_options else {
+                return Ok(false);
+            };
+            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+            Ok(v.get(key).is_some())
+        };
+        if !named("min_conf_body")? {
+            o.min_conf_body = th.fit_body;
+        }
+        if !named("min_conf_hand")? {
+            o.min_conf_hand = th.fit_hand;
+        }
         o.validate()?;
         Ok(o)
     }

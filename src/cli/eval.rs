@@ -87,13 +87,14 @@ fn leave_one_out(a: &EvalArgs) -> Result<()> {
     }
     .open_inputs()?;
     let model = a.model.load()?;
-    let (opts, notice) = ehm_gpu::pipeline::options_for_take(&a.fit_opts.options()?, &take);
+    let th = a.tri_opts.thresholds(&take);
+    let (opts, notice) = ehm_gpu::pipeline::options_for_take(&a.fit_opts.options_with(&th)?, &take);
     if let Some(n) = notice {
         eprintln!("{n}");
     }
     let prior = a.fit_opts.prior()?;
     let backend = a.backend.open()?;
-    let tri_opts = a.tri_opts.options();
+    let tri_opts = a.tri_opts.options_with(&th);
     let progress = ehm_gpu::progress::Progress::bar(take.views.len() as u64, "hold out");
     let report = ehm_gpu::holdout::leave_one_out(
         backend.as_ref(),

@@ -70,14 +70,19 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
     let take = a.take.open_inputs()?;
     let model = a.model.load()?;
-    let (opts, notice) = pipeline::options_for_take(&fit_options(a)?, &take);
+    let th = a.tri_opts.thresholds(&take);
+    let (opts, notice) = pipeline::options_for_take(&fit_options(a, &th)?, &take);
     if let Some(n) = notice {
         eprintln!("{n}");
     }
     let prior = a.fit.prior()?;
     let backend = a.backend.open()?;
     let cams = pipeline::camera_table(&take);
-    let tri_opts = a.tri_opts.options();
+    let tri_opts = a.tri_opts.options_with(&th);
+    let quality_opts = QualityOptions {
+        min_conf: th.quality,
+        ..QualityOptions::default()
+    };
     let t0 = Instant::now();
     let tri = match &a.tri {
         Some(p) => {
@@ -105,7 +110,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         &tri,
         &opts,
         prior,
-        &QualityOptions::default(),
+        &quality_opts,
         &progress,
     )?;
     progress.finish();
@@ -150,7 +155,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
             &run.stages,
             run.keypoints.view(),
             &cams,
-            QualityOptions::default().min_conf,
+            quality_opts.min_conf,
         )?;
         for c in charts {
             println!("wrote {}", c.display());
@@ -161,8 +166,11 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
 
 /// The fit options; with --keypoints-from the hip adjustment is on (the annotations' body is
 /// COCO-17, whose hips sit where COCO detectors put them).
-fn fit_options(a: &FitCmdArgs) -> Result<ehm_gpu::fit::FitOptions> {
-    let mut opts = a.fit.options()?;
+fn fit_options(
+    a: &FitCmdArgs,
+    th: &ehm_gpu::confidence::Thresholds,
+) -> Result<ehm_gpu::fit::FitOptions> {
+    let mut opts = a.fit.options_with(th)?;
     if a.take.keypoints_from.is_some() && !opts.hip_adjust {
         eprintln!("notice: --keypoints-from: COCO-17 hips, so the fit's hip adjustment is on");
         opts.hip_adjust = true;
@@ -211,10 +219,15 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
     };
     let model = a.model.load()?;
     let model_file = a.model.path();
-    let opts = fit_options(a)?;
+    // One set of thresholds for every take: the named detector's (auto: the paper's).
+    let th = a.tri_opts.detector.thresholds();
+    let opts = fit_options(a, &th)?;
     let prior = a.fit.prior()?;
-    let tri = a.tri_opts.options();
-    let quality = QualityOptions::default();
+    let tri = a.tri_opts.options_with(&th);
+    let quality = QualityOptions {
+        min_conf: th.quality,
+        ..QualityOptions::default()
+    };
     let prior_file = match &a.fit.pose_prior {
         Some(p) => Some(batch::fingerprint::files(&[p])?),
         None => None,

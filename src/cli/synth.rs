@@ -75,6 +75,42 @@ pub struct SynthArgs {
     /// fit the take with the same model.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Detector-like offsets of the wearer's hips, shoulders, ankles and ears (2-5 cm, in the
+    /// detections and the ground truth alike).
+    #[arg(long, value_enum, default_value_t = synth::offsets::OffsetProfile::None)]
+    keypoint_offsets: synth::offsets::OffsetProfile,
+    /// How the detector scores its keypoints.
+    #[arg(long, value_enum, default_value_t = synth::detect::ConfProfile::Default)]
+    conf_profile: synth::detect::ConfProfile,
+    /// A view noisier than the others: CAM=FACTOR (e.g. cam02=3) multiplies its keypoint noise;
+    /// repeatable.
+    #[arg(long, value_name = "CAM=FACTOR")]
+    view_noise: Vec<String>,
+}
+
+/// The per-view noise factors of `--view-noise` for `views` cameras named cam01, cam02, ...
+fn view_noise(specs: &[String], views: usize) -> Result<Vec<f64>> {
+    let mut out = vec![1.0; views];
+    for spec in specs {
+        let bad = || {
+            ehm_gpu::Error::usage(format!(
+                "--view-noise {spec:?}: expected CAM=FACTOR with CAM one of cam01..cam{views:02} and FACTOR >= 0"
+            ))
+        };
+        let (cam, f) = spec.split_once('=').ok_or_else(bad)?;
+        let v = cam
+            .trim()
+            .strip_prefix("cam")
+            .and_then(|n| n.parse::<usize>().ok())
+            .filter(|&n| (1..=views).contains(&n))
+            .ok_or_else(bad)?;
+        let f: f64 = f.trim().parse().map_err(|_| bad())?;
+        if !(f.is_finite() && f >= 0.0) {
+            return Err(bad());
+        }
+        out[v - 1] = f;
+    }
+    Ok(out)
 }
 
 pub fn run(a: &SynthArgs) -> Result<()> {
@@ -83,6 +119,15 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         Some(p) => SmplhModel::load(p)?,
         None => ehm_gpu::model::synth::model(0),
     };
+    let mut detect = DetectOptions {
+        body_noise_px: a.noise_body_px,
+        hand_noise_px: a.noise_hand_px,
+        dropout: a.dropout,
+        outliers: a.outliers,
+        view_noise: view_noise(&a.view_noise, a.views)?,
+        ..DetectOptions::default()
+    };
+    a.conf_profile.apply(&mut detect);
     let opts = SynthOptions {
         frames: a.frames,
         views: a.views,
@@ -93,13 +138,8 @@ pub fn run(a: &SynthArgs) -> Result<()> {
             beyond_limits: a.beyond_limits,
             ..MotionOptions::default()
         },
-        detect: DetectOptions {
-            body_noise_px: a.noise_body_px,
-            hand_noise_px: a.noise_hand_px,
-            dropout: a.dropout,
-            outliers: a.outliers,
-            ..DetectOptions::default()
-        },
+        detect,
+        keypoint_offsets: a.keypoint_offsets,
         ..SynthOptions::default()
     };
     let take = synth::generate(&model, &opts)?;

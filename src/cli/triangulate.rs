@@ -41,8 +41,8 @@ pub fn run(a: &TriangulateArgs) -> Result<()> {
         Progress::hidden()
     };
     let t0 = Instant::now();
-    let tri =
-        pipeline::triangulate_take(backend.as_ref(), &take, &cams, &a.tri.options(), &progress)?;
+    let tri_opts = a.tri.options_with(&a.tri.thresholds(&take));
+    let tri = pipeline::triangulate_take(backend.as_ref(), &take, &cams, &tri_opts, &progress)?;
     progress.finish();
     let secs = t0.elapsed().as_secs_f64();
     tri_npz::write(&a.out, &tri)?;
@@ -56,7 +56,7 @@ pub fn run(a: &TriangulateArgs) -> Result<()> {
     );
     println!("{}", tri.summary());
     if a.compare {
-        compare(&take, &cams, &tri, &a.tri.options())?;
+        compare(&take, &cams, &tri, &tri_opts)?;
     }
     println!("wrote {}", a.out.display());
     Ok(())

@@ -12,7 +12,7 @@
 //!   each other's place; a share `swap_share`) or a uniform position in the image, with a
 //!   confidence drawn from `outlier_conf`;
 //! - otherwise moved by Gaussian pixel noise (`body_noise_px`, `hand_noise_px` per coordinate)
-//!   with conf = clamp(0.95 - |error| / `conf_error_px` + N(0, `conf_noise`), 0.05, 0.99).
+//!   with conf = clamp(`conf_base` (0.95) - |error| / `conf_error_px` + N(0, `conf_noise`), 0.05, 0.99).
 //!
 //! Neck (1) and MidHip (8) always have conf 0, as the paper's detector leaves them. A person is
 //! reported when at least `min_keypoints` keypoints survive; the bystander, when present, comes
@@ -39,6 +39,8 @@ pub struct DetectOptions {
     pub hand_noise_px: f64,
     /// Image width the pixel values are given for (default 3840).
     pub reference_width: f64,
+    /// Confidence of an exact detection, before its noise (default 0.95).
+    pub conf_base: f64,
     /// Error at which the confidence has fallen by 1, pixels (default 50).
     pub conf_error_px: f64,
     /// Std of the confidence noise (default 0.03).
@@ -63,6 +65,35 @@ pub struct DetectOptions {
     pub min_keypoints: usize,
     /// Put the wearer first (default); otherwise the order of people is random.
     pub wearer_first: bool,
+    /// Per view, a factor on the keypoint noise (a view further away or more blurred); views
+    /// past the end have 1 (default: none).
+    pub view_noise: Vec<f64>,
+}
+
+/// How a detector scores its keypoints (`synth --conf-profile`): the confidence of an exact
+/// detection, how fast it falls with the error, and its noise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ConfProfile {
+    /// ehm-gpu's default: 0.95 at no error, 0.03 noise (nearly every keypoint above 0.6).
+    Default,
+    /// OpenPose-like: mostly 0.3-0.8 (0.62 at no error, 0.12 noise), so 0.6 drops about half.
+    Openpose,
+    /// ViTPose-like: mostly 0.6-0.95 (0.88 at no error, 0.06 noise).
+    Vitpose,
+}
+
+impl ConfProfile {
+    /// Sets the confidence model of `o`.
+    pub fn apply(self, o: &mut DetectOptions) {
+        let (base, noise, error) = match self {
+            ConfProfile::Default => (0.95, 0.03, 50.0),
+            ConfProfile::Openpose => (0.62, 0.12, 60.0),
+            ConfProfile::Vitpose => (0.88, 0.06, 80.0),
+        };
+        o.conf_base = base;
+        o.conf_noise = noise;
+        o.conf_error_px = error;
+    }
 }
 
 impl Default for DetectOptions {
@@ -71,6 +102,7 @@ impl Default for DetectOptions {
             body_noise_px: 4.0,
             hand_noise_px: 6.0,
             reference_width: 3840.0,
+            conf_base: 0.95,
             conf_error_px: 50.0,
             conf_noise: 0.03,
             dropout: 0.10,
@@ -83,6 +115,7 @@ impl Default for DetectOptions {
             bystander_run_frames: 30.0,
             min_keypoints: 5,
             wearer_first: true,
+            view_noise: Vec::new(),
         }
     }
 }
@@ -110,7 +143,9 @@ impl DetectOptions {
             && self.outlier_conf.0 <= self.outlier_conf.1
             && share(self.bystander_presence)
             && self.bystander_run_frames.is_finite()
-            && self.bystander_run_frames >= 1.0;
+            && self.bystander_run_frames >= 1.0
+            && (0.05..=1.0).contains(&self.conf_base)
+            && self.view_noise.iter().all(|&f| f.is_finite() && f >= 0.0);
         if ok {
             Ok(())
         } else {
@@ -230,10 +265,12 @@ struct Corrupter<'a> {
     chains: Vec<Chain>,
     q_single: f64,
     scale: f64,
+    /// This view's factor on the keypoint noise.
+    noise: f64,
 }
 
 impl<'a> Corrupter<'a> {
-    fn new(cam: &'a Camera, o: &'a DetectOptions, seed: u64) -> Self {
+    fn new(cam: &'a Camera, o: &'a DetectOptions, seed: u64, noise: f64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let q_group = o.dropout * o.dropout_grouped;
         let groups = groups();
@@ -250,6 +287,7 @@ impl<'a> Corrupter<'a> {
             // Single drops fill the rest: 1 - (1 - q_group)(1 - q_single) = dropout.
             q_single: 1.0 - (1.0 - o.dropout) / (1.0 - q_group),
             scale: cam.intrinsics.width as f64 / o.reference_width,
+            noise,
         }
     }
 
@@ -330,7 +368,8 @@ impl<'a> Corrupter<'a> {
                 o.hand_noise_px
             } else {
                 o.body_noise_px
-            } * self.scale;
+            } * self.scale
+                * self.noise;
             let noise = self.normal2() * sigma;
             let conf_noise: f64 = self.rng.sample::<f64, _>(StandardNormal) * o.conf_noise;
             let (ux, uy, uc) = (
@@ -351,7 +390,7 @@ impl<'a> Corrupter<'a> {
                 }
             } else {
                 let err = noise.norm() / self.scale;
-                let conf = (0.95 - err / o.conf_error_px + conf_noise).clamp(0.05, 0.99);
+                let conf = (o.conf_base - err / o.conf_error_px + conf_noise).clamp(0.05, 0.99);
                 [uv.x + noise.x, uv.y + noise.y, conf]
             };
         }
@@ -396,8 +435,9 @@ pub fn detect(
     let reported = |p: &Person| p.iter().filter(|k| k[2] > 0.0).count() >= opts.min_keypoints;
     for (v, (_, cam)) in cameras.iter().enumerate() {
         let vs = sub_seed(seed, v as u64 + 1);
-        let mut wc = Corrupter::new(cam, opts, sub_seed(vs, 1));
-        let mut bc = Corrupter::new(cam, opts, sub_seed(vs, 2));
+        let noise = opts.view_noise.get(v).copied().unwrap_or(1.0);
+        let mut wc = Corrupter::new(cam, opts, sub_seed(vs, 1), noise);
+        let mut bc = Corrupter::new(cam, opts, sub_seed(vs, 2), noise);
         let mut order = ChaCha8Rng::seed_from_u64(sub_seed(vs, 3));
         let mut presence = Chain::new(
             &mut order,
@@ -585,6 +625,26 @@ mod stats {
         assert!(two > 0 && (two as f64) < n, "bystander in {two} of {n}");
     }
 
+    /// View `v`'s wearer body detections against their clean projections: the sum of squared
+    /// coordinate errors, the number of coordinates, the confidences.
+    fn body_errors(take: &crate::synth::SynthTake, v: usize) -> (f64, usize, Vec<f64>) {
+        let d = &take.detections;
+        let (mut s, mut n, mut c) = (0.0, 0, vec![]);
+        for t in 0..d.people[v].len() {
+            let Some(i) = d.wearer[v][t] else { continue };
+            for k in 0..kp::LEFT_HAND {
+                let p = d.people[v][t][i][k];
+                if p[2] > 0.0 {
+                    s += (p[0] - d.clean[[v, t, k, 0]]).powi(2)
+                        + (p[1] - d.clean[[v, t, k, 1]]).powi(2);
+                    n += 2;
+                    c.push(p[2]);
+                }
+            }
+        }
+        (s, n, c)
+    }
+
     #[test]
     fn noise_scales_with_the_image() {
         let mut o = SynthOptions {
@@ -601,16 +661,10 @@ mod stats {
         let d = &take.detections;
         let (mut s, mut n) = (0.0, 0);
         for v in 0..take.cameras.len() {
+            let (sv, nv, _) = body_errors(&take, v);
+            s += sv;
+            n += nv;
             for t in 0..o.frames {
-                let Some(i) = d.wearer[v][t] else { continue };
-                for k in 0..kp::LEFT_HAND {
-                    let p = d.people[v][t][i][k];
-                    if p[2] > 0.0 {
-                        s += (p[0] - d.clean[[v, t, k, 0]]).powi(2)
-                            + (p[1] - d.clean[[v, t, k, 1]]).powi(2);
-                        n += 2;
-                    }
-                }
                 assert!(!d.outlier.slice(ndarray::s![v, t, ..]).iter().any(|x| *x));
             }
         }
@@ -621,5 +675,38 @@ mod stats {
             ..DetectOptions::default()
         };
         assert!(bad.validate().is_err());
+    }
+
+    /// `view_noise` scales one view's noise; the OpenPose-like profile scores mostly 0.3-0.8.
+    #[test]
+    fn view_noise_and_confidence_profiles() {
+        let mut o = SynthOptions {
+            seed: 5,
+            frames: 60,
+            bystander: false,
+            ..SynthOptions::default()
+        };
+        o.detect.outliers = 0.0;
+        o.detect.dropout = 0.0;
+        o.detect.view_noise = vec![1.0, 3.0];
+        ConfProfile::Openpose.apply(&mut o.detect);
+        let take = generate(test_model(), &o).expect("take");
+        let mut stds = vec![];
+        let mut confs = vec![];
+        for v in 0..2 {
+            let (s, n, c) = body_errors(&take, v);
+            stds.push((s / n as f64).sqrt());
+            if v == 0 {
+                confs = c;
+            }
+        }
+        assert!((stds[1] / stds[0] / 3.0 - 1.0).abs() < 0.15, "{stds:?}");
+        confs.sort_by(f64::total_cmp);
+        let median = confs[confs.len() / 2];
+        let share = confs.iter().filter(|&&c| c > 0.6).count() as f64 / confs.len() as f64;
+        assert!(
+            (0.45..0.65).contains(&median) && (0.25..0.6).contains(&share),
+            "{median} {share}"
+        );
     }
 }

@@ -14,6 +14,7 @@ pub mod head;
 pub mod inputs;
 mod locomotion;
 pub mod motion;
+pub mod offsets;
 pub(crate) mod pose;
 pub mod rig;
 pub mod write;
@@ -61,6 +62,8 @@ pub struct SynthOptions {
     pub detect: DetectOptions,
     /// The Aria head track.
     pub head: HeadOptions,
+    /// Detector-like offsets of the wearer's keypoints, in the detections and the ground truth.
+    pub keypoint_offsets: offsets::OffsetProfile,
 }
 
 impl Default for SynthOptions {
@@ -75,6 +78,7 @@ impl Default for SynthOptions {
             rig: RigOptions::default(),
             detect: DetectOptions::default(),
             head: HeadOptions::default(),
+            keypoint_offsets: Default::default(),
         }
     }
 }
@@ -119,7 +123,8 @@ pub fn generate(model: &SmplhModel, opts: &SynthOptions) -> Result<SynthTake> {
     let gen = motion::generate_logged(model, t, fps, sub_seed(seed, TAG_MOTION), &opts.motion)?;
     let cameras = rig::gopro_rig(opts.views, sub_seed(seed, TAG_RIG), &opts.rig)?;
     let joints3d = skin(model, &gen.motion, false).joints;
-    let keypoints3d = openpose_keypoints(&joints3d);
+    let mut keypoints3d = openpose_keypoints(&joints3d);
+    offsets::apply(model, &gen.motion, &mut keypoints3d, opts.keypoint_offsets);
 
     let bystander = if opts.bystander {
         let m = bystander_motion(model, opts, &cameras)?;
