@@ -453,3 +453,56 @@ fn wearer_check_across_views_corrects_the_head_test() {
     );
     assert!(after * 3 <= before, "{before} -> {after}");
 }
+
+/// Without a head track (`person: "consensus"`), the bystander test takes: the highest
+/// confidence takes the bystander in some view-frames; the consensus across views (tracked from
+/// frame to frame) takes the person the other views see, the wearer, far more often.
+#[test]
+fn person_consensus_without_a_head_track() {
+    for (seed, views) in [(5u64, 4usize), (8, 3)] {
+        let o = SynthOptions {
+            frames: 120,
+            views,
+            seed,
+            detect: DetectOptions {
+                dropout: 0.2,
+                outliers: 0.05,
+                ..DetectOptions::default()
+            },
+            ..SynthOptions::default()
+        };
+        let s = synth::generate(model(), &o).expect("synthetic take");
+        let (dir, _) = write(&s, &WriteOptions::default());
+        std::fs::remove_file(dir.path().join("trajectory/closed_loop_trajectory.csv")).unwrap();
+        let m_path = dir.path().join("take.json");
+        let mut m = TakeManifest::read(&m_path).expect("take.json");
+        m.timesync = None;
+        let wrong = |take: &Take| {
+            let mut n = 0;
+            for v in 0..views {
+                for t in 0..120 {
+                    let w = wearer(&s, v, t);
+                    // Only view-frames where the wearer is detected and someone else too.
+                    if w.iter().all(|p| p[2] == 0.0) || take.people[v][t].len() < 2 {
+                        continue;
+                    }
+                    n += usize::from(!same_keypoints(&read_keypoints(take, v, t), &w));
+                }
+            }
+            n
+        };
+        m.person = Some(ehm_gpu::io::openpose::PersonSelect::HighestConfidence);
+        m.write(&m_path).unwrap();
+        let plain = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
+        m.person = Some(ehm_gpu::io::openpose::PersonSelect::Consensus);
+        m.write(&m_path).unwrap();
+        let agreed = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
+        let (before, after) = (wrong(&plain), wrong(&agreed));
+        println!("seed {seed}, {views} views: wrong picks among crowded view-frames: highest confidence {before}, consensus {after}");
+        assert!(
+            before >= 5,
+            "the highest confidence erred in only {before} view-frames"
+        );
+        assert!(after * 3 <= before, "{before} -> {after}");
+    }
+}

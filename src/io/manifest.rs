@@ -18,8 +18,9 @@
 //!   camera matrix with balance b, scaled to w x h; a portrait camera swaps a landscape w x h; the
 //!   size defaults to the calibration's) or `{"pinhole": {"K": [[..],[..],[..]], "width": w,
 //!   "height": h}}` (pinhole pixels of the given K). `view_keypoint_space` overrides it per view.
-//! - `person`: `"highest_confidence"`, `{"index": n}`, `{"nearest": [x, y]}` or `"head"` (per
-//!   view and frame the person nearest the Aria head projected into the view; needs the
+//! - `person`: `"highest_confidence"`, `{"index": n}`, `{"nearest": [x, y]}`, `"consensus"` (the
+//!   person the views agree on, without a head track; [`PersonSelect::Consensus`]) or `"head"`
+//!   (per view and frame the person nearest the Aria head projected into the view; needs the
 //!   trajectory; see [`PersonSelect::Head`]).
 //! - `head_timestamps_ns`: per frame the Aria device time of the frame (null where unknown);
 //!   `timesync`: read them from `timesync.csv` instead (frame k = row `start_idx + 1 + k`,

@@ -47,6 +47,9 @@ pub enum PersonSelect {
     /// projected into the view (the paper's wearer test, made robust: [`crate::select::head`]).
     /// Needs a head track; see [`crate::select::head::HeadHint`] for frames without one.
     Head,
+    /// Without a head track: per view and frame the person the other views' picks agree with
+    /// (triangulated across views), tracked from frame to frame ([`crate::select`]).
+    Consensus,
 }
 
 /// The layout to write.

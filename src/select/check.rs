@@ -64,6 +64,28 @@ fn reach(k: usize) -> f64 {
     }
 }
 
+/// What a frame's check is anchored to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Anchor {
+    /// The Aria head: a consensus decides only if it is the wearer (within reach of the head).
+    Head([f64; 3]),
+    /// No head position at this frame: the frame keeps its first picks.
+    Unknown,
+    /// No head track (`person: "consensus"`): the views' agreement alone decides.
+    Agreement,
+}
+
+impl Anchor {
+    /// `None` where the frame is not checked, else the head the consensus must reach (if any).
+    fn needed(self) -> Option<Option<[f64; 3]>> {
+        match self {
+            Anchor::Head(h) => Some(Some(h)),
+            Anchor::Unknown => None,
+            Anchor::Agreement => Some(None),
+        }
+    }
+}
+
 /// What [`check`] changed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CheckReport {
@@ -77,12 +99,12 @@ pub struct CheckReport {
 
 /// The picks after the check, per view and frame: an index into that view-frame's candidates,
 /// or `None`. `cands[v][t]` are the ranked candidates; `camera(v, t)` the observation camera;
-/// `head[t]` the Aria head; `frames` the frames to check (the others keep their first
-/// candidate).
+/// `anchors[t]` what frame t is checked against (past the end: unknown); `frames` the frames
+/// to check (the others keep their first candidate).
 pub fn check(
     cands: &[Vec<Ranked>],
     camera: &(dyn Fn(usize, usize) -> Camera + Sync),
-    head: &[Option<[f64; 3]>],
+    anchors: &[Anchor],
     frames: &[bool],
     opts: &TriOptions,
 ) -> (Vec<Vec<Option<usize>>>, CheckReport) {
@@ -100,7 +122,8 @@ pub fn check(
                 return (first, 0, 0);
             }
             let cams: Vec<Camera> = (0..views).map(|v| camera(v, t)).collect();
-            check_frame(&ranked, &cams, head.get(t).copied().flatten(), first, opts)
+            let anchor = anchors.get(t).copied().unwrap_or(Anchor::Unknown);
+            check_frame(&ranked, &cams, anchor, first, opts)
         })
         .collect();
     let mut picks = vec![vec![None; n]; views];
@@ -118,16 +141,35 @@ pub fn check(
     (picks, report)
 }
 
+/// One frame of the consensus mode (no head track): `ranked[v]` the candidates of view v (the
+/// one tracked from the previous frame first), `cams[v]` the cameras; the picks and how many
+/// views were switched and dropped against the first candidates.
+pub fn check_frame_agreement(
+    ranked: &[&Ranked],
+    cams: &[Camera],
+    opts: &TriOptions,
+) -> (Vec<Option<usize>>, usize, usize) {
+    let first = ranked
+        .iter()
+        .map(|c| (!c.is_empty()).then_some(0))
+        .collect();
+    check_frame(ranked, cams, Anchor::Agreement, first, opts)
+}
+
 /// One frame: the picks, and how many views were switched and dropped (against the first
 /// candidates).
 fn check_frame(
     ranked: &[&Ranked],
     cams: &[Camera],
-    head: Option<[f64; 3]>,
+    head: Anchor,
     first: Vec<Option<usize>>,
     opts: &TriOptions,
 ) -> (Vec<Option<usize>>, usize, usize) {
-    let mut pick = first.clone();
+    let mut pick = if head == Anchor::Agreement {
+        support_picks(ranked, cams, opts)
+    } else {
+        first.clone()
+    };
     let many = ranked.len() > SHARED_CONSENSUS_VIEWS;
     let pairs = if many {
         let table = crate::geometry::camera::CameraTable::fixed(cams.to_vec(), 1);
@@ -140,7 +182,8 @@ fn check_frame(
             let all: Vec<(usize, &Keypoints67)> = (0..ranked.len())
                 .filter_map(|w| pick[w].map(|i| (w, &ranked[w][i])))
                 .collect();
-            head.and_then(|h| consensus(&all, cams, h, opts, &pairs))
+            head.needed()
+                .and_then(|h| consensus(&all, cams, h, opts, &pairs))
         });
         let next: Vec<Option<usize>> = (0..ranked.len())
             .map(|v| decide(v, ranked, cams, &pick, head, opts, &pairs, shared.as_ref()))
@@ -171,7 +214,7 @@ fn decide(
     ranked: &[&Ranked],
     cams: &[Camera],
     pick: &[Option<usize>],
-    head: Option<[f64; 3]>,
+    head: Anchor,
     opts: &TriOptions,
     pairs: &[(usize, usize)],
     shared: Option<&Option<Vec<Option<Vector3<f64>>>>>,
@@ -191,7 +234,9 @@ fn decide(
     let points = match shared {
         Some(s) => s.as_ref(),
         None => {
-            own = head.and_then(|h| consensus(&others, cams, h, opts, pairs));
+            own = head
+                .needed()
+                .and_then(|h| consensus(&others, cams, h, opts, pairs));
             own.as_ref()
         }
     };
@@ -234,7 +279,7 @@ fn decide(
 fn consensus(
     others: &[(usize, &Keypoints67)],
     cams: &[Camera],
-    head: [f64; 3],
+    head: Option<[f64; 3]>,
     opts: &TriOptions,
     pairs: &[(usize, usize)],
 ) -> Option<Vec<Option<Vector3<f64>>>> {
@@ -265,6 +310,10 @@ fn consensus(
     if attempted < MIN_TESTED || (valid as f64) < AGREE * attempted as f64 {
         return None;
     }
+    // Without a head (the consensus mode), agreement is all.
+    let Some(head) = head else {
+        return Some(points);
+    };
     // The wearer's keypoints lie within reach of its head, and an upper-body one must be seen.
     let head = Vector3::from(head);
     let (mut within, mut upper) = (0usize, false);
@@ -276,6 +325,67 @@ fn consensus(
         }
     }
     (upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points)
+}
+
+/// Whether candidate `a` of view `va` and `b` of view `vb` are one person: most of the body
+/// keypoints both see confidently triangulate from the two views within the inlier threshold.
+fn same_person(
+    (va, a): (usize, &Keypoints67),
+    (vb, b): (usize, &Keypoints67),
+    cams: &[Camera],
+    opts: &TriOptions,
+) -> bool {
+    let (mut tested, mut agree) = (0usize, 0usize);
+    for k in 0..kp::LEFT_HAND {
+        if a[k][2] < TEST_CONF || b[k][2] < TEST_CONF {
+            continue;
+        }
+        let prep = |v: usize, q: &[f64; 3]| match cpu::prepare(
+            v,
+            &cams[v],
+            [q[0] as f32, q[1] as f32, q[2] as f32],
+            opts,
+        ) {
+            Prepared::Ok(o) => Some(o),
+            _ => None,
+        };
+        let (Some(oa), Some(ob)) = (prep(va, &a[k]), prep(vb, &b[k])) else {
+            continue;
+        };
+        tested += 1;
+        let r = cpu::point(&[oa, ob], false, &[], opts);
+        let thr = opts.threshold_for(cams[va].intrinsics.width.max(cams[vb].intrinsics.width));
+        agree += usize::from(r.status == Status::Valid && r.err <= thr);
+    }
+    tested >= MIN_TESTED && agree as f64 >= AGREE * tested as f64
+}
+
+/// The consensus mode's starting picks: per view the candidate that the most other views see
+/// too (one of their candidates is the same person), so that the person every camera sees wins
+/// over one that only some do; ties go to the earlier candidate of the ranking.
+fn support_picks(ranked: &[&Ranked], cams: &[Camera], opts: &TriOptions) -> Vec<Option<usize>> {
+    (0..ranked.len())
+        .map(|v| {
+            let support = |c: &Keypoints67| {
+                (0..ranked.len())
+                    .filter(|&w| w != v)
+                    .filter(|&w| {
+                        ranked[w]
+                            .iter()
+                            .any(|d| same_person((v, c), (w, d), cams, opts))
+                    })
+                    .count()
+            };
+            let mut best: Option<(usize, usize)> = None;
+            for (i, c) in ranked[v].iter().enumerate() {
+                let s = support(c);
+                if best.is_none_or(|(_, b)| s > b) {
+                    best = Some((i, s));
+                }
+            }
+            best.map(|(i, _)| i)
+        })
+        .collect()
 }
 
 /// The share of a candidate's confident keypoints within `thr` pixels of the consensus points
@@ -361,7 +471,7 @@ mod tests {
         let (picks, report) = check(
             &cands,
             &camera,
-            &[Some(eyes.into())],
+            &[Anchor::Head(eyes.into())],
             &[true],
             &TriOptions::default(),
         );
@@ -429,7 +539,13 @@ mod tests {
         ];
         let cams = s.cams.clone();
         let camera = move |v: usize, _t: usize| cams[v];
-        let (picks, report) = check(&cands, &camera, &[None], &[false], &TriOptions::default());
+        let (picks, report) = check(
+            &cands,
+            &camera,
+            &[Anchor::Unknown],
+            &[false],
+            &TriOptions::default(),
+        );
         assert_eq!(picks, vec![vec![Some(0)]; 3]);
         assert_eq!(report, CheckReport::default());
     }
