@@ -105,16 +105,6 @@ fn distances(
         .collect()
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
-    }
-}
-
 /// The statistics of one set of samples' distances (fit, tri, dlt).
 fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
     let col = |i: usize| -> (Option<f64>, f64) {
@@ -124,7 +114,7 @@ fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
         } else {
             v.len() as f64 / d.len() as f64
         };
-        (median(v), cov)
+        (crate::eval::median(&v), cov)
     };
     let ((fit_px, fit_coverage), (tri_px, tri_coverage), (dlt_px, dlt_coverage)) =
         (col(0), col(1), col(2));

@@ -247,7 +247,7 @@ pub fn reprojection_per_frame(
     for v in 0..cameras.views {
         for t in 0..cameras.frames {
             let cam = cameras.get(v, t);
-            let mut errors: Vec<f64> = (0..NUM_KEYPOINTS)
+            let errors: Vec<f64> = (0..NUM_KEYPOINTS)
                 .filter_map(|k| {
                     let det = detections.slice(ndarray::s![v, t, k, ..]);
                     let uv = sample(&det, min_conf, &mut invalid)?;
@@ -256,14 +256,8 @@ pub fn reprojection_per_frame(
                     Some((cam.project(&x)? - uv).norm())
                 })
                 .collect();
-            if !errors.is_empty() {
-                errors.sort_by(f64::total_cmp);
-                let n = errors.len();
-                out[[v, t]] = if n % 2 == 1 {
-                    errors[n / 2]
-                } else {
-                    0.5 * (errors[n / 2 - 1] + errors[n / 2])
-                };
+            if let Some(m) = crate::eval::median(&errors) {
+                out[[v, t]] = m;
             }
         }
     }

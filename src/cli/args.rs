@@ -239,18 +239,18 @@ impl FitArgs {
     /// set itself.
     pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> Result<FitOptions> {
         let mut o = self.options()?;
-        let named = |key: &str| -> Result<bool> {
-            let Some(p) = &self.fit_options else {
-                return Ok(false);
-            };
-            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-            let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-            Ok(v.get(key).is_some())
+        // The keys the fit-options file sets (options() has read and checked it already).
+        let given: serde_json::Value = match &self.fit_options {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+                serde_json::from_str(&text).unwrap_or_default()
+            }
+            None => serde_json::Value::Null,
         };
-        if !named("min_conf_body")? {
+        if given.get("min_conf_body").is_none() {
             o.min_conf_body = th.fit_body;
         }
-        if !named("min_conf_hand")? {
+        if given.get("min_conf_hand").is_none() {
             o.min_conf_hand = th.fit_hand;
         }
         o.validate()?;
