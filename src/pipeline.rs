@@ -263,6 +263,7 @@ pub fn finish_fit(
         motion,
         stages: res.stages,
         lm: res.lm,
+        noise_scales: res.noise_scales,
         keypoints,
         quality,
         valid,
@@ -305,6 +306,7 @@ pub fn write_fit(
         "stages": run.stages,
         "lm": { "linearizations": run.lm.linearizations, "solves": run.lm.solves, "decisions": run.lm.history_text() },
         "quality": run.quality,
+        "noise_scales": noise_scales_json(take, &run.noise_scales),
         "options": rec.opts,
     });
     if let Some(f) = &rec.fingerprint {
@@ -313,6 +315,19 @@ pub fn write_fit(
     let text = serde_json::to_string_pretty(&summary)
         .map_err(|e| crate::Error::usage(format!("fit.json: {e}")))?;
     crate::io::atomic::write_string(out.with_extension("json"), &text)
+}
+
+/// The views' noise scales (fit::noise) as `{ view: { "body": s, "hands": s } }`.
+fn noise_scales_json(take: &Take, scales: &[f64]) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for (v, view) in take.views.iter().enumerate() {
+        let at = |g: usize| scales.get(v * crate::fit::noise::GROUPS + g).copied();
+        m.insert(
+            view.name.clone(),
+            serde_json::json!({ "body": at(0), "hands": at(1) }),
+        );
+    }
+    serde_json::Value::Object(m)
 }
 
 /// Ground-truth keypoints (T, 67, 3) of `take` from its body and hand annotations (NaN where not

@@ -780,6 +780,127 @@ fn egoexo_automatic_annotations_fit() {
     );
 }
 
+/// A GPU backend whose device is destroyed (a real wgpu device loss) when its `lose_at`-th fit
+/// batch starts.
+struct LosesDevice {
+    gpu: ehm_gpu::backend::GpuBackend,
+    batches: std::sync::atomic::AtomicUsize,
+    lose_at: usize,
+}
+
+impl ehm_gpu::backend::Backend for LosesDevice {
+    fn name(&self) -> String {
+        self.gpu.name()
+    }
+    fn is_gpu(&self) -> bool {
+        true
+    }
+    fn skin(
+        &self,
+        model: &ehm_gpu::model::SmplhModel,
+        motion: &ehm_gpu::model::Motion,
+        output: ehm_gpu::backend::SkinOutput,
+    ) -> ehm_gpu::Result<ehm_gpu::backend::Skinned> {
+        self.gpu.skin(model, motion, output)
+    }
+    fn triangulate(
+        &self,
+        input: &ehm_gpu::triangulate::TriInput,
+        opts: &ehm_gpu::triangulate::TriOptions,
+        progress: &ehm_gpu::progress::Progress,
+    ) -> ehm_gpu::Result<ehm_gpu::triangulate::TriOutput> {
+        self.gpu.triangulate(input, opts, progress)
+    }
+    fn fit_batch(
+        &self,
+        jobs: &[ehm_gpu::fit::FitJob],
+        progress: &ehm_gpu::progress::Progress,
+    ) -> ehm_gpu::Result<ehm_gpu::fit::FitBatch> {
+        let n = self
+            .batches
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if n + 1 == self.lose_at {
+            self.gpu.ctx.device.destroy();
+        }
+        self.gpu.fit_batch(jobs, progress)
+    }
+}
+
+/// The device is lost mid-batch (destroyed while the second of three takes starts; one take per
+/// engine batch): with the CPU fallback (`--backend auto`) the rest are fitted on the CPU, equal
+/// to a CPU batch's byte for byte; without it (`--backend gpu`) they fail naming the loss.
+fn gpu_lost_mid_batch() {
+    use ehm_gpu::batch;
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    let names = ["walk_a", "walk_b", "walk_c"];
+    synth_takes(&takes, &names, 12);
+    let refs = batch::source::from_folder(&takes).unwrap();
+    let model = ehm_gpu::model::synth::model(0);
+    let cfg = |out: &Path, cpu_fallback: bool| batch::BatchConfig {
+        out_dir: out.to_path_buf(),
+        shard: batch::shard::Shard::ALL,
+        fail_fast: false,
+        model: &model,
+        model_file: None,
+        tri: ehm_gpu::triangulate::TriOptions::default(),
+        fit: ehm_gpu::fit::FitOptions::default(),
+        prior: None,
+        quality: ehm_gpu::quality::QualityOptions::default(),
+        options: serde_json::json!({}),
+        cpu_fallback,
+        group_takes: 1,
+    };
+    let losing = || {
+        let req = ehm_gpu::backend::gpu::AdapterRequest::from_env(true).unwrap();
+        Box::new(LosesDevice {
+            gpu: ehm_gpu::backend::GpuBackend::new(&req).unwrap(),
+            batches: Default::default(),
+            lose_at: 2,
+        })
+    };
+    let cpu_out = dir.path().join("cpu");
+    let r = batch::run(
+        Box::new(ehm_gpu::backend::CpuBackend::new()),
+        &refs,
+        &cfg(&cpu_out, false),
+    )
+    .unwrap();
+    assert_eq!(r.ok, 3);
+    // --backend auto: the first take on the GPU, the others on the CPU after the loss.
+    let out = dir.path().join("auto");
+    let r = batch::run(losing(), &refs, &cfg(&out, true)).unwrap();
+    assert_eq!((r.ok, r.failed), (3, 0), "{r:?}");
+    let lines = by_take(&summary(&out));
+    let gpu_name = lines["walk_a"]["backend"].as_str().unwrap().to_string();
+    assert!(gpu_name.starts_with("gpu"), "{gpu_name}");
+    for name in &names[1..] {
+        let l = &lines[*name];
+        assert_eq!(l["status"], "ok", "{l}");
+        assert!(l["backend"].as_str().unwrap().starts_with("cpu"), "{l}");
+        let a = std::fs::read(cpu_out.join(name).join("fit.npz")).unwrap();
+        let b = std::fs::read(out.join(name).join("fit.npz")).unwrap();
+        assert!(
+            a == b,
+            "{name}: the fallback's fit.npz differs from the CPU batch's"
+        );
+    }
+    // --backend gpu: no fallback; the takes after the loss fail with the device's error.
+    let out = dir.path().join("gpu");
+    let r = batch::run(losing(), &refs, &cfg(&out, false)).unwrap();
+    assert_eq!((r.ok, r.failed), (1, 2), "{r:?}");
+    let lines = by_take(&summary(&out));
+    for name in &names[1..] {
+        let l = &lines[*name];
+        assert_eq!(l["status"], "failed", "{l}");
+        let e = l["error"].as_str().unwrap();
+        assert!(
+            e.contains("lost"),
+            "{name}: {e:?} should name the device loss"
+        );
+    }
+}
+
 fn main() {
     let trials = vec![
         common::trial("batch_with_broken_takes [cpu]", &[], || {
@@ -788,6 +909,7 @@ fn main() {
         common::trial("batch_with_broken_takes [gpu]", &[Need::Gpu], || {
             batch_with_broken_takes("gpu")
         }),
+        common::trial("gpu_lost_mid_batch", &[Need::Gpu], gpu_lost_mid_batch),
         common::trial("kill_and_resume", &[], kill_and_resume),
         common::trial(
             "shards_cover_every_take_once",

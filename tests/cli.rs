@@ -52,6 +52,11 @@ fn main() {
         ),
         common::trial("info_lists_adapters", &[], info_lists_adapters),
     ];
+    trials.push(common::trial(
+        "sixty_and_thirty_fps_agree",
+        &[],
+        sixty_and_thirty_fps_agree,
+    ));
     // The main commands with each backend, as a user runs them.
     for backend in ["cpu", "gpu"] {
         let needs: &[Need] = if backend == "gpu" { &[Need::Gpu] } else { &[] };
@@ -248,6 +253,13 @@ fn synth_triangulate_fit_eval(backend: &str) {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("fit.json")).unwrap())
             .unwrap();
     assert_eq!(summary["frames"], 40);
+    // The views' noise scales of the last stage, per view and keypoint group.
+    for cam in ["cam01", "cam02", "cam03"] {
+        for g in ["body", "hands"] {
+            let v = summary["noise_scales"][cam][g].as_f64().unwrap();
+            assert!((0.25..=4.0).contains(&v), "{cam} {g}: {v}");
+        }
+    }
     let ev = dir.path().join("eval.json");
     let text = ok(&[
         "eval",
@@ -334,4 +346,106 @@ fn demo_runs_end_to_end(backend: &str) {
     }
     let e = fails(&args);
     assert!(e.contains("exists"), "{e}");
+}
+
+/// Fitted keypoints (T, 67, 3) of a fit.npz.
+fn fitted_keypoints(fit: &Path) -> ndarray::Array3<f64> {
+    let mut npz = ehm_gpu::io::npz::NpzIn::open(fit).unwrap();
+    let a = npz.float_any("joints3d").unwrap();
+    let s = a.shape().to_vec();
+    a.into_shape_with_order((s[1], s[2], s[3])).unwrap()
+}
+
+/// Mean distance (mm) of keypoints `ks` between frames 2t of `a` and t of `b`.
+fn mean_gap_mm(
+    a: &ndarray::Array3<f64>,
+    b: &ndarray::Array3<f64>,
+    ks: std::ops::Range<usize>,
+) -> f64 {
+    let (mut sum, mut n) = (0.0, 0);
+    for t in 0..b.shape()[0] {
+        for k in ks.clone() {
+            let d: f64 = (0..3)
+                .map(|c| (a[[2 * t, k, c]] - b[[t, k, c]]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d.is_finite() {
+                sum += d;
+                n += 1;
+            }
+        }
+    }
+    1000.0 * sum / n.max(1) as f64
+}
+
+/// One motion captured at 60 fps (120 frames) and at 30 fps (60 frames, every other frame of the
+/// same motion, its own detector noise): the two fits agree within the noise, since every temporal
+/// term scales with the take's frame rate.
+fn sixty_and_thirty_fps_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut fits = Vec::new();
+    let mut errors = Vec::new();
+    for (name, frames, fps) in [("t60", "120", "60"), ("t30", "60", "30")] {
+        let take = dir.path().join(name);
+        ok(&[
+            "synth",
+            "--out",
+            s(&take),
+            "--frames",
+            frames,
+            "--fps",
+            fps,
+            "--motion-fps",
+            "60",
+            "--views",
+            "4",
+            "--seed",
+            "7",
+        ]);
+        let fit = dir.path().join(format!("{name}.npz"));
+        ok(&[
+            "fit",
+            "--take",
+            s(&take),
+            "--out",
+            s(&fit),
+            "--backend",
+            "cpu",
+        ]);
+        let ev = dir.path().join(format!("{name}.eval.json"));
+        ok(&[
+            "eval",
+            "--fit",
+            s(&fit),
+            "--take",
+            s(&take),
+            "--json",
+            s(&ev),
+        ]);
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+        errors.push((
+            r["body"]["mpjpe"]["mean_mm"].as_f64().unwrap(),
+            r["hands"]["mpjpe"]["mean_mm"].as_f64().unwrap(),
+        ));
+        fits.push(fitted_keypoints(&fit));
+    }
+    let body_gap = mean_gap_mm(&fits[0], &fits[1], 0..25);
+    let hand_gap = mean_gap_mm(&fits[0], &fits[1], 25..67);
+    eprintln!(
+        "60 fps {:?} mm, 30 fps {:?} mm; gap body {body_gap:.2} hands {hand_gap:.2} mm",
+        errors[0], errors[1]
+    );
+    for (e, gap, what) in [
+        ((errors[0].0, errors[1].0), body_gap, "body"),
+        ((errors[0].1, errors[1].1), hand_gap, "hands"),
+    ] {
+        assert!(e.0 < 10.0 && e.1 < 10.0, "{what}: MPJPE {e:?} mm");
+        // Independent errors of that size put two fits about sqrt(e60^2 + e30^2) apart.
+        let noise = (e.0 * e.0 + e.1 * e.1).sqrt();
+        assert!(
+            gap < 1.2 * noise,
+            "{what}: the fits are {gap:.2} mm apart, their errors {e:?} mm"
+        );
+    }
 }

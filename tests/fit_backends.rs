@@ -18,6 +18,11 @@ fn main() {
     let mut trials = common::on_backends("fit_take_is_accurate", &[], |b| {
         fit_and_check(b);
     });
+    trials.extend(common::on_backends(
+        "a_noisier_view_gets_a_larger_noise_scale",
+        &[],
+        a_noisier_view_gets_a_larger_noise_scale,
+    ));
     trials.push(common::trial(
         "gpu_fit_agrees_with_the_cpu",
         &[Need::Gpu],
@@ -28,8 +33,14 @@ fn main() {
         "a_64_view_take_fits_alike_on_both_backends",
         &[Need::Gpu],
         || {
-            let (c, cb, ch) = fit_views(&ehm_gpu::backend::CpuBackend::new(), 10, 64);
-            let (g, gb, gh) = fit_views(common::gpu().unwrap().as_ref(), 10, 64);
+            let (c, cb, ch) = fit_views(
+                &ehm_gpu::backend::CpuBackend::new(),
+                10,
+                64,
+                &Default::default(),
+            );
+            let (g, gb, gh) =
+                fit_views(common::gpu().unwrap().as_ref(), 10, 64, &Default::default());
             println!("64 views: cpu {cb:.2}/{ch:.2} mm, gpu {gb:.2}/{gh:.2} mm");
             assert!(cb < 3.0 && ch < 3.0, "cpu {cb}/{ch}");
             assert!(
@@ -45,23 +56,34 @@ fn main() {
 /// Writes a synthetic 24-frame, 4-view take with the default corruption, reads it back, and fits it
 /// on `b`: the fit and the take's MPJPE (body, hands) against its ground truth.
 fn fit_take(b: &dyn Backend) -> (FitRun, f64, f64) {
-    fit_views(b, 24, 4)
+    fit_views(b, 24, 4, &FitOptions::default())
 }
 
-/// [`fit_take`] with `frames` frames and `views` views.
-fn fit_views(b: &dyn Backend, frames: usize, views: usize) -> (FitRun, f64, f64) {
+/// [`fit_take`] with `frames` frames, `views` views and the fit options `opts`.
+fn fit_views(
+    b: &dyn Backend,
+    frames: usize,
+    views: usize,
+    opts: &FitOptions,
+) -> (FitRun, f64, f64) {
+    let so = ehm_gpu::synth::SynthOptions {
+        frames,
+        views,
+        seed: 7,
+        ..Default::default()
+    };
+    fit_synth(b, &so, opts)
+}
+
+/// Writes the synthetic take `so` (model seed 0), reads it back and fits it with `opts` on `b`.
+fn fit_synth(
+    b: &dyn Backend,
+    so: &ehm_gpu::synth::SynthOptions,
+    opts: &FitOptions,
+) -> (FitRun, f64, f64) {
     let model = synth::model(0);
     let dir = tempfile::tempdir().unwrap();
-    let st = ehm_gpu::synth::generate(
-        &model,
-        &ehm_gpu::synth::SynthOptions {
-            frames,
-            views,
-            seed: 7,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = ehm_gpu::synth::generate(&model, so).unwrap();
     let path = dir.path().join("take");
     ehm_gpu::synth::write::write_take(&path, &st, &Default::default()).unwrap();
     let take = ehm_gpu::pipeline::open_take(&path).unwrap();
@@ -74,7 +96,7 @@ fn fit_views(b: &dyn Backend, frames: usize, views: usize) -> (FitRun, f64, f64)
         &take,
         &cams,
         &tri,
-        &FitOptions::default(),
+        opts,
         None,
         &QualityOptions::default(),
         &hidden,
@@ -117,8 +139,14 @@ fn fit_and_check(b: &dyn Backend) -> (FitRun, f64, f64) {
 
 fn gpu_fit_agrees_with_the_cpu() {
     let gpu = common::gpu().unwrap();
-    let (c, cb, ch) = fit_take(&CpuBackend::new());
-    let (g, gb, gh) = fit_and_check(gpu.as_ref());
+    // The rule on one function: without the views' noise scales, which each backend estimates
+    // from its own residuals (below).
+    let fixed = FitOptions {
+        noise_scales: false,
+        ..FitOptions::default()
+    };
+    let (c, cb, ch) = fit_views(&CpuBackend::new(), 24, 4, &fixed);
+    let (g, gb, gh) = fit_views(gpu.as_ref(), 24, 4, &fixed);
     println!("cpu {cb:.3}/{ch:.3} mm, gpu {gb:.3}/{gh:.3} mm");
     println!(
         "decisions cpu {}\n          gpu {}",
@@ -161,4 +189,56 @@ fn gpu_fit_agrees_with_the_cpu() {
     for (x, y) in c0.iter().zip(g0) {
         assert!((x - y).abs() < 1e-3 * x.abs(), "cpu {c0:?} gpu {g0:?}");
     }
+    // With the noise scales (the default): the GPU's f32 medians of its own residuals against the
+    // CPU's (within 0.2%), and the fits and their final costs (within 0.1 mm and 0.2%).
+    let (c, cb, ch) = fit_take(&CpuBackend::new());
+    let (g, gb, gh) = fit_take(gpu.as_ref());
+    println!(
+        "noise scales cpu {:?}\n             gpu {:?}",
+        c.noise_scales, g.noise_scales
+    );
+    assert_eq!(c.noise_scales.len(), 8);
+    for (a, b) in c.noise_scales.iter().zip(&g.noise_scales) {
+        assert!(
+            (a / b - 1.0).abs() < 2e-3,
+            "noise scales cpu {:?} gpu {:?}",
+            c.noise_scales,
+            g.noise_scales
+        );
+    }
+    assert!(
+        (cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1,
+        "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}"
+    );
+    let (cc, gc) = (
+        c.stages.last().unwrap().cost_end,
+        g.stages.last().unwrap().cost_end,
+    );
+    assert!((cc - gc).abs() < 2e-3 * cc, "final cost cpu {cc} gpu {gc}");
+}
+
+/// One view's detections three times noisier than the others' (`synth --view-noise cam02=3`):
+/// its noise scales, body and hands, come out well above every other view's, on every backend.
+fn a_noisier_view_gets_a_larger_noise_scale(b: &dyn Backend) {
+    let mut so = ehm_gpu::synth::SynthOptions {
+        frames: 24,
+        views: 4,
+        seed: 7,
+        ..Default::default()
+    };
+    so.detect.view_noise = vec![1.0, 3.0, 1.0, 1.0];
+    let (run, body, hands) = fit_synth(b, &so, &FitOptions::default());
+    let s = &run.noise_scales;
+    println!(
+        "{}: noise scales {s:?}; {body:.2} / {hands:.2} mm",
+        b.name()
+    );
+    assert_eq!(s.len(), 8);
+    for g in 0..2 {
+        let noisy = s[2 + g];
+        for v in [0, 2, 3] {
+            assert!(noisy > 1.2 * s[2 * v + g], "group {g}: {s:?}");
+        }
+    }
+    assert!(body < 8.0 && hands < 8.0, "{body} / {hands}");
 }

@@ -68,6 +68,8 @@ fn one_stage(scope: StageScope) -> FitOptions {
             max_iters: 3,
             robust_mult: 1.0,
             tol: 0.0,
+            // The views' noise scales at its start, as the default last stage does.
+            estimate_noise: true,
         }],
         ..FitOptions::default()
     }
@@ -331,9 +333,10 @@ fn counters_meet_the_targets() {
             c.lm_iterations
         );
         assert_eq!((c.buffers_created, c.bind_groups_created), (0, 0));
-        // Every wait reads the rule states back, plus the final state and the take's cost
-        // trace once.
-        let state_bytes = ((frames * FRAME_DIM + 16 + ehm_gpu::fit::lm::HISTORY_LEN) * 4) as u64;
+        // Every wait reads the rule states back, plus the final state, the take's cost trace
+        // and its 4 views' noise scales once.
+        let state_bytes =
+            ((frames * FRAME_DIM + 16 + ehm_gpu::fit::lm::HISTORY_LEN + 4 * 2) * 4) as u64;
         assert_eq!(c.result_bytes_read_back, state_bytes);
         assert_eq!((c.bytes_read_back - state_bytes) % (c.host_waits - 1), 0);
         per_wait.push((c.bytes_read_back - state_bytes) / (c.host_waits - 1));
@@ -398,7 +401,18 @@ fn one_round_matches_the_cpu_system_and_step() {
         let engine = Engine::new(&gpu.ctx, &[&job]).unwrap();
         let lm = engine.round().unwrap();
         let active = scope.active();
-        let cpu = system::build(&p, &start, &active, Terms::full());
+        // The views' noise scales at the start: the GPU's f32 medians against the CPU's, then
+        // the system under the GPU's scales (a residual near a bin edge may fall into the next
+        // bin in f32, which moves a median by a fraction of a bin).
+        let scales = engine.download_noise_scales(0).unwrap();
+        let cpu_scales = ehm_gpu::fit::noise::scales(&p, &start);
+        for (a, b) in scales.iter().zip(&cpu_scales) {
+            assert!(
+                (a / b - 1.0).abs() < 0.02,
+                "noise scales {scales:?} vs {cpu_scales:?}"
+            );
+        }
+        let cpu = system::build(&p, &start, &active, Terms::full().with_noise(&scales));
         let g = engine.download_system(0, active).unwrap();
         println!("{scope:?}, {frames} frames:");
         compare_systems(&cpu, &g);

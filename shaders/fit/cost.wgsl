@@ -20,6 +20,7 @@
 @group(0) @binding(9) var<storage, read> cams: array<Cam>;
 @group(0) @binding(10) var<storage, read_write> jac: array<f32>;
 @group(0) @binding(11) var<storage, read_write> partial: array<f32>;
+@group(0) @binding(12) var<storage, read> noise: array<f32>;
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

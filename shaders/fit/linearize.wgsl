@@ -28,6 +28,7 @@
 @group(0) @binding(13) var<storage, read_write> grad: array<f32>;
 @group(0) @binding(14) var<storage, read_write> off: array<f32>;
 @group(0) @binding(15) var<storage, read_write> partial: array<f32>;
+@group(0) @binding(16) var<storage, read> noise: array<f32>;
 
 var<workgroup> wg_md: array<vec3<f32>, NUM_POINTS>;
 var<workgroup> wg_mo: array<vec3<f32>, NUM_POINTS>;

@@ -1,6 +1,6 @@
 // The fit's terms and Jacobians for one frame (twin of fit/system.rs), on the workgroup's
-// kinematics. Uses the including kernel's `params`, `takes`, `model`, `tables`, `obs`, `cams`
-// and `jac` bindings.
+// kinematics. Uses the including kernel's `params`, `takes`, `model`, `tables`, `obs`, `cams`,
+// `jac` and `noise` bindings.
 
 fn bit64(lo: u32, hi: u32, i: u32) -> bool {
     if (i < 32u) {
@@ -186,17 +186,19 @@ fn point_info(k: u32, t: u32, kp: u32, x: vec3<f32>, pset: u32, robust_mult: f32
             }
             let r = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
             let s = cam_width(c) / 1920.0;
-            let sigma = params.sigma_2d_px * s;
             var scale = params.robust_body_px;
+            var g = 0u;
             if (hand) {
                 scale = params.robust_hand_px;
+                g = 1u;
             }
+            let sigma = params.sigma_2d_px * s * noise[tk.noise0 + v * NOISE_GROUPS + g];
             scale *= robust_mult * s;
             let e2 = dot(r, r) / (sigma * sigma);
-            let g = gm(e2, scale / sigma);
+            let rho = gm(e2, scale / sigma);
             let wt = params.w_2d * w;
-            info.cost += wt * g.x;
-            let ws = wt * g.y / (sigma * sigma);
+            info.cost += wt * rho.x;
+            let ws = wt * rho.y / (sigma * sigma);
             // J^T J of the 2 x 3 projection Jacobian (columns of p.j are d uv / d x, y, z).
             let c0 = p.j[0];
             let c1 = p.j[1];

@@ -34,7 +34,7 @@ use summary::{Line, Status};
 /// Takes read ahead of the fitting.
 const READ_AHEAD: usize = 2;
 /// Most takes and frames in one GPU engine batch (the engine also keeps to its memory budget).
-const GROUP_TAKES: usize = 16;
+pub const GROUP_TAKES: usize = 16;
 const GROUP_FRAMES: usize = 20_000;
 
 /// What a batch does to each take.
@@ -61,6 +61,9 @@ pub struct BatchConfig<'a> {
     pub options: Value,
     /// On a GPU error that is not the take's own (the device lost), go on with the CPU backend.
     pub cpu_fallback: bool,
+    /// Most takes in one GPU engine batch ([`GROUP_TAKES`] by default; the CPU fits one take at a
+    /// time).
+    pub group_takes: usize,
 }
 
 /// Counts of a finished batch.
@@ -322,6 +325,27 @@ impl Runner<'_> {
     }
 
     /// Triangulates a read take and builds its problem.
+    /// Triangulates a take with the current backend and poses its fitting problem; the seconds
+    /// the triangulation took.
+    fn triangulate(&self, data: &Take, cams: &CameraTable) -> Result<(TriOutput, FitProblem, f64)> {
+        let t0 = Instant::now();
+        let tri = pipeline::triangulate_take(
+            self.backend.as_ref(),
+            data,
+            cams,
+            &self.cfg.tri,
+            &crate::progress::Progress::hidden(),
+        )?;
+        let tri_seconds = t0.elapsed().as_secs_f64();
+        let problem = FitProblem::new(
+            self.cfg.model,
+            &pipeline::fit_data(data, cams, &tri),
+            &self.cfg.fit,
+            self.cfg.prior.clone(),
+        )?;
+        Ok((tri, problem, tri_seconds))
+    }
+
     fn prepare(&self, r: Read) -> std::result::Result<Ready, Box<Failure>> {
         let (data, cams) = match r.result {
             Ok(x) => x,
@@ -336,23 +360,7 @@ impl Runner<'_> {
         };
         let shape = Some((data.frames, data.views.len()));
         let t0 = Instant::now();
-        let res = guarded(|| {
-            let tri = pipeline::triangulate_take(
-                self.backend.as_ref(),
-                &data,
-                &cams,
-                &self.cfg.tri,
-                &crate::progress::Progress::hidden(),
-            )?;
-            let tri_seconds = t0.elapsed().as_secs_f64();
-            let problem = FitProblem::new(
-                self.cfg.model,
-                &pipeline::fit_data(&data, &cams, &tri),
-                &self.cfg.fit,
-                self.cfg.prior.clone(),
-            )?;
-            Ok((tri, problem, tri_seconds))
-        });
+        let res = guarded(|| self.triangulate(&data, &cams));
         let seconds = r.seconds + t0.elapsed().as_secs_f64();
         match res {
             Ok((tri, problem, tri_seconds)) => Ok(Ready {
@@ -415,6 +423,31 @@ impl Runner<'_> {
                         "notice: the GPU failed ({e}); the remaining takes go to the CPU backend"
                     ));
                     self.backend = Box::new(CpuBackend::new());
+                    // This group was triangulated on the GPU: again on the CPU, so that every
+                    // take from here on is a CPU take throughout.
+                    let mut again = Vec::with_capacity(ready.len());
+                    for (mut g, _) in ready {
+                        let redo = guarded(|| {
+                            let (tri, problem, _) = self.triangulate(&g.data, &g.cams)?;
+                            let start = init::initial_state(&problem)?;
+                            Ok((tri, problem, start))
+                        });
+                        match redo {
+                            Ok((tri, problem, start)) => {
+                                g.tri = tri;
+                                g.problem = problem;
+                                again.push((g, start));
+                            }
+                            Err(e) => {
+                                let shape = Some((g.data.frames, g.data.views.len()));
+                                self.failed(&g.take.name, &e, g.seconds, shape)?;
+                            }
+                        }
+                    }
+                    ready = again;
+                    if ready.is_empty() {
+                        return Ok(());
+                    }
                 }
                 Err(e) => {
                     let msg = e.to_string();
@@ -527,7 +560,11 @@ pub fn run(backend: Box<dyn Backend>, takes: &[TakeRef], cfg: &BatchConfig) -> R
             todo.push(t.clone());
         }
     }
-    let group_takes = if r.backend.is_gpu() { GROUP_TAKES } else { 1 };
+    let group_takes = if r.backend.is_gpu() {
+        cfg.group_takes.max(1)
+    } else {
+        1
+    };
     let stop = &stop;
     let result = std::thread::scope(|s| -> Result<()> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Read>(READ_AHEAD);

@@ -194,6 +194,10 @@ pub struct FitArgs {
     /// SLAHMR's hip adjustment (for COCO / ViTPose-style hips).
     #[arg(long)]
     pub hip_adjust: bool,
+    /// Keep every view's 2D sigma as given instead of estimating a noise scale per view and
+    /// keypoint group from the residuals (fit option `noise_scales`).
+    #[arg(long)]
+    pub no_noise_scales: bool,
     /// A Gaussian pose prior npz: `mean` (63 or 153,) and `precision` (n, n).
     #[arg(long)]
     pub pose_prior: Option<PathBuf>,
@@ -231,6 +235,7 @@ impl FitArgs {
             o.sigma_betas = s;
         }
         o.hip_adjust |= self.hip_adjust;
+        o.noise_scales &= !self.no_noise_scales;
         o.validate()?;
         Ok(o)
     }

@@ -37,6 +37,11 @@ pub struct FitCmdArgs {
     /// Batch: stop at the first failed take.
     #[arg(long, requires = "batch")]
     fail_fast: bool,
+    /// Batch on a GPU: most takes fitted together in one engine batch (fewer keep less work in
+    /// flight when a device is shared or unreliable; the fits are the same).
+    #[arg(long, requires = "batch", default_value_t = ehm_gpu::batch::GROUP_TAKES as u64,
+          value_parser = clap::value_parser!(u64).range(1..=1024))]
+    group_takes: u64,
     /// Batch with --egoexo: only the takes of this split (annotations/splits.json).
     #[arg(long, requires = "batch", value_parser = ["train", "val", "test"])]
     split: Option<String>,
@@ -251,6 +256,7 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
         quality,
         options,
         cpu_fallback: a.backend.backend == ehm_gpu::backend::BackendChoice::Auto,
+        group_takes: a.group_takes as usize,
     };
     let t0 = Instant::now();
     let r = batch::run(backend, &takes, &cfg)?;

@@ -45,6 +45,10 @@ pub struct SynthArgs {
     /// Frame rate.
     #[arg(long, default_value_t = SynthOptions::default().fps)]
     fps: f64,
+    /// Generate the motion at this rate, a whole multiple of --fps, and keep every k-th frame:
+    /// the same seed then gives the same motion at, say, 60 and 30 fps.
+    #[arg(long)]
+    motion_fps: Option<f64>,
     /// Body keypoint noise, std per coordinate in pixels at 3840 width.
     #[arg(long, default_value_t = DetectOptions::default().body_noise_px)]
     noise_body_px: f64,
@@ -133,6 +137,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
         views: a.views,
         seed: a.seed,
         fps: a.fps,
+        motion_fps: a.motion_fps,
         bystander: !a.no_bystander,
         motion: MotionOptions {
             beyond_limits: a.beyond_limits,

@@ -2,9 +2,9 @@
 //! the rule of [`super::lm`] round by round on the f64 normal equations and the exact solve.
 
 use super::layout::FRAME_DIM;
-use super::lm::{Lm, StageRule, ACCEPTED, NEED_LIN};
+use super::lm::{Lm, StageRule, ACCEPTED, NEED_LIN, STAGE_START};
 use super::problem::{FitProblem, FitState};
-use super::{solve, system};
+use super::{noise, solve, system};
 use crate::error::Result;
 use crate::progress::Progress;
 
@@ -40,6 +40,9 @@ pub struct FitOutcome {
     pub stages: Vec<StageLog>,
     /// The rule's final state (decision history, counts).
     pub lm: Lm,
+    /// The views' noise scales of the last stage (views x 2: body, hands; see
+    /// [`super::noise`]).
+    pub noise_scales: Vec<f64>,
 }
 
 /// What a batch of fits cost, counted by the engine. Counts that do not apply to a backend are 0.
@@ -133,9 +136,13 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
     let mut state = start;
     let mut sys: Option<system::System> = None;
     let mut buffers = solve::SolveBuffers::new(problem.frames);
+    let mut scales = vec![1.0; problem.views * noise::GROUPS];
     while !lm.done() {
         let stage = &problem.opts.stages[lm.stage as usize];
-        let (active, terms) = (stage.scope.active(), stage.terms());
+        if lm.flags & NEED_LIN != 0 && lm.flags & STAGE_START != 0 && stage.estimate_noise {
+            scales = noise::scales(problem, &state);
+        }
+        let (active, terms) = (stage.scope.active(), stage.terms().with_noise(&scales));
         if lm.flags & NEED_LIN != 0 {
             let s = system::rebuild(problem, &state, &active, terms, sys.take());
             lm.linearized(s.cost);
@@ -169,6 +176,7 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
         stages: stage_logs(problem, &lm),
         state,
         lm,
+        noise_scales: scales,
     }
 }
 

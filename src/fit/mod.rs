@@ -15,6 +15,7 @@ pub mod init;
 pub mod kinematics;
 pub mod layout;
 pub mod lm;
+pub mod noise;
 pub mod options;
 pub mod pattern;
 pub mod points;
@@ -39,6 +40,8 @@ pub struct FitRun {
     pub stages: Vec<StageLog>,
     /// The rule's decisions in order (`+` accepted, `=` stalled, `-` rejected) and counts.
     pub lm: lm::Lm,
+    /// The views' noise scales of the last stage (views x 2: body, hands).
+    pub noise_scales: Vec<f64>,
     /// The model's 67 keypoints (T, 67, 3).
     pub keypoints: Array3<f64>,
     /// The paper's quality filter.

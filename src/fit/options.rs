@@ -61,22 +61,43 @@ impl PointSet {
     }
 }
 
-/// What the data terms of a stage use: the robust scale multiplier and the points.
+/// What the data terms of a stage use: the robust scale multiplier, the points and the views'
+/// noise scales.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Terms {
+pub struct Terms<'a> {
     /// Multiplier on every robust scale (large: nearly quadratic, for a far-off start).
     pub robust_mult: f64,
     /// The points.
     pub points: PointSet,
+    /// Per view and group (body, hands), the 2D sigma's multiplier ([`super::noise`]; views x 2,
+    /// row-major); empty: every multiplier 1.
+    pub noise: &'a [f64],
 }
 
-impl Terms {
-    /// The final terms: every point, the robust scales as set.
+impl Terms<'static> {
+    /// The final terms: every point, the robust scales as set, no noise scales.
     pub fn full() -> Self {
         Terms {
             robust_mult: 1.0,
             points: PointSet::All,
+            noise: &[],
         }
+    }
+}
+
+impl<'a> Terms<'a> {
+    /// These terms with the views' noise scales `noise`.
+    pub fn with_noise(self, noise: &'a [f64]) -> Terms<'a> {
+        Terms { noise, ..self }
+    }
+
+    /// The 2D sigma multiplier of view `v`, keypoint group `g`.
+    #[inline]
+    pub fn noise_scale(&self, v: usize, g: usize) -> f64 {
+        self.noise
+            .get(v * super::noise::GROUPS + g)
+            .copied()
+            .unwrap_or(1.0)
     }
 }
 
@@ -94,14 +115,20 @@ pub struct Stage {
     pub robust_mult: f64,
     /// Stop when an accepted step lowers the cost by less than this fraction.
     pub tol: f64,
+    /// Estimate the views' noise scales at the stage's start (with the fit option
+    /// `noise_scales`; [`super::noise`]); otherwise the stage keeps the scales it finds (1 at
+    /// first).
+    #[serde(default)]
+    pub estimate_noise: bool,
 }
 
 impl Stage {
-    /// The stage's terms.
-    pub fn terms(&self) -> Terms {
+    /// The stage's terms (without noise scales).
+    pub fn terms(&self) -> Terms<'static> {
         Terms {
             robust_mult: self.robust_mult,
             points: self.points,
+            noise: &[],
         }
     }
 }
@@ -128,6 +155,9 @@ pub struct FitOptions {
     pub mask_tri_outliers: bool,
     /// SLAHMR's hip adjustment of the model's hip keypoints (for COCO-style detections).
     pub hip_adjust: bool,
+    /// Estimate a noise scale per view and keypoint group (body, hands) from the 2D residuals
+    /// at the start of every stage ([`super::noise`]), so a noisier view weighs less.
+    pub noise_scales: bool,
     /// Weight of the 3D term (distance to the triangulated points).
     pub w_3d: f64,
     /// Sigma of the 3D term, metres.
@@ -169,6 +199,7 @@ impl Default for FitOptions {
             min_conf_hand: 0.6,
             mask_tri_outliers: true,
             hip_adjust: false,
+            noise_scales: true,
             w_3d: 1.0,
             sigma_3d: 0.02,
             robust_3d: 0.15,
@@ -188,6 +219,7 @@ impl Default for FitOptions {
                     points: PointSet::Torso,
                     max_iters: 10,
                     robust_mult: 10.0,
+                    estimate_noise: false,
                     tol: 1e-3,
                 },
                 Stage {
@@ -195,6 +227,7 @@ impl Default for FitOptions {
                     points: PointSet::Body,
                     max_iters: 20,
                     robust_mult: 3.0,
+                    estimate_noise: false,
                     tol: 1e-4,
                 },
                 Stage {
@@ -202,6 +235,7 @@ impl Default for FitOptions {
                     points: PointSet::All,
                     max_iters: 20,
                     robust_mult: 1.5,
+                    estimate_noise: false,
                     tol: 1e-4,
                 },
                 Stage {
@@ -209,6 +243,7 @@ impl Default for FitOptions {
                     points: PointSet::All,
                     max_iters: 30,
                     robust_mult: 1.0,
+                    estimate_noise: true,
                     tol: 1e-5,
                 },
             ],

@@ -264,7 +264,7 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
                 uv.y - p.obs[[v, t, k, 1]] as f64,
             );
             let s = p.view_scale[v];
-            let sigma = o.sigma_2d_px * s;
+            let sigma = o.sigma_2d_px * s * terms.noise_scale(v, usize::from(hand));
             let scale = robust_mult
                 * s
                 * if hand {

@@ -101,6 +101,23 @@ impl Motion {
         }
     }
 
+    /// Every `step`-th frame (0, step, 2 step, ...) as a motion of its own.
+    pub fn every(&self, step: usize) -> Motion {
+        let step = step.max(1) as isize;
+        let betas = if self.betas.nrows() == 1 {
+            self.betas.clone()
+        } else {
+            self.betas.slice(s![..;step, ..]).to_owned()
+        };
+        Motion {
+            trans: self.trans.slice(s![..;step, ..]).to_owned(),
+            root_orient: self.root_orient.slice(s![..;step, ..]).to_owned(),
+            pose_body: self.pose_body.slice(s![..;step, ..]).to_owned(),
+            pose_hand: self.pose_hand.slice(s![..;step, ..]).to_owned(),
+            betas,
+        }
+    }
+
     /// Checks shapes and finiteness; `file` names the source in errors.
     pub fn validate(&self, file: &str) -> Result<()> {
         let t = self.frames();

@@ -52,6 +52,10 @@ pub struct SynthOptions {
     pub seed: u64,
     /// Frame rate (default 30).
     pub fps: f64,
+    /// The rate the motions are generated at, an integer multiple of `fps` (default: `fps`):
+    /// every k-th frame of that motion is a frame of the take, so one seed gives the same motion
+    /// at 60 and at 30 fps.
+    pub motion_fps: Option<f64>,
     /// Whether a bystander stands nearby (default true).
     pub bystander: bool,
     /// The wearer's motion.
@@ -73,6 +77,7 @@ impl Default for SynthOptions {
             views: 4,
             seed: 0,
             fps: 30.0,
+            motion_fps: None,
             bystander: true,
             motion: MotionOptions::default(),
             rig: RigOptions::default(),
@@ -120,7 +125,15 @@ pub fn generate(model: &SmplhModel, opts: &SynthOptions) -> Result<SynthTake> {
         return Err(Error::usage("synthetic take: at least one view is needed"));
     }
     let (t, fps, seed) = (opts.frames, opts.fps, opts.seed);
-    let gen = motion::generate_logged(model, t, fps, sub_seed(seed, TAG_MOTION), &opts.motion)?;
+    let step = opts.motion_step()?;
+    let gen = motion::generate_logged(
+        model,
+        t * step,
+        fps * step as f64,
+        sub_seed(seed, TAG_MOTION),
+        &opts.motion,
+    )?
+    .every(step);
     let cameras = rig::gopro_rig(opts.views, sub_seed(seed, TAG_RIG), &opts.rig)?;
     let joints3d = skin(model, &gen.motion, false).joints;
     let mut keypoints3d = openpose_keypoints(&joints3d);
@@ -213,7 +226,34 @@ fn bystander_motion(
         start_heading: Some(rng.random_range(-PI..PI)),
         ..opts.motion.clone()
     };
-    motion::generate(model, opts.frames, opts.fps, sub_seed(seed, 1), &mo)
+    let step = opts.motion_step()?;
+    Ok(motion::generate(
+        model,
+        opts.frames * step,
+        opts.fps * step as f64,
+        sub_seed(seed, 1),
+        &mo,
+    )?
+    .every(step))
+}
+
+impl SynthOptions {
+    /// Generated motion frames per take frame: `motion_fps / fps`, checked to be a whole number
+    /// from 1 to 16.
+    pub fn motion_step(&self) -> Result<usize> {
+        let Some(m) = self.motion_fps else {
+            return Ok(1);
+        };
+        let r = m / self.fps;
+        let k = r.round();
+        if !(m.is_finite() && self.fps > 0.0 && (1.0..=16.0).contains(&k) && (r - k).abs() < 1e-9) {
+            return Err(Error::usage(format!(
+                "synthetic take: motion fps {m} must be 1 to 16 times the take's fps {}",
+                self.fps
+            )));
+        }
+        Ok(k as usize)
+    }
 }
 
 /// The synthetic model the tests share.
@@ -228,6 +268,57 @@ mod tests {
     use super::*;
     use crate::model::NUM_KEYPOINTS;
     use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+    #[test]
+    fn one_motion_at_two_frame_rates() {
+        let model = test_model();
+        let o60 = SynthOptions {
+            frames: 80,
+            fps: 60.0,
+            ..SynthOptions::default()
+        };
+        let o30 = SynthOptions {
+            frames: 40,
+            fps: 30.0,
+            motion_fps: Some(60.0),
+            ..o60.clone()
+        };
+        let (a, b) = (
+            generate(model, &o60).unwrap(),
+            generate(model, &o30).unwrap(),
+        );
+        assert_eq!(b.motion, a.motion.every(2));
+        assert_eq!(b.motion.frames(), 40);
+        for t in 0..40 {
+            let ax = ndarray::Axis(0);
+            assert_eq!(
+                b.keypoints3d.index_axis(ax, t),
+                a.keypoints3d.index_axis(ax, 2 * t)
+            );
+        }
+        let by = (b.bystander.unwrap(), a.bystander.unwrap());
+        assert_eq!(by.0, by.1.every(2));
+        // Without --motion-fps the 30 fps motion is generated at 30 fps: another motion.
+        let c = generate(
+            model,
+            &SynthOptions {
+                motion_fps: None,
+                ..o30.clone()
+            },
+        )
+        .unwrap();
+        assert_ne!(c.motion, b.motion);
+        for bad in [45.0, 20.0, 0.0, f64::NAN, 30.0 * 17.0] {
+            let e = generate(
+                model,
+                &SynthOptions {
+                    motion_fps: Some(bad),
+                    ..o30.clone()
+                },
+            );
+            assert!(e.unwrap_err().to_string().contains("motion fps"), "{bad}");
+        }
+    }
 
     #[test]
     fn same_seed_same_take() {

@@ -154,6 +154,27 @@ pub struct ActivitySpan {
     pub end: usize,
 }
 
+impl Generated {
+    /// Every `step`-th frame (the activity spans in the new frame numbers).
+    pub fn every(self, step: usize) -> Generated {
+        if step <= 1 {
+            return self;
+        }
+        Generated {
+            motion: self.motion.every(step),
+            activities: self
+                .activities
+                .into_iter()
+                .map(|a| ActivitySpan {
+                    start: a.start.div_ceil(step),
+                    end: a.end.div_ceil(step),
+                    ..a
+                })
+                .collect(),
+        }
+    }
+}
+
 /// A generated motion with its activity log.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Generated {

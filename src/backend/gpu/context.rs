@@ -217,6 +217,7 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     kernels: Mutex<HashMap<String, Arc<Kernel>>>,
     errors: Arc<Mutex<Option<String>>>,
+    lost: Arc<Mutex<Option<String>>>,
     stats: Stats,
 }
 
@@ -281,6 +282,15 @@ impl GpuContext {
                 *g = Some(e.to_string());
             }
         }));
+        // A lost device (driver reset, unplugged, destroyed) fails the next wait, and every later
+        // call, with its reason.
+        let lost: Arc<Mutex<Option<String>>> = Arc::new(Mutex::new(None));
+        let (sink, lost_sink) = (errors.clone(), lost.clone());
+        device.set_device_lost_callback(move |reason, msg| {
+            let text = format!("the GPU device was lost ({reason:?}): {msg}");
+            *sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(text.clone());
+            *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(text);
+        });
         Ok(GpuContext {
             info,
             limits,
@@ -289,6 +299,7 @@ impl GpuContext {
             queue,
             kernels: Mutex::new(HashMap::new()),
             errors,
+            lost,
             stats: Stats::default(),
         })
     }
@@ -299,6 +310,16 @@ impl GpuContext {
             "{} ({:?}, {:?})",
             self.info.name, self.info.backend, self.info.device_type
         )
+    }
+
+    /// An error if the device has been lost (checked before work is recorded, since a lost
+    /// device's buffers cannot be created or mapped).
+    pub fn alive(&self) -> Result<()> {
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        match &*self.lost.lock().unwrap_or_else(|p| p.into_inner()) {
+            Some(e) => Err(Error::gpu(e.clone())),
+            None => Ok(()),
+        }
     }
 
     /// Returns the first uncaptured device error since the last call, as an error.

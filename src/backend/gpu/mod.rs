@@ -81,6 +81,7 @@ impl Backend for GpuBackend {
 
     fn skin(&self, model: &SmplhModel, motion: &Motion, output: SkinOutput) -> Result<Skinned> {
         motion.validate("motion")?;
+        self.ctx.alive()?;
         let gm = self.model(model)?;
         skin::skin(&self.ctx, &gm, motion, output)
     }
@@ -91,10 +92,12 @@ impl Backend for GpuBackend {
         opts: &TriOptions,
         progress: &Progress,
     ) -> Result<TriOutput> {
+        self.ctx.alive()?;
         triangulate::run(&self.ctx, input, opts, progress)
     }
 
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
+        self.ctx.alive()?;
         fit::fit_batch(&self.ctx, jobs, self.memory_budget(), progress)
     }
 

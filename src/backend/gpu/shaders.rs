@@ -39,6 +39,7 @@ shader_files!(
     "fit/prior.wgsl",
     "fit/linearize.wgsl",
     "fit/cost.wgsl",
+    "fit/noise.wgsl",
     "fit/sums.wgsl",
     "fit/solve.wgsl",
     "fit/dense.wgsl",

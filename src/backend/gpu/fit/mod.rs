@@ -5,7 +5,9 @@
 //! is created once per batch (buffers, bind groups, the uniform); then the host records rounds,
 //! each one Levenberg-Marquardt proposal for every take still fitting:
 //!
-//! 1. `fit/linearize` (frames of the takes that linearise this round) and `fit/sums:linearized`;
+//! 1. `fit/noise` `clear`, `histogram`, `scales` (the views' noise scales, [`crate::fit::noise`])
+//!    then `fit/linearize` (frames of the takes that linearise this round) and
+//!    `fit/sums:linearized`;
 //! 2. the exact solve, `fit/solve` `sweep`, `middle`, `back`, `border_share`, `border`;
 //! 3. `fit/step:step` (the candidate), `fit/cost` and `fit/sums:candidate` (its cost);
 //! 4. `fit/lm` (one workgroup): the rule of [`crate::fit::lm`] for every take, then the work
@@ -27,7 +29,8 @@
 //!   9 each), `hb` (H_tb, 159 x 16), `grad` (159), `off` (H_{t,t+1}, 53 x 9), `partial`
 //!   ([`pack::PARTIAL_STRIDE`]), `inv` (D_t^-1 packed, [`PACKED_DIM`]), `z` (159 x 17);
 //! - per take: `takesum` ([`pack::TAKESUM_STRIDE`]), `fail` (u32, [`pack::FAIL_SLOTS`]), `lm`
-//!   ([`LmState`]); per solve unit (2 per take): `work` ([`PACKED_DIM`]);
+//!   ([`LmState`]), `noise` (views x 2 scales) and `hist` (u32, views x 2 x
+//!   [`crate::fit::noise::BINS`]); per solve unit (2 per take): `work` ([`PACKED_DIM`]);
 //! - `takes` ([`TakeInfo`]), `stages` ([`StageInfo`]), `lists` (u32), `args` (u32, indirect).
 
 pub mod pack;
@@ -38,6 +41,7 @@ use crate::error::{Error, Result};
 use crate::fit::engine::{stage_logs, Counters, FitBatch, FitJob, FitOutcome};
 use crate::fit::layout::{BETA_DIM, FRAME_DIM, PACKED_DIM};
 use crate::fit::lm::HISTORY_LEN;
+use crate::fit::noise;
 use crate::fit::{FitProblem, FitState};
 use crate::progress::Progress;
 use nalgebra::Vector3;
@@ -51,6 +55,7 @@ pub use pack::wgsl;
 
 /// Every kernel of the engine: (shader, entry points).
 pub const KERNELS: &[(&str, &[&str])] = &[
+    ("fit/noise.wgsl", &["clear", "histogram", "scales"]),
     ("fit/linearize.wgsl", &["main"]),
     ("fit/sums.wgsl", &["linearized", "candidate"]),
     (
@@ -98,6 +103,7 @@ fn take_bytes(p: &FitProblem) -> u64 {
     };
     (cams
         + 4 * (BETA_DIM * 2 + TAKESUM_STRIDE + FAIL_SLOTS + 4 * NUM_LISTS + 2 * PACKED_DIM)
+        + 4 * p.views * noise::GROUPS * (1 + noise::BINS)
         + std::mem::size_of::<LmState>()
         + std::mem::size_of::<TakeInfo>()) as u64
 }
@@ -255,6 +261,7 @@ struct Buffers {
     fail: wgpu::Buffer,
     args: wgpu::Buffer,
     costs: wgpu::Buffer,
+    noise: wgpu::Buffer,
     lm_staging: wgpu::Buffer,
     state_staging: wgpu::Buffer,
 }
@@ -265,6 +272,10 @@ pub struct Engine<'a> {
     jobs: Vec<&'a FitJob<'a>>,
     origins: Vec<Vector3<f64>>,
     frame0: Vec<usize>,
+    /// Per take, the offset of its noise scales.
+    noise0: Vec<usize>,
+    /// Noise scales in the batch.
+    n_noise: usize,
     frames: usize,
     passes: Vec<Phase>,
     n_steps: usize,
@@ -316,8 +327,18 @@ impl<'a> Engine<'a> {
         let mut takes = Vec::with_capacity(k_n);
         let mut obs = Vec::new();
         let mut cams = Vec::new();
+        let mut noise0 = Vec::with_capacity(k_n);
+        let mut n_noise = 0;
         for (i, j) in jobs.iter().enumerate() {
             let p = j.problem;
+            if p.views > crate::triangulate::MAX_VIEWS {
+                return Err(Error::usage(format!(
+                    "GPU fit: at most {} views, the take has {}",
+                    crate::triangulate::MAX_VIEWS,
+                    p.views
+                )));
+            }
+            noise0.push(n_noise);
             let (s_rot, s_tr) = p.smooth_sigmas();
             takes.push(TakeInfo {
                 frame0: frame0[i] as u32,
@@ -330,8 +351,10 @@ impl<'a> Engine<'a> {
                 has_head: p.head.is_some() as u32,
                 sigma_rot: s_rot as f32,
                 sigma_trans: s_tr as f32,
+                noise0: n_noise as u32,
                 ..Default::default()
             });
+            n_noise += p.views * noise::GROUPS;
             pack::pack_obs(p, &origins[i], &mut obs);
             cams.extend(pack::pack_cams(p, &origins[i]));
             if obs.len() > u32::MAX as usize {
@@ -355,7 +378,7 @@ impl<'a> Engine<'a> {
                     max_iters: s.max_iters as u32,
                     robust_mult: s.robust_mult as f32,
                     tol: s.tol as f32,
-                    _pad: 0,
+                    estimate_noise: s.estimate_noise as u32,
                 }
             })
             .collect();
@@ -398,6 +421,7 @@ impl<'a> Engine<'a> {
             sigma_pose_hand: o.sigma_pose_hand as f32,
             sigma_limits: o.sigma_limits as f32,
             sigma_betas: o.sigma_betas as f32,
+            noise_scales: o.noise_scales as u32,
             ..Default::default()
         };
         // The start states, take-local.
@@ -482,6 +506,8 @@ impl<'a> Engine<'a> {
         let b_takesum = storage("fit take sums", k_n * TAKESUM_STRIDE);
         let b_fail = storage("fit failures", k_n * FAIL_SLOTS);
         let b_costs = storage("fit cost trace", k_n * HISTORY_LEN);
+        let b_noise = ctx.upload("fit noise scales", &vec![1f32; n_noise.max(1)]);
+        let b_hist = storage("fit noise histograms", (n_noise * noise::BINS).max(1));
         let lm_bytes = (k_n * std::mem::size_of::<LmState>()) as u64;
         let lm_staging = ctx.buffer(
             "fit rule readback",
@@ -490,7 +516,7 @@ impl<'a> Engine<'a> {
         );
         let state_staging = ctx.buffer(
             "fit state readback",
-            f32s(n_state + k_n * HISTORY_LEN),
+            f32s(n_state + k_n * HISTORY_LEN + n_noise),
             wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         );
 
@@ -557,7 +583,31 @@ impl<'a> Engine<'a> {
             ],
         );
         let once = |p: Result<Pass>| p.map(Phase::Once);
+        let noise_bufs = with(
+            &head,
+            &[
+                &b_model, &b_tables, &b_state, &b_obs, &b_cams, &b_jac, &b_noise, &b_hist,
+            ],
+        );
         let passes = vec![
+            once(pass(
+                "fit/noise.wgsl",
+                "clear",
+                noise_bufs.clone(),
+                arg(A_LIN_TAKES),
+            ))?,
+            once(pass(
+                "fit/noise.wgsl",
+                "histogram",
+                noise_bufs.clone(),
+                arg(A_LIN_FRAMES),
+            ))?,
+            once(pass(
+                "fit/noise.wgsl",
+                "scales",
+                noise_bufs,
+                arg(A_LIN_TAKES),
+            ))?,
             once(pass(
                 "fit/linearize.wgsl",
                 "main",
@@ -565,7 +615,7 @@ impl<'a> Engine<'a> {
                     &head,
                     &[
                         &b_model, &b_tables, &b_state, &b_obs, &b_cams, &b_jac, &b_hsp, &b_hb,
-                        &b_grad, &b_off, &b_partial,
+                        &b_grad, &b_off, &b_partial, &b_noise,
                     ],
                 ),
                 arg(A_LIN_FRAMES),
@@ -608,7 +658,7 @@ impl<'a> Engine<'a> {
                 with(
                     &head,
                     &[
-                        &b_model, &b_tables, &b_cand, &b_obs, &b_cams, &b_jac, &b_partial,
+                        &b_model, &b_tables, &b_cand, &b_obs, &b_cams, &b_jac, &b_partial, &b_noise,
                     ],
                 ),
                 arg(A_SOLVE_FRAMES),
@@ -639,6 +689,8 @@ impl<'a> Engine<'a> {
             jobs: jobs.to_vec(),
             origins,
             frame0,
+            noise0,
+            n_noise,
             frames,
             passes,
             n_steps,
@@ -656,6 +708,7 @@ impl<'a> Engine<'a> {
                 fail: b_fail,
                 args: b_args,
                 costs: b_costs,
+                noise: b_noise,
                 lm_staging,
                 state_staging,
             },
@@ -790,6 +843,15 @@ impl<'a> Engine<'a> {
         };
         let x: Vec<f32> = self.ctx.read(buf, 0, n)?;
         Ok(self.unpack_state(i, &x))
+    }
+
+    /// Take `i`'s noise scales of its last linearisation (views x 2; tests and diagnostics).
+    pub fn download_noise_scales(&self, i: usize) -> Result<Vec<f64>> {
+        let n = self.jobs[i].problem.views * noise::GROUPS;
+        let x: Vec<f32> = self
+            .ctx
+            .read(&self.b.noise, (self.noise0[i] * 4) as u64, n as u64)?;
+        Ok(x.into_iter().map(f64::from).collect())
     }
 
     /// Take `i`'s normal equations at its last linearisation, as a CPU system (tests and
@@ -969,11 +1031,18 @@ impl<'a> Engine<'a> {
             (n_state * 4) as u64,
             (n_costs * 4) as u64,
         );
+        enc.copy_buffer_to_buffer(
+            &self.b.noise,
+            0,
+            &self.b.state_staging,
+            ((n_state + n_costs) * 4) as u64,
+            (self.n_noise * 4) as u64,
+        );
         self.ctx.submit(enc);
-        let mut x: Vec<f32> = self
-            .ctx
-            .map_read(&self.b.state_staging, ((n_state + n_costs) * 4) as u64)?;
-        let costs = x.split_off(n_state);
+        let result_bytes = ((n_state + n_costs + self.n_noise) * 4) as u64;
+        let mut x: Vec<f32> = self.ctx.map_read(&self.b.state_staging, result_bytes)?;
+        let mut costs = x.split_off(n_state);
+        let scales = costs.split_off(n_costs);
         let end = self.ctx.stats();
         let mut outs = Vec::with_capacity(self.jobs.len());
         for (i, j) in self.jobs.iter().enumerate() {
@@ -986,6 +1055,10 @@ impl<'a> Engine<'a> {
                 state: self.unpack_state(i, &x),
                 stages: stage_logs(p, &lm),
                 lm,
+                noise_scales: scales[self.noise0[i]..self.noise0[i] + p.views * noise::GROUPS]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect(),
             });
         }
         let total = end - self.start;
@@ -1000,7 +1073,7 @@ impl<'a> Engine<'a> {
             bytes_uploaded: total.uploaded,
             bytes_read_back: total.read_back,
             setup_bytes_uploaded: (self.setup - self.start).uploaded,
-            result_bytes_read_back: ((n_state + n_costs) * 4) as u64,
+            result_bytes_read_back: result_bytes,
             setup_buffers: (self.setup - self.start).buffers,
             buffers_created: after.buffers,
             bind_groups_created: after.bind_groups,

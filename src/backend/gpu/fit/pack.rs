@@ -6,13 +6,14 @@ use crate::backend::gpu::camera::GpuCamera;
 use crate::backend::gpu::shared::Consts;
 use crate::error::{Error, Result};
 use crate::fit::layout::{BETA_DIM, BLOCKS, FRAME_DIM, PACKED_DIM, RHS_COLS};
-use crate::fit::lm;
 use crate::fit::pattern::Pattern;
 use crate::fit::points::{HEAD, NUM_POINTS};
+use crate::fit::{lm, noise};
 use crate::fit::{FitProblem, PointSet};
 use crate::model::{
     kp, NUM_BODY_JOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_MODEL_JOINTS, NUM_POSE_DIRS,
 };
+use crate::triangulate::MAX_VIEWS;
 use nalgebra::Vector3;
 
 /// Most skinning weights per vertex keypoint.
@@ -97,8 +98,8 @@ crate::shared_struct! {
         pub t_block_entries: u32,
         /// Per block, the pair index of its diagonal block.
         pub t_diag: u32,
-        /// Padding.
-        pub _pad0: u32,
+        /// Whether the views' noise scales are estimated (fit::noise; 0: every scale 1).
+        pub noise_scales: u32,
         /// Padding.
         pub _pad1: u32,
         /// Padding.
@@ -174,8 +175,11 @@ crate::shared_struct! {
         pub sigma_rot: f32,
         /// Smoothness sigma of translations at its frame rate.
         pub sigma_trans: f32,
+        /// Offset of its noise scales in `noise` (views x NOISE_GROUPS; its histograms at
+        /// NOISE_BINS times that in `hist`).
+        pub noise0: u32,
         /// Padding.
-        pub _pad: [u32; 2],
+        pub _pad: u32,
     }
 }
 
@@ -196,8 +200,8 @@ crate::shared_struct! {
         pub robust_mult: f32,
         /// Relative decrease that ends the stage.
         pub tol: f32,
-        /// Padding.
-        pub _pad: u32,
+        /// Whether the stage estimates the views' noise scales at its start.
+        pub estimate_noise: u32,
     }
 }
 
@@ -412,7 +416,18 @@ pub fn wgsl() -> String {
         .u("LIST_SOLVE", 1)
         .u("LIST_COPY", 2)
         .u("NUM_LISTS", NUM_LISTS)
-        .f("DAMP_EPS", DAMP_EPS);
+        .f("DAMP_EPS", DAMP_EPS)
+        .u("NOISE_GROUPS", noise::GROUPS)
+        .u("NOISE_BINS", noise::BINS)
+        .u("NOISE_MAX_PAIRS", MAX_VIEWS * noise::GROUPS)
+        .u("NOISE_MIN_SAMPLES", noise::MIN_SAMPLES as usize)
+        .u("NOISE_QUANT", noise::QUANT as usize)
+        .f("NOISE_LOG2_MIN", noise::LOG2_MIN)
+        .f("NOISE_LOG2_MAX", noise::LOG2_MAX)
+        .f("NOISE_E_MIN", noise::E_MIN)
+        .f("NOISE_DEADBAND", noise::DEADBAND)
+        .f("NOISE_SCALE_MIN", noise::SCALE_MIN)
+        .f("NOISE_SCALE_MAX", noise::SCALE_MAX);
     for (i, name) in ARGS.iter().enumerate() {
         c.u(name, 3 * i);
     }
