@@ -173,7 +173,7 @@ struct Parts {
     given: Option<GivenKeypoints>,
     strict: bool,
     default_frames: Option<usize>,
-    trajectory: Option<Trajectory>,
+    trajectory: Option<PathBuf>,
     head_times: HeadTimes,
     ground_truth: Option<GroundTruth>,
     gt_motion: Option<Motion>,
@@ -687,6 +687,19 @@ fn fill_poses(map: &BTreeMap<usize, Pose>, frames: usize) -> Option<Vec<Pose>> {
     )
 }
 
+/// The warning for ground truth annotated past the take's `frames` frames, if any.
+fn gt_past_warning(gt: &Option<GroundTruth>, frames: usize) -> Option<String> {
+    let past = gt
+        .as_ref()?
+        .frames()
+        .iter()
+        .filter(|&&f| f >= frames)
+        .count();
+    (past > 0).then(|| {
+        format!("ground truth: {past} annotated frames are past the take's {frames} frames")
+    })
+}
+
 fn ground_truth(body: Option<PathBuf>, hand: Option<PathBuf>) -> Result<Option<GroundTruth>> {
     let (body, hand) = rayon::join(
         || body.map(|p| Annotation::read_3d(p, Part::Body)).transpose(),
@@ -865,47 +878,55 @@ impl Take {
                 .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
                 .unwrap_or_else(|| "take".to_string())
         });
-        // The large files are read side by side: the trajectory and the ground-truth motion,
-        // and the two annotation files.
-        let ((trajectory, gt_motion), ground_truth) = rayon::join(
-            || {
-                let traj = opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv"))
-                    .map(Trajectory::read)
-                    .transpose();
-                let motion = opt_path(ann.join("smplh_gt.npz"))
-                    .filter(|_| with_gt)
-                    .map(Motion::load)
-                    .transpose();
-                (traj, motion)
-            },
-            || match with_gt {
-                true => ground_truth(
-                    opt_path(ann.join("body.json")),
-                    opt_path(ann.join("hand.json")),
-                ),
-                false => Ok(None),
-            },
-        );
-        Take::assemble(Parts {
+        // The large files are read side by side: the ground-truth motion and the two annotation
+        // files here, while the take itself is assembled (the trajectory beside the keypoints).
+        let camera_pose = opt_path(ann.join("camera_pose.json"))
+            .map(CameraPoses::read)
+            .transpose()?;
+        let parts = Parts {
             name,
             manifest_path: dir.join("take.json"),
             sources,
             skipped,
-            camera_pose: opt_path(ann.join("camera_pose.json"))
-                .map(CameraPoses::read)
-                .transpose()?,
+            camera_pose,
             keypoints_dir: kp_dir,
             given: None,
             strict: true,
             default_frames,
-            trajectory: trajectory?,
+            trajectory: opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv")),
             head_times,
-            ground_truth: ground_truth?,
-            gt_motion: gt_motion?,
+            ground_truth: None,
+            gt_motion: None,
             manifest,
             warnings,
             frames_dir: Some(dir.to_path_buf()),
-        })
+        };
+        let (take, (gt_motion, ground_truth)) = rayon::join(
+            || Take::assemble(parts),
+            || {
+                rayon::join(
+                    || {
+                        opt_path(ann.join("smplh_gt.npz"))
+                            .filter(|_| with_gt)
+                            .map(Motion::load)
+                            .transpose()
+                    },
+                    || match with_gt {
+                        true => ground_truth(
+                            opt_path(ann.join("body.json")),
+                            opt_path(ann.join("hand.json")),
+                        ),
+                        false => Ok(None),
+                    },
+                )
+            },
+        );
+        let mut take = take?;
+        take.ground_truth = ground_truth?;
+        take.gt_motion = gt_motion?;
+        take.warnings
+            .extend(gt_past_warning(&take.ground_truth, take.frames));
+        Ok(take)
     }
 
     /// Opens a take of an Ego-Exo4D release at `root` by name or uid, with 2D keypoints from
@@ -1047,9 +1068,7 @@ impl Take {
             given,
             strict: false,
             default_frames: info.frame_count(),
-            trajectory: in_take_or_capture("closed_loop_trajectory.csv")
-                .map(Trajectory::read)
-                .transpose()?,
+            trajectory: in_take_or_capture("closed_loop_trajectory.csv"),
             head_times,
             ground_truth: ground_truth(
                 annotation("body/annotation"),
@@ -1096,7 +1115,20 @@ impl Take {
             }
         };
         let body_layout = p.manifest.keypoint_layout.unwrap_or_default();
-        let head = match p.trajectory.take() {
+        // The trajectory (one large file) is read beside the views' keypoint files.
+        let traj_file = p.trajectory.take();
+        let (traj, read) = rayon::join(
+            || traj_file.map(Trajectory::read).transpose(),
+            || match &p.given {
+                Some(_) => Vec::new(),
+                None => names
+                    .iter()
+                    .map(|n| openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout))
+                    .collect(),
+            },
+        );
+        let mut read = read.into_iter();
+        let head = match traj? {
             Some(traj) => {
                 let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
                 Some(head_track(&traj, times, frames, fps, &mut p.warnings)?)
@@ -1117,7 +1149,10 @@ impl Take {
             let view = p.view(n, frames, pose_only.contains(n))?;
             let seq = match &mut p.given {
                 Some(g) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
-                None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout)?,
+                None => match read.next() {
+                    Some(seq) => seq?,
+                    None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout)?,
+                },
             };
             views.push(view);
             if seq.sanitized > 0 {
@@ -1134,14 +1169,7 @@ impl Take {
             }
             people.push(seq.people);
         }
-        if let Some(gt) = &p.ground_truth {
-            let past = gt.frames().iter().filter(|&&f| f >= frames).count();
-            if past > 0 {
-                p.warnings.push(format!(
-                    "ground truth: {past} annotated frames are past the take's {frames} frames"
-                ));
-            }
-        }
+        p.warnings.extend(gt_past_warning(&p.ground_truth, frames));
         Ok(Take {
             name: p.name,
             fps,

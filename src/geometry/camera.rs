@@ -47,7 +47,7 @@ impl Distortion {
     pub fn distort_point(&self, n: Vector2<f64>) -> Vector2<f64> {
         match *self {
             Distortion::None => n,
-            Distortion::Fisheye(k) => n * fisheye_scale(&k, n.norm_squared()).0,
+            Distortion::Fisheye(k) => n * fisheye_point_scale(&k, n.norm_squared()),
             Distortion::RadTan(_) => self.distort(n).0,
         }
     }
@@ -116,9 +116,26 @@ impl Distortion {
 
 /// The KB4 polynomial at theta^2 = t2: poly = theta_d / theta, and d theta_d / d theta.
 fn kb_poly(k: &[f64; 4], t2: f64) -> (f64, f64) {
-    let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
+    let poly = kb_value(k, t2);
     let dpoly = 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
     (poly, dpoly)
+}
+
+/// The Kannala-Brandt polynomial 1 + k1 t2 + k2 t2^2 + k3 t2^3 + k4 t2^4 at t2 = theta^2.
+#[inline]
+fn kb_value(k: &[f64; 4], t2: f64) -> f64 {
+    1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))
+}
+
+/// The scale of [`fisheye_scale`] alone (the same arithmetic, so the same value), for projections
+/// that need no Jacobian.
+fn fisheye_point_scale(k: &[f64; 4], r2: f64) -> f64 {
+    let r = r2.sqrt();
+    if r < 1e-6 {
+        return 1.0 + r2 * (k[0] - 1.0 / 3.0);
+    }
+    let th = r.atan();
+    th * kb_value(k, th * th) / r
 }
 
 /// For a normalised point at squared radius r2: scale = theta_d / r and g = (d scale / d r) / r,
@@ -198,7 +215,7 @@ impl Intrinsics {
             return None;
         }
         let n = Vector2::new(p.x / p.z, p.y / p.z);
-        let (d, _) = self.distortion.distort(n);
+        let d = self.distortion.distort_point(n);
         Some(Vector2::new(
             self.fx * d.x + self.cx,
             self.fy * d.y + self.cy,

@@ -170,6 +170,17 @@ fn check_frame(
     } else {
         first.clone()
     };
+    // Every candidate's observations, prepared (undistorted) once for every consensus below.
+    let prepared: Vec<Vec<Vec<Option<cpu::Obs>>>> = ranked
+        .iter()
+        .enumerate()
+        .map(|(w, cands)| {
+            cands
+                .iter()
+                .map(|c| prepare_all(w, &cams[w], c, opts))
+                .collect()
+        })
+        .collect();
     let many = ranked.len() > SHARED_CONSENSUS_VIEWS;
     let pairs = if many {
         let table = crate::geometry::camera::CameraTable::fixed(cams.to_vec(), 1);
@@ -179,14 +190,25 @@ fn check_frame(
     };
     for _ in 0..ROUNDS {
         let shared = many.then(|| {
-            let all: Vec<(usize, &Keypoints67)> = (0..ranked.len())
-                .filter_map(|w| pick[w].map(|i| (w, &ranked[w][i])))
+            let all: Vec<&[Option<cpu::Obs>]> = (0..ranked.len())
+                .filter_map(|w| pick[w].map(|i| &prepared[w][i][..]))
                 .collect();
-            head.needed()
-                .and_then(|h| consensus(&all, cams, h, opts, &pairs))
+            head.needed().and_then(|h| consensus(&all, h, opts, &pairs))
         });
         let next: Vec<Option<usize>> = (0..ranked.len())
-            .map(|v| decide(v, ranked, cams, &pick, head, opts, &pairs, shared.as_ref()))
+            .map(|v| {
+                decide(
+                    v,
+                    ranked,
+                    &prepared,
+                    cams,
+                    &pick,
+                    head,
+                    opts,
+                    &pairs,
+                    shared.as_ref(),
+                )
+            })
             .collect();
         if next == pick {
             break;
@@ -212,6 +234,7 @@ fn check_frame(
 fn decide(
     v: usize,
     ranked: &[&Ranked],
+    prepared: &[Vec<Vec<Option<cpu::Obs>>>],
     cams: &[Camera],
     pick: &[Option<usize>],
     head: Anchor,
@@ -223,9 +246,9 @@ fn decide(
     if ranked[v].is_empty() {
         return None;
     }
-    let others: Vec<(usize, &Keypoints67)> = (0..ranked.len())
+    let others: Vec<&[Option<cpu::Obs>]> = (0..ranked.len())
         .filter(|&w| w != v)
-        .filter_map(|w| pick[w].map(|i| (w, &ranked[w][i])))
+        .filter_map(|w| pick[w].map(|i| &prepared[w][i][..]))
         .collect();
     if others.len() < 2 {
         return current;
@@ -236,7 +259,7 @@ fn decide(
         None => {
             own = head
                 .needed()
-                .and_then(|h| consensus(&others, cams, h, opts, pairs));
+                .and_then(|h| consensus(&others, h, opts, pairs));
             own.as_ref()
         }
     };
@@ -277,25 +300,17 @@ fn decide(
 /// keypoints seen twice triangulate) and the result is the wearer: nearly every point within
 /// [`reach`] of the Aria head, an upper-body one among them.
 fn consensus(
-    others: &[(usize, &Keypoints67)],
-    cams: &[Camera],
+    others: &[&[Option<cpu::Obs>]],
     head: Option<[f64; 3]>,
     opts: &TriOptions,
     pairs: &[(usize, usize)],
 ) -> Option<Vec<Option<Vector3<f64>>>> {
     let mut points = vec![None; NUM_KEYPOINTS];
     let (mut attempted, mut valid) = (0usize, 0usize);
+    let mut obs: Vec<cpu::Obs> = Vec::with_capacity(others.len());
     for (k, p) in points.iter_mut().enumerate() {
-        let obs: Vec<cpu::Obs> = others
-            .iter()
-            .filter_map(|&(w, kp)| {
-                let q = kp[k];
-                match cpu::prepare(w, &cams[w], [q[0] as f32, q[1] as f32, q[2] as f32], opts) {
-                    Prepared::Ok(o) => Some(o),
-                    _ => None,
-                }
-            })
-            .collect();
+        obs.clear();
+        obs.extend(others.iter().filter_map(|o| o[k]));
         if obs.len() < 2 {
             continue;
         }
@@ -325,6 +340,23 @@ fn consensus(
         }
     }
     (upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points)
+}
+
+/// A candidate's 67 keypoints in view `w` prepared for triangulation (`None` where unusable).
+fn prepare_all<'a>(
+    w: usize,
+    cam: &'a Camera,
+    c: &Keypoints67,
+    opts: &TriOptions,
+) -> Vec<Option<cpu::Obs<'a>>> {
+    c.iter()
+        .map(
+            |q| match cpu::prepare(w, cam, [q[0] as f32, q[1] as f32, q[2] as f32], opts) {
+                Prepared::Ok(o) => Some(o),
+                _ => None,
+            },
+        )
+        .collect()
 }
 
 /// Whether candidate `a` of view `va` and `b` of view `vb` are one person: most of the body

@@ -22,6 +22,8 @@ pub struct Obs<'a> {
     pub w: f64,
     /// Squared inlier threshold, pixels^2.
     pub thr2: f64,
+    /// The camera's centre in world coordinates (for the parallax test).
+    pub center: Vector3<f64>,
 }
 
 /// What an observation slot holds.
@@ -57,6 +59,7 @@ pub fn prepare<'a>(view: usize, cam: &'a Camera, xyc: [f32; 3], opts: &TriOption
                 n,
                 w: conf * conf,
                 thr2: thr * thr,
+                center: cam.center(),
             })
         }
         None => Prepared::Bad,
@@ -93,16 +96,18 @@ pub fn dlt<'a>(obs: impl Iterator<Item = &'a Obs<'a>>) -> Option<Vector3<f64>> {
 
 /// Whether `x` is in front of every camera of `obs` and seen from two of them under at least
 /// `min_cos` parallax (cosine of the smallest allowed angle).
-fn well_posed(x: &Vector3<f64>, obs: &[Obs], min_cos: f64) -> bool {
+fn well_posed(x: &Vector3<f64>, obs: &[Obs], mask: u64, min_cos: f64) -> bool {
     let mut dirs = [Vector3::zeros(); MAX_VIEWS];
-    for (d, o) in dirs.iter_mut().zip(obs) {
+    let mut n = 0;
+    for o in subset(obs, mask) {
         if o.cam.to_camera(x).z <= MIN_DEPTH {
             return false;
         }
-        *d = (x - o.cam.center()).normalize();
+        dirs[n] = (x - o.center).normalize();
+        n += 1;
     }
-    for i in 0..obs.len() {
-        for j in i + 1..obs.len() {
+    for i in 0..n {
+        for j in i + 1..n {
             if dirs[i].dot(&dirs[j]) < min_cos {
                 return true;
             }
@@ -222,7 +227,7 @@ pub fn point(
             {
                 let pair = [obs[i], obs[j]];
                 let Some(x) = dlt(pair.iter()) else { continue };
-                if !well_posed(&x, &pair, min_cos) {
+                if !well_posed(&x, &pair, 0b11, min_cos) {
                     continue;
                 }
                 let (m, c, _) = score(&x, obs);
@@ -249,14 +254,7 @@ pub fn point(
     } else {
         all
     };
-    let mut inl = [obs[0]; MAX_VIEWS];
-    let mut n_inl = 0;
-    for o in subset(obs, mask) {
-        inl[n_inl] = *o;
-        n_inl += 1;
-    }
-    let inl = &inl[..n_inl];
-    let Some(x0) = dlt(inl.iter()).filter(|x| well_posed(x, inl, min_cos)) else {
+    let Some(x0) = dlt(subset(obs, mask)).filter(|x| well_posed(x, obs, mask, min_cos)) else {
         return PointResult::missing(Status::Degenerate);
     };
     let Some(mut x) = refine(x0, obs, mask, opts) else {
