@@ -65,6 +65,34 @@ impl Detector {
     }
 }
 
+/// Confidence thresholds a user set explicitly (`--min-conf`, fit options `min_conf_body` /
+/// `min_conf_hand`), which a detector's thresholds do not replace.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Explicit {
+    /// Triangulation.
+    pub tri: Option<f64>,
+    /// The fit's body keypoints.
+    pub fit_body: Option<f64>,
+    /// The fit's hand keypoints.
+    pub fit_hand: Option<f64>,
+}
+
+impl Explicit {
+    /// Sets the options' confidence thresholds from `th`, keeping the explicit ones.
+    pub fn apply(
+        &self,
+        th: &Thresholds,
+        tri: &mut crate::triangulate::TriOptions,
+        fit: &mut crate::fit::FitOptions,
+        quality: &mut crate::quality::QualityOptions,
+    ) {
+        tri.min_conf = self.tri.unwrap_or(th.tri);
+        fit.min_conf_body = self.fit_body.unwrap_or(th.fit_body);
+        fit.min_conf_hand = self.fit_hand.unwrap_or(th.fit_hand);
+        quality.min_conf = th.quality;
+    }
+}
+
 /// The median confidence of the detected body keypoints (BODY_25 part) of the selected person,
 /// over every view and frame; `None` without any.
 pub fn median_body_confidence(take: &Take) -> Option<f64> {

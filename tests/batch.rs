@@ -154,6 +154,27 @@ fn fit_json_sans_time(path: &Path) -> serde_json::Value {
     v
 }
 
+/// Fits take `name` of `takes` alone with `backend` (into `scratch`) and checks that the batch's
+/// fit.npz in `out` is the same, byte for byte.
+fn assert_equals_single_fit(scratch: &Path, takes: &Path, out: &Path, name: &str, backend: &str) {
+    let single = scratch.join(format!("{name}.npz"));
+    ok(&[
+        "fit",
+        "--take",
+        s(&takes.join(name)),
+        "--out",
+        s(&single),
+        "--backend",
+        backend,
+    ]);
+    let a = std::fs::read(&single).unwrap();
+    let b = std::fs::read(out.join(name).join("fit.npz")).unwrap();
+    assert!(
+        a == b,
+        "{name}: the batch's fit.npz differs from the single fit's"
+    );
+}
+
 fn batch_with_broken_takes(backend: &'static str) {
     let dir = tempfile::tempdir().unwrap();
     let takes = dir.path().join("takes");
@@ -200,22 +221,7 @@ fn batch_with_broken_takes(backend: &'static str) {
         assert_eq!(l["views"], 3);
         assert!(l["mpjpe_body_mm"].as_f64().unwrap() < 20.0, "{l}");
         // The same as a single-take fit with the same backend, byte for byte.
-        let single = dir.path().join(format!("{name}.npz"));
-        ok(&[
-            "fit",
-            "--take",
-            s(&takes.join(name)),
-            "--out",
-            s(&single),
-            "--backend",
-            backend,
-        ]);
-        let a = std::fs::read(&single).unwrap();
-        let b = std::fs::read(out.join(name).join("fit.npz")).unwrap();
-        assert!(
-            a == b,
-            "{name}: the batch's fit.npz differs from the single fit's"
-        );
+        assert_equals_single_fit(dir.path(), &takes, &out, name, backend);
     }
     let table = ok(&["batch-summary", s(&out)]);
     assert!(
@@ -841,6 +847,8 @@ fn gpu_lost_mid_batch() {
         out_dir: out.to_path_buf(),
         shard: batch::shard::Shard::ALL,
         fail_fast: false,
+        detector: ehm_gpu::confidence::Detector::Auto,
+        explicit: Default::default(),
         model: &model,
         model_file: None,
         tri: ehm_gpu::triangulate::TriOptions::default(),
@@ -901,6 +909,66 @@ fn gpu_lost_mid_batch() {
     }
 }
 
+/// `--detector auto` (the default) resolves each take's thresholds from its own confidences, as a
+/// single `fit` does: an OpenPose-scored take and an ordinary one in one batch get OpenPose's and
+/// the paper's thresholds, and each equals its single fit byte for byte; a threshold set in the
+/// fit options stays.
+fn auto_detector_per_take() {
+    let dir = tempfile::tempdir().unwrap();
+    let takes = dir.path().join("takes");
+    synth_takes(&takes, &["plain"], 12);
+    ok(&[
+        "synth",
+        "--out",
+        s(&takes.join("openposey")),
+        "--frames",
+        "12",
+        "--views",
+        "3",
+        "--seed",
+        "2",
+        "--conf-profile",
+        "openpose",
+    ]);
+    let out = dir.path().join("out");
+    ok(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&out),
+        "--backend",
+        "cpu",
+    ]);
+    let body_conf = |dir: &Path, name: &str| {
+        fit_json_sans_time(&dir.join(name).join("fit.json"))["options"]["min_conf_body"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_eq!(body_conf(&out, "plain"), 0.4);
+    assert_eq!(body_conf(&out, "openposey"), 0.2);
+    for name in ["plain", "openposey"] {
+        assert_equals_single_fit(dir.path(), &takes, &out, name, "cpu");
+    }
+    // A threshold the user sets stays, whatever the take's confidences.
+    let opts = dir.path().join("opts.json");
+    std::fs::write(&opts, r#"{"min_conf_body": 0.3}"#).unwrap();
+    let given = dir.path().join("given");
+    ok(&[
+        "fit",
+        "--batch",
+        s(&takes),
+        "--out-dir",
+        s(&given),
+        "--backend",
+        "cpu",
+        "--fit-options",
+        s(&opts),
+    ]);
+    assert_eq!(body_conf(&given, "plain"), 0.3);
+    assert_eq!(body_conf(&given, "openposey"), 0.3);
+}
+
 fn main() {
     let trials = vec![
         common::trial("batch_with_broken_takes [cpu]", &[], || {
@@ -910,6 +978,7 @@ fn main() {
             batch_with_broken_takes("gpu")
         }),
         common::trial("gpu_lost_mid_batch", &[Need::Gpu], gpu_lost_mid_batch),
+        common::trial("auto_detector_per_take", &[], auto_detector_per_take),
         common::trial("kill_and_resume", &[], kill_and_resume),
         common::trial(
             "shards_cover_every_take_once",

@@ -49,6 +49,12 @@ pub struct BatchConfig<'a> {
     pub model: &'a SmplhModel,
     /// The model's file, when it is one (for the fingerprint).
     pub model_file: Option<PathBuf>,
+    /// Which detector made the keypoints: with `auto`, each take's own confidences pick its
+    /// thresholds ([`crate::confidence::resolve`]) where `explicit` sets none; a named detector's
+    /// thresholds are already in `tri`, `fit` and `quality`.
+    pub detector: crate::confidence::Detector,
+    /// Confidence thresholds the user set, which a detector's do not replace.
+    pub explicit: crate::confidence::Explicit,
     /// Triangulation options.
     pub tri: TriOptions,
     /// Fit options.
@@ -218,6 +224,7 @@ struct Ready {
     cams: CameraTable,
     tri: TriOutput,
     problem: FitProblem,
+    quality: QualityOptions,
     seconds: f64,
     tri_seconds: f64,
 }
@@ -324,26 +331,48 @@ impl Runner<'_> {
         self.record(l)
     }
 
-    /// Triangulates a read take and builds its problem.
-    /// Triangulates a take with the current backend and poses its fitting problem; the seconds
-    /// the triangulation took.
-    fn triangulate(&self, data: &Take, cams: &CameraTable) -> Result<(TriOutput, FitProblem, f64)> {
+    /// A take's own options: with `--detector auto` the thresholds its confidences call for
+    /// (where the user set none), and the hip adjustment its keypoint layout needs, as a single
+    /// `fit` of it would use.
+    fn take_options(&self, data: &Take) -> (TriOptions, FitOptions, QualityOptions) {
+        let (mut tri, mut fit, mut quality) = (
+            self.cfg.tri.clone(),
+            self.cfg.fit.clone(),
+            self.cfg.quality.clone(),
+        );
+        if self.cfg.detector == crate::confidence::Detector::Auto {
+            let (_, th, _) = crate::confidence::resolve(self.cfg.detector, data);
+            self.cfg
+                .explicit
+                .apply(&th, &mut tri, &mut fit, &mut quality);
+        }
+        (tri, pipeline::options_for_take(&fit, data).0, quality)
+    }
+
+    /// Triangulates a take with the current backend and poses its fitting problem; its quality
+    /// filter and the seconds the triangulation took.
+    fn triangulate(
+        &self,
+        data: &Take,
+        cams: &CameraTable,
+    ) -> Result<(TriOutput, FitProblem, QualityOptions, f64)> {
+        let (tri_opts, fit_opts, quality) = self.take_options(data);
         let t0 = Instant::now();
         let tri = pipeline::triangulate_take(
             self.backend.as_ref(),
             data,
             cams,
-            &self.cfg.tri,
+            &tri_opts,
             &crate::progress::Progress::hidden(),
         )?;
         let tri_seconds = t0.elapsed().as_secs_f64();
         let problem = FitProblem::new(
             self.cfg.model,
             &pipeline::fit_data(data, cams, &tri),
-            &self.cfg.fit,
+            &fit_opts,
             self.cfg.prior.clone(),
         )?;
-        Ok((tri, problem, tri_seconds))
+        Ok((tri, problem, quality, tri_seconds))
     }
 
     fn prepare(&self, r: Read) -> std::result::Result<Ready, Box<Failure>> {
@@ -363,12 +392,13 @@ impl Runner<'_> {
         let res = guarded(|| self.triangulate(&data, &cams));
         let seconds = r.seconds + t0.elapsed().as_secs_f64();
         match res {
-            Ok((tri, problem, tri_seconds)) => Ok(Ready {
+            Ok((tri, problem, quality, tri_seconds)) => Ok(Ready {
                 take: r.take,
                 data,
                 cams,
                 tri,
                 problem,
+                quality,
                 seconds,
                 tri_seconds,
             }),
@@ -428,7 +458,7 @@ impl Runner<'_> {
                     let mut again = Vec::with_capacity(ready.len());
                     for (mut g, _) in ready {
                         let redo = guarded(|| {
-                            let (tri, problem, _) = self.triangulate(&g.data, &g.cams)?;
+                            let (tri, problem, _, _) = self.triangulate(&g.data, &g.cams)?;
                             let start = init::initial_state(&problem)?;
                             Ok((tri, problem, start))
                         });
@@ -486,8 +516,8 @@ impl Runner<'_> {
             &g.data,
             &g.cams,
             &g.tri,
-            self.cfg.fit.hip_adjust,
-            &self.cfg.quality,
+            g.problem.opts.hip_adjust,
+            &g.quality,
             outcome,
         )?;
         let fp = self.fingerprint(&g.take)?;
@@ -502,7 +532,7 @@ impl Runner<'_> {
             &pipeline::FitRecord {
                 backend: &b.name(),
                 model: &self.cfg.model.source,
-                opts: &self.cfg.fit,
+                opts: &g.problem.opts,
                 seconds: (g.tri_seconds, fit_seconds),
                 fingerprint: Some(fp),
             },

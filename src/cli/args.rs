@@ -156,7 +156,8 @@ impl TriArgs {
         }
     }
 
-    /// The options with the paper's thresholds (batch mode, where takes share one set).
+    /// The options with the named detector's thresholds (the paper's for auto; a batch then
+    /// resolves each take's own).
     pub fn options(&self) -> TriOptions {
         TriOptions {
             min_conf: self.min_conf.unwrap_or(self.detector.thresholds().tri),
@@ -244,6 +245,17 @@ impl FitArgs {
     /// set itself.
     pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> Result<FitOptions> {
         let mut o = self.options()?;
+        let (body, hand) = self.explicit_min_conf()?;
+        o.min_conf_body = body.unwrap_or(th.fit_body);
+        o.min_conf_hand = hand.unwrap_or(th.fit_hand);
+        o.validate()?;
+        Ok(o)
+    }
+
+    /// The fit's confidence thresholds (body, hands) the fit-options file sets, which a
+    /// detector's thresholds do not replace.
+    pub fn explicit_min_conf(&self) -> Result<(Option<f64>, Option<f64>)> {
+        let o = self.options()?;
         // The keys the fit-options file sets (options() has read and checked it already).
         let given: serde_json::Value = match &self.fit_options {
             Some(p) => {
@@ -252,14 +264,10 @@ impl FitArgs {
             }
             None => serde_json::Value::Null,
         };
-        if given.get("min_conf_body").is_none() {
-            o.min_conf_body = th.fit_body;
-        }
-        if given.get("min_conf_hand").is_none() {
-            o.min_conf_hand = th.fit_hand;
-        }
-        o.validate()?;
-        Ok(o)
+        Ok((
+            given.get("min_conf_body").map(|_| o.min_conf_body),
+            given.get("min_conf_hand").map(|_| o.min_conf_hand),
+        ))
     }
 
     /// The pose prior, if one was given.

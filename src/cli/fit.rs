@@ -224,8 +224,15 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
     };
     let model = a.model.load()?;
     let model_file = a.model.path();
-    // One set of thresholds for every take: the named detector's (auto: the paper's).
+    // The named detector's thresholds; with auto each take resolves its own from its
+    // confidences (batch::Runner::take_options), as a single `fit` does.
     let th = a.tri_opts.detector.thresholds();
+    let (fit_body, fit_hand) = a.fit.explicit_min_conf()?;
+    let explicit = ehm_gpu::confidence::Explicit {
+        tri: a.tri_opts.min_conf,
+        fit_body,
+        fit_hand,
+    };
     let opts = fit_options(a, &th)?;
     let prior = a.fit.prior()?;
     let tri = a.tri_opts.options_with(&th);
@@ -238,6 +245,7 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
         None => None,
     };
     let options = serde_json::json!({
+        "detector": a.tri_opts.detector,
         "fit": opts,
         "triangulation": tri,
         "quality": quality,
@@ -248,6 +256,8 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
         out_dir: out_dir.clone(),
         shard,
         fail_fast: a.fail_fast,
+        detector: a.tri_opts.detector,
+        explicit,
         model: &model,
         model_file,
         tri,
