@@ -97,14 +97,22 @@ pub fn dlt<'a>(obs: impl Iterator<Item = &'a Obs<'a>>) -> Option<Vector3<f64>> {
 /// Whether `x` is in front of every camera of `obs` and seen from two of them under at least
 /// `min_cos` parallax (cosine of the smallest allowed angle).
 fn well_posed(x: &Vector3<f64>, obs: &[Obs], mask: u64, min_cos: f64) -> bool {
-    let mut dirs = [Vector3::zeros(); MAX_VIEWS];
-    let mut n = 0;
-    for o in subset(obs, mask) {
+    // The directions on the stack for the usual few views (no 64-entry array to clear per call).
+    const FEW: usize = 8;
+    let mut few = [Vector3::zeros(); FEW];
+    let mut many = Vec::new();
+    let n = mask.count_ones() as usize;
+    let dirs: &mut [Vector3<f64>] = if n <= FEW {
+        &mut few[..n]
+    } else {
+        many.resize(n, Vector3::zeros());
+        &mut many
+    };
+    for (d, o) in dirs.iter_mut().zip(subset(obs, mask)) {
         if o.cam.to_camera(x).z <= MIN_DEPTH {
             return false;
         }
-        dirs[n] = (x - o.center).normalize();
-        n += 1;
+        *d = (x - o.center).normalize();
     }
     for i in 0..n {
         for j in i + 1..n {
@@ -119,9 +127,16 @@ fn well_posed(x: &Vector3<f64>, obs: &[Obs], mask: u64, min_cos: f64) -> bool {
 /// Inlier bit mask (over indices into `obs`), truncated squared cost and per-observation squared
 /// errors (infinite behind the camera) of point `x`.
 fn score(x: &Vector3<f64>, obs: &[Obs]) -> (u64, f64, [f64; MAX_VIEWS]) {
+    let mut errs = [f64::INFINITY; MAX_VIEWS];
+    let (mask, cost) = score_into(x, obs, &mut errs);
+    (mask, cost, errs)
+}
+
+/// [`score`] without the per-observation errors (RANSAC's hypotheses), writing them to `errs`
+/// when given room (errors stay infinite behind the camera).
+fn score_into(x: &Vector3<f64>, obs: &[Obs], errs: &mut [f64]) -> (u64, f64) {
     let mut mask = 0u64;
     let mut cost = 0.0;
-    let mut errs = [f64::INFINITY; MAX_VIEWS];
     for (i, o) in obs.iter().enumerate() {
         match o.cam.project(x) {
             Some(uv) => {
@@ -130,12 +145,14 @@ fn score(x: &Vector3<f64>, obs: &[Obs]) -> (u64, f64, [f64; MAX_VIEWS]) {
                     mask |= 1 << i;
                 }
                 cost += e2.min(o.thr2);
-                errs[i] = e2;
+                if let Some(e) = errs.get_mut(i) {
+                    *e = e2;
+                }
             }
             None => cost += o.thr2,
         }
     }
-    (mask, cost, errs)
+    (mask, cost)
 }
 
 fn subset<'a>(obs: &'a [Obs<'a>], mask: u64) -> impl Iterator<Item = &'a Obs<'a>> {
@@ -230,7 +247,7 @@ pub fn point(
                 if !well_posed(&x, &pair, 0b11, min_cos) {
                     continue;
                 }
-                let (m, c, _) = score(&x, obs);
+                let (m, c) = score_into(&x, obs, &mut []);
                 let better = match best {
                     None => true,
                     Some((bm, bc)) => {
