@@ -1116,18 +1116,22 @@ impl Take {
         };
         let body_layout = p.manifest.keypoint_layout.unwrap_or_default();
         // The trajectory (one large file) is read beside the views' keypoint files.
+        // Each view's keypoints: given, or read from its folder.
         let traj_file = p.trajectory.take();
-        let (traj, read) = rayon::join(
+        let mut given = p.given.take();
+        let kp_dir = &p.keypoints_dir;
+        let (traj, seqs) = rayon::join(
             || traj_file.map(Trajectory::read).transpose(),
-            || match &p.given {
-                Some(_) => Vec::new(),
-                None => names
+            || -> Vec<Result<openpose::KeypointSequence>> {
+                names
                     .iter()
-                    .map(|n| openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout))
-                    .collect(),
+                    .map(|n| match &mut given {
+                        Some(g) => Ok(openpose::sequence(g.remove(n).unwrap_or_default(), frames)),
+                        None => openpose::read_dir(kp_dir.join(n), Some(frames), body_layout),
+                    })
+                    .collect()
             },
         );
-        let mut read = read.into_iter();
         let head = match traj? {
             Some(traj) => {
                 let times = std::mem::replace(&mut p.head_times, HeadTimes::ByFps);
@@ -1145,15 +1149,9 @@ impl Take {
         let keypoints = Array4::<f32>::zeros((names.len(), frames, NUM_KEYPOINTS, 3));
         let mut views = Vec::with_capacity(names.len());
         let mut people = Vec::with_capacity(names.len());
-        for n in &names {
+        for (n, seq) in names.iter().zip(seqs) {
             let view = p.view(n, frames, pose_only.contains(n))?;
-            let seq = match &mut p.given {
-                Some(g) => openpose::sequence(g.remove(n).unwrap_or_default(), frames),
-                None => match read.next() {
-                    Some(seq) => seq?,
-                    None => openpose::read_dir(p.keypoints_dir.join(n), Some(frames), body_layout)?,
-                },
-            };
+            let seq = seq?;
             views.push(view);
             if seq.sanitized > 0 {
                 p.warnings.push(format!(
