@@ -4,6 +4,7 @@
 pub mod backend;
 pub mod batch;
 pub mod confidence;
+pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod fit;

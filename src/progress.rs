@@ -24,6 +24,13 @@ impl Progress {
         Progress(Some(pb))
     }
 
+    /// Sets the number of steps.
+    pub fn set_len(&self, len: u64) {
+        if let Some(p) = &self.0 {
+            p.set_length(len);
+        }
+    }
+
     /// Advances by `n` steps.
     pub fn inc(&self, n: u64) {
         if let Some(p) = &self.0 {

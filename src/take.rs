@@ -452,6 +452,88 @@ pub fn view_key(name: &str) -> String {
     n.chars().filter(|c| c.is_ascii_alphanumeric()).collect()
 }
 
+/// A take folder's cameras (see the module docs): take.json `calibration`, else
+/// `trajectory/gopro_calibs.csv`, `cameras.npz` or a Pose2Sim `Calib*.toml`; `kp_names` are the
+/// keypoint folders names are matched to. Also the calibrated cameras skipped and the frame
+/// count the cameras imply (per-frame poses).
+fn camera_sources(
+    dir: &Path,
+    manifest: &TakeManifest,
+    kp_names: &[String],
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<Source>, Vec<String>, Option<usize>)> {
+    let named = manifest.calibration.as_ref().map(|c| dir.join(c));
+    if let Some(p) = named.as_ref().filter(|p| !p.is_file()) {
+        return Err(Error::invalid(
+            "take.json",
+            "calibration",
+            format!("an existing file, {} is none", p.display()),
+        ));
+    }
+    let ext = |p: &Path, e: &str| p.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+    if let Some(p) = named
+        .as_ref()
+        .filter(|p| !["toml", "csv", "npz"].iter().any(|e| ext(p, e)))
+    {
+        return Err(Error::invalid(
+            "take.json",
+            "calibration",
+            format!(
+                "a .toml (Pose2Sim), .csv (gopro_calibs) or .npz (cameras) file, found {}",
+                p.display()
+            ),
+        ));
+    }
+    let calib_csv = named
+        .clone()
+        .filter(|p| ext(p, "csv"))
+        .unwrap_or_else(|| dir.join("trajectory").join("gopro_calibs.csv"));
+    let npz = named
+        .clone()
+        .filter(|p| ext(p, "npz"))
+        .unwrap_or_else(|| dir.join("cameras.npz"));
+    let toml = match &named {
+        Some(p) if ext(p, "toml") => Some(p.clone()),
+        Some(_) => None,
+        None if calib_csv.is_file() || npz.is_file() => None,
+        None => find_calib_toml(dir)?,
+    };
+    let found = if let Some(t) = toml {
+        (pose2sim_sources(&t, kp_names, warnings)?, vec![], None)
+    } else if calib_csv.is_file() && named.as_ref().is_none_or(|n| *n == calib_csv) {
+        if npz.is_file() {
+            warnings.push(format!(
+                "{}: both gopro_calibs.csv and cameras.npz; using gopro_calibs.csv",
+                dir.display()
+            ));
+        }
+        let (s, k) = gopro_sources(&calib_csv, warnings)?;
+        (s, k, None)
+    } else if npz.is_file() {
+        let s = npz_sources(&npz, manifest.image_size, kp_names, warnings)?;
+        let t = s.iter().find_map(|s| s.per_frame.as_ref().map(Vec::len));
+        (s, vec![], t)
+    } else {
+        return Err(Error::invalid(
+            dir.display(),
+            "cameras",
+            "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml (or take.json `calibration`)",
+        ));
+    };
+    Ok(found)
+}
+
+/// The calibrated cameras of a take folder by name, whether or not it has keypoints yet (the
+/// detect stage undistorts crops through them); warnings of the readers are dropped.
+pub fn calibrated_cameras(dir: &Path) -> Result<Vec<(String, Camera)>> {
+    let manifest = match opt_path(dir.join("take.json")) {
+        Some(p) => TakeManifest::read(p)?,
+        None => TakeManifest::default(),
+    };
+    let (sources, _, _) = camera_sources(dir, &manifest, &[], &mut vec![])?;
+    Ok(sources.into_iter().map(|s| (s.name, s.calib)).collect())
+}
+
 /// Views from a Pose2Sim calibration: each camera named after the keypoint folder it matches
 /// ([`view_key`]); when names do not match but the counts do, in sorted order (as Pose2Sim
 /// pairs them), with a warning.
@@ -797,81 +879,10 @@ impl Take {
         } else {
             vec![]
         };
-        let named = manifest.calibration.as_ref().map(|c| dir.join(c));
-        if let Some(p) = named.as_ref().filter(|p| !p.is_file()) {
-            return Err(Error::invalid(
-                "take.json",
-                "calibration",
-                format!("an existing file, {} is none", p.display()),
-            ));
-        }
-        let ext = |p: &Path, e: &str| p.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
-        if let Some(p) = named
-            .as_ref()
-            .filter(|p| !["toml", "csv", "npz"].iter().any(|e| ext(p, e)))
-        {
-            return Err(Error::invalid(
-                "take.json",
-                "calibration",
-                format!(
-                    "a .toml (Pose2Sim), .csv (gopro_calibs) or .npz (cameras) file, found {}",
-                    p.display()
-                ),
-            ));
-        }
-        let calib_csv = named
-            .clone()
-            .filter(|p| ext(p, "csv"))
-            .unwrap_or_else(|| dir.join("trajectory").join("gopro_calibs.csv"));
-        let npz = named
-            .clone()
-            .filter(|p| ext(p, "npz"))
-            .unwrap_or_else(|| dir.join("cameras.npz"));
-        let toml = match &named {
-            Some(p) if ext(p, "toml") => Some(p.clone()),
-            Some(_) => None,
-            None if calib_csv.is_file() || npz.is_file() => None,
-            None => find_calib_toml(dir)?,
-        };
-        let (sources, skipped, default_frames) = if let Some(t) = toml {
-            (
-                pose2sim_sources(&t, &kp_names, &mut warnings)?,
-                vec![],
-                None,
-            )
-        } else if calib_csv.is_file() && named.as_ref().is_none_or(|n| *n == calib_csv) {
-            if npz.is_file() {
-                warnings.push(format!(
-                    "{}: both gopro_calibs.csv and cameras.npz; using gopro_calibs.csv",
-                    dir.display()
-                ));
-            }
-            let (s, k) = gopro_sources(&calib_csv, &mut warnings)?;
-            (s, k, None)
-        } else if npz.is_file() {
-            let s = npz_sources(&npz, manifest.image_size, &kp_names, &mut warnings)?;
-            let t = s.iter().find_map(|s| s.per_frame.as_ref().map(Vec::len));
-            (s, vec![], t)
-        } else {
-            return Err(Error::invalid(
-                dir.display(),
-                "cameras",
-                "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml (or take.json `calibration`)",
-            ));
-        };
+        let (sources, skipped, default_frames) =
+            camera_sources(dir, &manifest, &kp_names, &mut warnings)?;
         let ann = dir.join("annotations");
-        let head_times = if let Some(t) = &manifest.head_timestamps_ns {
-            HeadTimes::Given(t.clone())
-        } else if let Some(ts) = &manifest.timesync {
-            let p = dir.join("timesync.csv");
-            HeadTimes::FromTimesync {
-                table: Timesync::read(&p)?,
-                aria: ts.aria.clone(),
-                start_idx: ts.start_idx,
-            }
-        } else {
-            HeadTimes::ByFps
-        };
+        let head_times = head_times(dir, &manifest)?;
         let name = manifest.name.clone().unwrap_or_else(|| {
             dir.canonicalize()
                 .ok()
@@ -1316,6 +1327,43 @@ fn model_name(d: &Distortion) -> &'static str {
         Distortion::Fisheye(_) => "KB4",
         Distortion::RadTan(_) => "radtan",
     }
+}
+
+/// How a take folder's frames are timed for the head track: take.json `head_timestamps_ns`,
+/// else its `timesync` mapping into timesync.csv, else by fps.
+fn head_times(dir: &Path, manifest: &TakeManifest) -> Result<HeadTimes> {
+    Ok(if let Some(t) = &manifest.head_timestamps_ns {
+        HeadTimes::Given(t.clone())
+    } else if let Some(ts) = &manifest.timesync {
+        HeadTimes::FromTimesync {
+            table: Timesync::read(dir.join("timesync.csv"))?,
+            aria: ts.aria.clone(),
+            start_idx: ts.start_idx,
+        }
+    } else {
+        HeadTimes::ByFps
+    })
+}
+
+/// The head track of a take folder for `frames` frames at `fps` (where frames are timed by
+/// fps), when it has `trajectory/closed_loop_trajectory.csv`, whether or not it has keypoints
+/// yet (the detect stage places the wearer's first crop with it). With take.json
+/// `head_timestamps_ns`, as many frames as it lists.
+pub fn head_track_of(dir: &Path, frames: usize, fps: f64) -> Result<Option<Vec<Option<[f64; 3]>>>> {
+    let Some(traj) = opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv")) else {
+        return Ok(None);
+    };
+    let manifest = match opt_path(dir.join("take.json")) {
+        Some(p) => TakeManifest::read(p)?,
+        None => TakeManifest::default(),
+    };
+    let times = head_times(dir, &manifest)?;
+    let frames = match &times {
+        HeadTimes::Given(t) => t.len(),
+        _ => frames,
+    };
+    let traj = Trajectory::read(traj)?;
+    head_track(&traj, times, frames, fps, &mut vec![]).map(Some)
 }
 
 /// The head position per frame from the trajectory and the frames' device times.

@@ -3,6 +3,7 @@
 mod args;
 mod bench;
 mod demo;
+mod detect;
 mod eval;
 mod export;
 mod fit;
@@ -79,6 +80,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Skins a motion: vertices, joints and keypoints to npz, or one frame's mesh to OBJ/PLY.
     Mesh(mesh::MeshArgs),
+    /// Stage 1: 2D keypoints from a take's videos or image folders (ONNX Runtime; MediaPipe pose
+    /// and hand models by default), written as OpenPose JSON for `fit` and `triangulate`.
+    Detect(Box<detect::DetectArgs>),
     /// Stage 2: triangulates a take's keypoints (RANSAC over views) to tri.npz.
     Triangulate(triangulate::TriangulateArgs),
     /// Stage 3: fits SMPL-H to a whole take to fit.npz, with the quality filter.
@@ -116,6 +120,7 @@ pub fn run() -> Result<()> {
         Command::Synth(a) => synth::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Mesh(a) => mesh::run(&a),
+        Command::Detect(a) => detect::run(&a),
         Command::Triangulate(a) => triangulate::run(&a),
         Command::Fit(a) => fit::run(&a),
         Command::Eval(a) => eval::run(&a),

@@ -99,6 +99,26 @@ impl FrameSource {
         dir.join(format!("{k:06}.{ext}"))
     }
 
+    /// The number of frames where the source can tell without decoding: for an image folder
+    /// one past its highest-numbered `%06d.<ext>` file (gaps are missing frames); for a video
+    /// `None` (read until it ends).
+    pub fn frame_count_hint(&self) -> Option<usize> {
+        let FrameSource::Images { dir, ext } = self else {
+            return None;
+        };
+        let rd = std::fs::read_dir(dir).ok()?;
+        rd.flatten()
+            .filter_map(|e| {
+                let p = e.path();
+                (p.extension()? == ext.as_str())
+                    .then(|| p.file_stem()?.to_str()?.parse::<usize>().ok())
+                    .flatten()
+            })
+            .filter(|&k| k < crate::take::MAX_FRAMES)
+            .max()
+            .map(|k| k + 1)
+    }
+
     /// The frame size (and rate, for videos): the first image's header, or ffprobe's answer.
     pub fn info(&self) -> Result<FrameInfo> {
         let (width, height, fps) = match self {

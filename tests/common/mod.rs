@@ -1,6 +1,8 @@
 //! Shared helpers for the integration tests.
 #![allow(dead_code)]
 
+pub mod onnx;
+
 use std::path::PathBuf;
 
 /// Whether the tests run under CI (`CI=true`), where nothing may be skipped.
@@ -58,6 +60,8 @@ pub enum Need {
     Ffmpeg,
     /// Blender (`blender` on PATH or `EHM_BLENDER`) with numpy for its glTF importer.
     Blender,
+    /// The ONNX Runtime library at `ORT_DYLIB_PATH` (CI downloads the onnxruntime wheel's).
+    Ort,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -103,6 +107,15 @@ fn missing(needs: &[Need]) -> Option<String> {
                     return Some(format!(
                         "no Blender with numpy ({b}; .ci/run installs Debian's blender and python3-numpy)"
                     ));
+                }
+            }
+            Need::Ort => {
+                let ok = std::env::var_os("ORT_DYLIB_PATH")
+                    .is_some_and(|p| std::path::Path::new(&p).is_file());
+                if !ok {
+                    return Some(
+                        "ORT_DYLIB_PATH does not name ONNX Runtime's library (.ci/run downloads the onnxruntime wheel and sets it)".into(),
+                    );
                 }
             }
             Need::Shared(rel) => {

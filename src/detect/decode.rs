@@ -1,0 +1,360 @@
+//! Decoding model outputs into keypoints (input pixels, confidence) and mapping each model's
+//! keypoint order into the 67-point layout.
+
+use super::config::{Order, OutputKind};
+use super::runtime::Output;
+use crate::error::{Error, Result};
+use crate::model::skeleton::kp;
+use crate::model::skeleton::NUM_KEYPOINTS;
+
+/// One crop's decoded keypoints, in the model's order: (x, y) in input pixel coordinates
+/// (centres at i + 0.5) and a confidence in 0..1.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decoded {
+    /// Keypoints.
+    pub points: Vec<[f64; 3]>,
+    /// Whether the model sees its target at all (MediaPipe's presence; 1 for the others).
+    pub presence: f64,
+}
+
+/// Landmarks of MediaPipe's pose model (33 BlazePose points and 6 auxiliary ones).
+pub const MEDIAPIPE_POSE_POINTS: usize = 39;
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// A score that may be a logit: as it is when already in 0..1, else through the sigmoid.
+fn probability(x: f64) -> f64 {
+    if (0.0..=1.0).contains(&x) {
+        x
+    } else {
+        sigmoid(x)
+    }
+}
+
+/// Splits batch item `b` of `o` (batch first) as `per` values.
+fn item<'a>(o: &'a Output, b: usize, per: usize, what: &str, model: &str) -> Result<&'a [f32]> {
+    let n = o.shape.first().copied().unwrap_or(0);
+    if b >= n || o.data.len() < n * per || o.data.len() % n.max(1) != 0 {
+        return Err(Error::invalid(
+            model,
+            what,
+            format!(
+                "{per} values per batch item for {} items, found shape {:?}",
+                b + 1,
+                o.shape
+            ),
+        ));
+    }
+    let stride = o.data.len() / n;
+    Ok(&o.data[b * stride..b * stride + per])
+}
+
+/// Decodes batch item `b` of `outputs` (in [`OutputKind::names`] order) of a model whose input
+/// is `iw` x `ih`; `model` names the file in errors.
+pub fn decode(
+    kind: &OutputKind,
+    outputs: &[Output],
+    b: usize,
+    iw: u32,
+    ih: u32,
+    model: &str,
+) -> Result<Decoded> {
+    match kind {
+        OutputKind::MediapipePose { .. } => {
+            let l = item(
+                &outputs[0],
+                b,
+                MEDIAPIPE_POSE_POINTS * 5,
+                "landmarks",
+                model,
+            )?;
+            let presence = probability(item(&outputs[1], b, 1, "presence", model)?[0] as f64);
+            let points = l
+                .chunks_exact(5)
+                .map(|v| [v[0] as f64, v[1] as f64, sigmoid(v[3] as f64)])
+                .collect();
+            Ok(Decoded { points, presence })
+        }
+        OutputKind::MediapipeHand { .. } => {
+            let l = item(&outputs[0], b, 21 * 3, "landmarks", model)?;
+            let presence = probability(item(&outputs[1], b, 1, "presence", model)?[0] as f64);
+            let points = l
+                .chunks_exact(3)
+                .map(|v| [v[0] as f64, v[1] as f64, presence])
+                .collect();
+            Ok(Decoded { points, presence })
+        }
+        OutputKind::Heatmap { order, .. } => {
+            let o = &outputs[0];
+            let [_, k, h, w] = o.shape[..] else {
+                return Err(Error::invalid(
+                    model,
+                    "heatmaps",
+                    format!("shape (N, K, h, w), found {:?}", o.shape),
+                ));
+            };
+            check_count(*order, k, model)?;
+            let hm = item(o, b, k * h * w, "heatmaps", model)?;
+            let (sx, sy) = (iw as f64 / w as f64, ih as f64 / h as f64);
+            let points = hm
+                .chunks_exact(h * w)
+                .map(|m| {
+                    let (x, y, v) = heatmap_peak(m, w, h);
+                    // mmpose's heatmap codec: heatmap cell j is input pixel j * stride in
+                    // integer-centre coordinates.
+                    [x * sx + 0.5, y * sy + 0.5, (v as f64).clamp(0.0, 1.0)]
+                })
+                .collect();
+            Ok(Decoded {
+                points,
+                presence: 1.0,
+            })
+        }
+        OutputKind::Simcc { split, order, .. } => {
+            let (ox, oy) = (&outputs[0], &outputs[1]);
+            let (Some(&kx), Some(&ky)) = (ox.shape.get(1), oy.shape.get(1)) else {
+                return Err(Error::invalid(model, "simcc", "outputs (N, K, bins)"));
+            };
+            let (bx, by) = (
+                ox.shape.get(2).copied().unwrap_or(0),
+                oy.shape.get(2).copied().unwrap_or(0),
+            );
+            if kx != ky || bx == 0 || by == 0 || ox.shape.len() != 3 || oy.shape.len() != 3 {
+                return Err(Error::invalid(
+                    model,
+                    "simcc",
+                    format!(
+                        "simcc_x (N, K, bins) and simcc_y (N, K, bins) with one K, found {:?} and {:?}",
+                        ox.shape, oy.shape
+                    ),
+                ));
+            }
+            check_count(*order, kx, model)?;
+            let (xs, ys) = (
+                item(ox, b, kx * bx, "simcc_x", model)?,
+                item(oy, b, ky * by, "simcc_y", model)?,
+            );
+            let points = xs
+                .chunks_exact(bx)
+                .zip(ys.chunks_exact(by))
+                .map(|(vx, vy)| {
+                    let (ix, mx) = argmax(vx);
+                    let (iy, my) = argmax(vy);
+                    // Integer-centre coordinates, as rtmlib decodes them.
+                    [
+                        ix as f64 / split + 0.5,
+                        iy as f64 / split + 0.5,
+                        (mx.min(my) as f64).clamp(0.0, 1.0),
+                    ]
+                })
+                .collect();
+            Ok(Decoded {
+                points,
+                presence: 1.0,
+            })
+        }
+    }
+}
+
+fn check_count(order: Order, k: usize, model: &str) -> Result<()> {
+    let want = match order {
+        Order::Coco17 => 17,
+        Order::Wholebody133 => 133,
+    };
+    if k != want {
+        return Err(Error::invalid(
+            model,
+            "keypoints",
+            format!("{want} keypoints for order {order:?}, the output has {k}"),
+        ));
+    }
+    Ok(())
+}
+
+fn argmax(v: &[f32]) -> (usize, f32) {
+    v.iter()
+        .enumerate()
+        .fold((0, f32::NEG_INFINITY), |(bi, bv), (i, &x)| {
+            if x > bv {
+                (i, x)
+            } else {
+                (bi, bv)
+            }
+        })
+}
+
+/// The peak of a `w` x `h` heatmap: the argmax refined to sub-cell accuracy by a parabola
+/// through it and its neighbours along each axis; (x, y) in cell units, and the peak value.
+pub fn heatmap_peak(m: &[f32], w: usize, h: usize) -> (f64, f64, f32) {
+    let (i, v) = argmax(m);
+    let (x, y) = (i % w, i / w);
+    let at = |x: usize, y: usize| m[y * w + x] as f64;
+    let offset = |l: f64, c: f64, r: f64| {
+        let d = l - 2.0 * c + r;
+        if d < -1e-12 {
+            (0.5 * (l - r) / d).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let dx = if x > 0 && x + 1 < w {
+        offset(at(x - 1, y), at(x, y), at(x + 1, y))
+    } else {
+        0.0
+    };
+    let dy = if y > 0 && y + 1 < h {
+        offset(at(x, y - 1), at(x, y), at(x, y + 1))
+    } else {
+        0.0
+    };
+    (x as f64 + dx, y as f64 + dy, v)
+}
+
+/// BODY_25 slot of each COCO-17 keypoint (spec/method.md).
+pub const COCO17_TO_BODY25: [usize; 17] =
+    [0, 16, 15, 18, 17, 5, 2, 6, 3, 7, 4, 12, 9, 13, 10, 14, 11];
+
+/// BlazePose-33 index of each BODY_25 slot it fills (Neck and MidHip are midpoints; no small
+/// toes): nose 0, eyes 2/5, ears 7/8, shoulders 11/12, elbows 13/14, wrists 15/16, hips 23/24,
+/// knees 25/26, ankles 27/28, heels 29/30, big toes from the foot index 31/32.
+const BLAZEPOSE_TO_BODY25: [(usize, usize); 21] = [
+    (kp::NOSE, 0),
+    (2, 12),  // right shoulder
+    (3, 14),  // right elbow
+    (4, 16),  // right wrist
+    (5, 11),  // left shoulder
+    (6, 13),  // left elbow
+    (7, 15),  // left wrist
+    (9, 24),  // right hip
+    (10, 26), // right knee
+    (11, 28), // right ankle
+    (12, 23), // left hip
+    (13, 25), // left knee
+    (14, 27), // left ankle
+    (15, 5),  // right eye
+    (16, 2),  // left eye
+    (17, 8),  // right ear
+    (18, 7),  // left ear
+    (19, 31), // left big toe
+    (21, 29), // left heel
+    (22, 32), // right big toe
+    (24, 30), // right heel
+];
+
+/// A midpoint keypoint: the mean position, the lower confidence.
+fn midpoint(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0, a[2].min(b[2])]
+}
+
+/// The 67-point body of BlazePose-33 landmarks (frame pixels): hands empty.
+pub fn blazepose_to_67(p: &[[f64; 3]]) -> [[f64; 3]; NUM_KEYPOINTS] {
+    let mut k = [[0.0; 3]; NUM_KEYPOINTS];
+    for &(slot, b) in &BLAZEPOSE_TO_BODY25 {
+        k[slot] = p[b];
+    }
+    k[kp::NECK] = midpoint(p[11], p[12]);
+    k[kp::MID_HIP] = midpoint(p[23], p[24]);
+    k
+}
+
+/// The 67-point layout of COCO-17 or WholeBody-133 keypoints (frame pixels); Neck and MidHip
+/// stay empty, as spec/method.md has them.
+pub fn order_to_67(order: Order, p: &[[f64; 3]]) -> [[f64; 3]; NUM_KEYPOINTS] {
+    let mut k = [[0.0; 3]; NUM_KEYPOINTS];
+    for (i, &slot) in COCO17_TO_BODY25.iter().enumerate() {
+        k[slot] = p[i];
+    }
+    if order == Order::Wholebody133 {
+        // Feet 17..22 are BODY_25's 19..24 in the same order; hands 91.. and 112...
+        k[19..25].copy_from_slice(&p[17..23]);
+        k[kp::LEFT_HAND..kp::LEFT_HAND + 21].copy_from_slice(&p[91..112]);
+        k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21].copy_from_slice(&p[112..133]);
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heatmap_peak_between_cells_is_found_to_a_fraction_of_a_cell() {
+        let (w, h) = (48, 64);
+        let (px, py) = (20.3, 31.7);
+        let m: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                (-((x - px).powi(2) + (y - py).powi(2)) / (2.0 * 2.0f64.powi(2))).exp() as f32
+            })
+            .collect();
+        let (x, y, v) = heatmap_peak(&m, w, h);
+        assert!((x - px).abs() < 0.05 && (y - py).abs() < 0.05, "{x} {y}");
+        assert!(v > 0.9);
+    }
+
+    #[test]
+    fn simcc_decodes_argmax_over_the_split() {
+        let mut x = vec![0.0f32; 17 * 384];
+        let mut y = vec![0.0f32; 17 * 512];
+        for k in 0..17 {
+            x[k * 384 + 2 * k + 10] = 0.8;
+            y[k * 512 + 3 * k + 20] = 0.6;
+        }
+        let outs = [
+            Output {
+                shape: vec![1, 17, 384],
+                data: x,
+            },
+            Output {
+                shape: vec![1, 17, 512],
+                data: y,
+            },
+        ];
+        let kind = OutputKind::Simcc {
+            x: "simcc_x".into(),
+            y: "simcc_y".into(),
+            split: 2.0,
+            order: Order::Coco17,
+        };
+        let d = decode(&kind, &outs, 0, 192, 256, "m.onnx").unwrap();
+        let p = d.points[3];
+        assert_eq!(
+            [p[0], p[1]],
+            [(6.0 + 10.0) / 2.0 + 0.5, (9.0 + 20.0) / 2.0 + 0.5]
+        );
+        assert!((p[2] - 0.6).abs() < 1e-6);
+        // The wrong keypoint count for the order is an error naming the model.
+        let bad = OutputKind::Simcc {
+            x: "simcc_x".into(),
+            y: "simcc_y".into(),
+            split: 2.0,
+            order: Order::Wholebody133,
+        };
+        let e = decode(&bad, &outs, 0, 192, 256, "m.onnx")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("m.onnx") && e.contains("133"), "{e}");
+    }
+
+    #[test]
+    fn orders_fill_the_67_layout() {
+        let p: Vec<[f64; 3]> = (0..133).map(|i| [i as f64, 0.0, 1.0]).collect();
+        let k = order_to_67(Order::Wholebody133, &p);
+        assert_eq!(k[kp::R_SHOULDER][0], 6.0);
+        assert_eq!(k[kp::L_HIP][0], 11.0);
+        assert_eq!(k[19][0], 17.0);
+        assert_eq!(k[kp::LEFT_HAND][0], 91.0);
+        assert_eq!(k[kp::RIGHT_HAND + 20][0], 132.0);
+        assert_eq!(k[kp::NECK][2], 0.0);
+        let b: Vec<[f64; 3]> = (0..39)
+            .map(|i| [i as f64, 1.0, 0.5 + i as f64 / 100.0])
+            .collect();
+        let k = blazepose_to_67(&b);
+        assert_eq!(k[kp::R_WRIST][0], 16.0);
+        assert_eq!(k[kp::L_EAR][0], 7.0);
+        assert_eq!(k[kp::NECK], [11.5, 1.0, 0.61]);
+        assert_eq!(k[20], [0.0; 3]);
+    }
+}

@@ -1,0 +1,902 @@
+//! Stage 1: 2D keypoints from a take's videos or image folders through ONNX Runtime.
+//!
+//! Per view a body model runs on a crop that follows the person: with MediaPipe's pose model
+//! (the built-in config) the crop is its own region of interest (a square on the hip centre,
+//! rotated upright, from the previous frame's auxiliary landmarks), iterated a few times from
+//! the whole frame when a view starts or has lost the person, then tracked frame to frame; a
+//! view whose presence score falls below the threshold starts again from the whole frame, seeded
+//! where it can be by the other views (the person's keypoints triangulated from the views that
+//! still track it, projected into this one). With a heatmap or SimCC model the crop is the
+//! previous frame's keypoint box, else the whole frame. Hands: a square from the body's wrist
+//! and hand points, refined once from the hand model's own landmarks. Crops of every view of a
+//! frame run as one batch (in runs of at most the batch size the model takes). Fisheye and
+//! radial-tangential frames are undistorted inside the crop warp ([`crop`]); keypoints are
+//! written in the take's declared keypoint space (take.json `keypoint_space`, default raw).
+//!
+//! Output: `keypoints2d/<cam>/%06d_keypoints.json` in the 67-point layout (201 values per
+//! person), one person per view and frame where the model sees one, none where it does not.
+
+pub mod config;
+pub mod crop;
+pub mod decode;
+pub mod runtime;
+pub mod track;
+pub mod wearer;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::RgbImage;
+use nalgebra::Vector2;
+
+use crate::error::{Error, Result};
+use crate::geometry::camera::Camera;
+use crate::io::frames::FrameSource;
+use crate::io::manifest::TakeManifest;
+use crate::io::openpose::{self, Keypoints67, Layout};
+use crate::model::skeleton::kp;
+use crate::progress::Progress;
+use crate::take::{view_key, KeypointSpace};
+use config::{Config, CropRule, ModelConfig, OutputKind};
+use crop::{PixelSpace, Roi};
+use runtime::{Ep, Session};
+
+/// Frames of head track looked up when the take's frame count is not known before decoding.
+const HEAD_FRAMES: usize = 1 << 17;
+
+/// Options of [`detect_take`].
+#[derive(Clone, Debug)]
+pub struct DetectOptions {
+    /// The models.
+    pub config: Config,
+    /// Where relative model files are found.
+    pub models: PathBuf,
+    /// Execution provider.
+    pub ep: Ep,
+    /// Crops per inference run (models with a fixed batch take their own).
+    pub batch: usize,
+    /// Intra-op threads (0: ONNX Runtime's default).
+    pub threads: usize,
+    /// At most this many frames (from the first).
+    pub max_frames: Option<usize>,
+    /// Passes of the pose ROI from the whole frame when a view starts or has lost the person.
+    pub start_passes: usize,
+    /// Presence score below which a view has lost the person (MediaPipe models).
+    pub min_presence: f64,
+    /// Writes every crop as the model sees it (`%06d.png`, in run order) to this folder.
+    pub dump_crops: Option<PathBuf>,
+}
+
+impl Default for DetectOptions {
+    fn default() -> Self {
+        DetectOptions {
+            config: Config::read(None).expect("the built-in config parses"),
+            models: PathBuf::from("models"),
+            ep: Ep::Cpu,
+            batch: 8,
+            threads: 0,
+            max_frames: None,
+            start_passes: 3,
+            min_presence: 0.5,
+            dump_crops: None,
+        }
+    }
+}
+
+/// Seconds spent per stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Waiting for decoded frames.
+    pub decode: f64,
+    /// The crop warp.
+    pub crop: f64,
+    /// Inference runs.
+    pub inference: f64,
+    /// Decoding outputs into keypoints, writing files.
+    pub outputs: f64,
+}
+
+/// What one view gave.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ViewReport {
+    /// The view (output folder name).
+    pub name: String,
+    /// Its frames source.
+    pub source: String,
+    /// Frames read.
+    pub frames: usize,
+    /// Frames with a person.
+    pub detected: usize,
+    /// Hands found (0..2 per frame).
+    pub hands: usize,
+    /// Times the person was lost and searched for again.
+    pub restarts: usize,
+    /// Searches started from the wearer's box (the Aria head track).
+    pub head_seeds: usize,
+    /// Searches started from the other views' keypoints.
+    pub view_seeds: usize,
+}
+
+/// What [`detect_take`] did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DetectReport {
+    /// Per view.
+    pub views: Vec<ViewReport>,
+    /// Frames of the take.
+    pub frames: usize,
+    /// Crops run through the body model and the hand model.
+    pub crops: [usize; 2],
+    /// Inference runs (batches).
+    pub runs: usize,
+    /// Stage times.
+    pub times: StageTimes,
+    /// The provider the models ran on.
+    pub ep: Ep,
+    /// Where the keypoints went.
+    pub out: PathBuf,
+    /// Notices (provider fallbacks, a take.json written, ...).
+    pub notices: Vec<String>,
+}
+
+/// The views of a take folder with frames: take.json `views` when given, else every
+/// `frames/<cam>/`, `videos/<cam>.<ext>` and `frame_aligned_videos/<cam>.mp4` (exo cameras:
+/// names starting with `aria` are skipped).
+pub fn find_views(take: &Path, manifest: &TakeManifest) -> Result<Vec<(String, FrameSource)>> {
+    if let Some(names) = &manifest.views {
+        return names
+            .iter()
+            .map(|n| {
+                FrameSource::find(take, n)
+                    .map(|s| (n.clone(), s))
+                    .ok_or_else(|| {
+                        Error::invalid(
+                            take.join("take.json").display(),
+                            format!("views ({n})"),
+                            format!("frames/{n}/%06d.jpg|png or videos/{n}.mp4 in the take folder"),
+                        )
+                    })
+            })
+            .collect();
+    }
+    let mut names = std::collections::BTreeSet::new();
+    if let Ok(rd) = std::fs::read_dir(take.join("frames")) {
+        for e in rd.flatten() {
+            if e.path().is_dir() {
+                names.insert(e.file_name().to_string_lossy().into_owned());
+            }
+        }
+    }
+    for folder in ["videos", "frame_aligned_videos"] {
+        if let Ok(rd) = std::fs::read_dir(take.join(folder)) {
+            for e in rd.flatten() {
+                let p = e.path();
+                if p.is_file() {
+                    if let Some(stem) = p.file_stem() {
+                        names.insert(stem.to_string_lossy().into_owned());
+                    }
+                }
+            }
+        }
+    }
+    let views: Vec<(String, FrameSource)> = names
+        .into_iter()
+        .filter(|n| !n.to_ascii_lowercase().starts_with("aria"))
+        .filter_map(|n| FrameSource::find(take, &n).map(|s| (n, s)))
+        .collect();
+    if views.is_empty() {
+        return Err(Error::invalid(
+            take.display(),
+            "frames",
+            "frames/<cam>/%06d.jpg|png, videos/<cam>.mp4 or frame_aligned_videos/<cam>.mp4",
+        ));
+    }
+    Ok(views)
+}
+
+/// One model, opened.
+struct Model {
+    cfg: ModelConfig,
+    session: Session,
+    names: Vec<String>,
+}
+
+impl Model {
+    fn open(cfg: &ModelConfig, opts: &DetectOptions, notices: &mut Vec<String>) -> Result<Model> {
+        let session = runtime::open(
+            &cfg.path(&opts.models),
+            opts.ep,
+            opts.threads,
+            cfg.input.as_deref(),
+            notices,
+        )?;
+        let names = cfg.output.names().into_iter().map(String::from).collect();
+        Ok(Model {
+            cfg: cfg.clone(),
+            session,
+            names,
+        })
+    }
+
+    /// Runs the crops `jobs` (frame, working space, ROI) in batches; returns each one's decoded
+    /// keypoints (input pixels).
+    fn run(
+        &mut self,
+        jobs: &[(&RgbImage, PixelSpace, Roi)],
+        opts: &DetectOptions,
+        times: &mut StageTimes,
+        runs: &mut usize,
+    ) -> Result<Vec<decode::Decoded>> {
+        let (batch, dump) = (opts.batch, opts.dump_crops.as_deref());
+        let [iw, ih] = self.cfg.size;
+        let per = (iw * ih * 3) as usize;
+        let max = self.session.max_batch(batch);
+        let mut out = Vec::with_capacity(jobs.len());
+        for chunk in jobs.chunks(max) {
+            let t0 = Instant::now();
+            let mut data = vec![0.0f32; per * chunk.len()];
+            for ((img, space, roi), slot) in chunk.iter().zip(data.chunks_exact_mut(per)) {
+                crop::warp(img, space, roi, &self.cfg, slot);
+                if let Some(d) = dump {
+                    dump_crop(d, &self.cfg, slot)?;
+                }
+            }
+            let shape = match self.cfg.layout {
+                config::TensorLayout::Nchw => vec![chunk.len(), 3, ih as usize, iw as usize],
+                config::TensorLayout::Nhwc => vec![chunk.len(), ih as usize, iw as usize, 3],
+            };
+            let t1 = Instant::now();
+            times.crop += (t1 - t0).as_secs_f64();
+            let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
+            let outputs = self.session.run(&shape, data, &names)?;
+            *runs += 1;
+            let t2 = Instant::now();
+            times.inference += (t2 - t1).as_secs_f64();
+            let file = self.session.path.display().to_string();
+            for b in 0..chunk.len() {
+                out.push(decode::decode(
+                    &self.cfg.output,
+                    &outputs,
+                    b,
+                    iw,
+                    ih,
+                    &file,
+                )?);
+            }
+            times.outputs += t2.elapsed().as_secs_f64();
+        }
+        Ok(out)
+    }
+}
+
+/// A pass of a search that saw the person: its keypoints (working space) and the next crop.
+type Pass = (Vec<[f64; 3]>, Option<Roi>);
+
+/// Writes one model input (normalised, in the model's layout and colour order) back as an RGB
+/// PNG, numbered after the files already in `dir`.
+fn dump_crop(dir: &Path, cfg: &ModelConfig, input: &[f32]) -> Result<()> {
+    let [iw, ih] = cfg.size;
+    let plane = (iw * ih) as usize;
+    let n = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .count();
+    let mut im = RgbImage::new(iw, ih);
+    let order = match cfg.colour {
+        config::Colour::Rgb => [0, 1, 2],
+        config::Colour::Bgr => [2, 1, 0],
+    };
+    for (i, p) in im.pixels_mut().enumerate() {
+        for (c, &src) in order.iter().enumerate() {
+            let v = match cfg.layout {
+                config::TensorLayout::Nhwc => input[i * 3 + c],
+                config::TensorLayout::Nchw => input[c * plane + i],
+            };
+            p.0[src] = ((v * cfg.std[c] + cfg.mean[c]) * cfg.scale)
+                .round()
+                .clamp(0.0, 255.0) as u8;
+        }
+    }
+    crate::io::png::write_png(&dir.join(format!("{n:06}.png")), &im)
+}
+
+/// One view's state between frames.
+struct ViewState {
+    name: String,
+    source: FrameSource,
+    reader: crate::io::frames::FrameReader,
+    space: PixelSpace,
+    /// The body crop for the next frame (from this frame's keypoints), or none: search.
+    roi: Option<Roi>,
+    /// Keypoints of the last frame in working space (body model order), if tracked.
+    last: Option<Vec<[f64; 3]>>,
+    /// The camera for re-seeding and keypoint spaces (calibration scaled to the frame size).
+    camera: Option<Camera>,
+    /// The keypoint space to write and the calibration at its own size.
+    out_space: Option<(KeypointSpace, crate::geometry::camera::Intrinsics)>,
+    size: (u32, u32),
+    /// The source's frame rate, when it says.
+    fps: Option<f64>,
+    done: bool,
+    report: ViewReport,
+}
+
+/// Runs stage 1 on the take folder `take`, writing `out/<cam>/%06d_keypoints.json` (default
+/// `take/keypoints2d`).
+pub fn detect_take(
+    take: &Path,
+    out: Option<&Path>,
+    opts: &DetectOptions,
+    progress: &Progress,
+) -> Result<DetectReport> {
+    if !take.is_dir() {
+        return Err(Error::io(
+            take,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such take folder"),
+        ));
+    }
+    let manifest_path = take.join("take.json");
+    let manifest = if manifest_path.is_file() {
+        TakeManifest::read(&manifest_path)?
+    } else {
+        TakeManifest::default()
+    };
+    let views = find_views(take, &manifest)?;
+    let mut notices = vec![];
+    // Calibrations, where the take has them (undistortion, re-seeding, keypoint spaces).
+    let calibs = match crate::take::calibrated_cameras(take) {
+        Ok(c) => c,
+        Err(e) => {
+            notices.push(format!(
+                "no calibration used ({e}): crops are not undistorted and views do not re-seed each other"
+            ));
+            vec![]
+        }
+    };
+    let out_dir = out.map_or_else(|| take.join("keypoints2d"), Path::to_path_buf);
+    let mut states = Vec::with_capacity(views.len());
+    let limit = opts.max_frames.or(manifest.frames);
+    for (name, source) in views {
+        let info = source.info()?;
+        let end = limit
+            .or_else(|| source.frame_count_hint())
+            .unwrap_or(crate::take::MAX_FRAMES);
+        let reader = source.read(0..end, info.width, info.height)?;
+        let calib = calibs
+            .iter()
+            .find(|(n, _)| view_key(n) == view_key(&name))
+            .map(|(_, c)| *c);
+        let camera = calib.map(|c| Camera {
+            intrinsics: c.intrinsics.scaled(info.width, info.height),
+            pose: c.pose,
+        });
+        let space = PixelSpace::for_frame(
+            calib.as_ref().map(|c| &c.intrinsics),
+            info.width,
+            info.height,
+        );
+        let spec = manifest
+            .view_keypoint_space
+            .get(&name)
+            .or(manifest.keypoint_space.as_ref());
+        let spec = spec.filter(|s| **s != crate::io::manifest::SpaceSpec::Raw);
+        let out_space = match (spec, &calib) {
+            (Some(s), Some(c)) => Some((KeypointSpace::from_spec(s, c, &name)?, c.intrinsics)),
+            (Some(_), None) => {
+                return Err(Error::invalid(
+                    manifest_path.display(),
+                    "keypoint_space",
+                    format!("a calibration for view {name} to write keypoints in that space"),
+                ))
+            }
+            _ => None,
+        };
+        states.push(ViewState {
+            report: ViewReport {
+                name: name.clone(),
+                source: source.path().display().to_string(),
+                frames: 0,
+                detected: 0,
+                hands: 0,
+                restarts: 0,
+                head_seeds: 0,
+                view_seeds: 0,
+            },
+            name,
+            source,
+            reader,
+            space,
+            roi: None,
+            last: None,
+            camera,
+            out_space,
+            size: (info.width, info.height),
+            fps: info.fps,
+            done: false,
+        });
+    }
+    let mut pose = Model::open(&opts.config.pose, opts, &mut notices)?;
+    let mut hand = match &opts.config.hand {
+        Some(h) => Some(Model::open(h, opts, &mut notices)?),
+        None => None,
+    };
+    for s in &states {
+        std::fs::create_dir_all(out_dir.join(&s.name))
+            .map_err(|e| Error::io(out_dir.join(&s.name), e))?;
+    }
+    let known = limit.or_else(|| {
+        states
+            .iter()
+            .map(|s| s.source.frame_count_hint())
+            .collect::<Option<Vec<_>>>()
+            .and_then(|c| c.into_iter().max())
+    });
+    progress.set_len(known.unwrap_or(0) as u64);
+    // The Aria head track, where the take has one: the wearer's box seeds each search.
+    let fps = manifest
+        .fps
+        .or_else(|| states.iter().find_map(|s| s.fps))
+        .unwrap_or(30.0);
+    let heads = match crate::take::head_track_of(take, known.unwrap_or(HEAD_FRAMES), fps) {
+        Ok(h) => h,
+        Err(e) => {
+            notices.push(format!("head track not used ({e})"));
+            None
+        }
+    };
+    let mut times = StageTimes::default();
+    let (mut runs, mut crops) = (0usize, [0usize; 2]);
+    let mut t = 0usize;
+    loop {
+        // Decode this frame of every view.
+        let t0 = Instant::now();
+        let mut imgs: Vec<Option<RgbImage>> = Vec::with_capacity(states.len());
+        for s in states.iter_mut() {
+            if s.done {
+                imgs.push(None);
+                continue;
+            }
+            match s.reader.next_frame() {
+                None => {
+                    s.done = true;
+                    imgs.push(None);
+                }
+                Some(Err(e)) => return Err(e),
+                Some(Ok(img)) => {
+                    let is_video = matches!(s.source, FrameSource::Video { .. });
+                    if img.is_none() && is_video {
+                        s.done = true;
+                    }
+                    if img.is_some() {
+                        s.report.frames += 1;
+                    }
+                    imgs.push(img);
+                }
+            }
+        }
+        times.decode += t0.elapsed().as_secs_f64();
+        if states.iter().all(|s| s.done) {
+            break;
+        }
+        let mut people: Vec<Option<Keypoints67>> = vec![None; states.len()];
+        let head = heads.as_ref().and_then(|h| h.get(t).copied().flatten());
+        let body = body_frame(
+            &mut pose,
+            &mut states,
+            &imgs,
+            head,
+            opts,
+            &mut times,
+            &mut runs,
+            &mut crops[0],
+        )?;
+        let tt = Instant::now();
+        for (v, b) in body.into_iter().enumerate() {
+            if let Some(points) = b {
+                people[v] = Some(match pose.cfg.output {
+                    OutputKind::MediapipePose { .. } => decode::blazepose_to_67(&points),
+                    OutputKind::Heatmap { order, .. } | OutputKind::Simcc { order, .. } => {
+                        decode::order_to_67(order, &points)
+                    }
+                    OutputKind::MediapipeHand { .. } => unreachable!("validated config"),
+                });
+            }
+        }
+        times.outputs += tt.elapsed().as_secs_f64();
+        if let Some(h) = hand.as_mut() {
+            hands_frame(
+                h,
+                &mut states,
+                &imgs,
+                &mut people,
+                opts,
+                &mut times,
+                &mut runs,
+                &mut crops[1],
+            )?;
+        }
+        // Frame pixels -> the declared keypoint space; write.
+        let tw = Instant::now();
+        for (v, s) in states.iter_mut().enumerate() {
+            if imgs[v].is_none() && s.done {
+                continue;
+            }
+            let mut list = vec![];
+            if let Some(mut k) = people[v] {
+                to_keypoint_space(&mut k, s);
+                s.report.detected += 1;
+                s.report.hands += [kp::LEFT_HAND, kp::RIGHT_HAND]
+                    .iter()
+                    .filter(|&&h| k[h][2] > 0.0)
+                    .count();
+                list.push(k);
+            }
+            openpose::write_frame(
+                out_dir.join(&s.name).join(openpose::frame_file_name(t)),
+                &list,
+                Layout::Hm67,
+            )?;
+        }
+        times.outputs += tw.elapsed().as_secs_f64();
+        progress.inc(1);
+        t += 1;
+        if limit.is_some_and(|f| t >= f) {
+            break;
+        }
+    }
+    for s in &states {
+        if s.report.frames == 0 {
+            return Err(Error::invalid(
+                s.source.path().display(),
+                "frames",
+                "at least one decodable frame",
+            ));
+        }
+    }
+    if out.is_none() && !manifest_path.exists() {
+        let m = TakeManifest {
+            keypoint_space: Some(crate::io::manifest::SpaceSpec::Raw),
+            ..TakeManifest::default()
+        };
+        let v = serde_json::to_value(&m)
+            .map_err(|e| Error::invalid("take.json", "manifest", e.to_string()))?;
+        crate::io::json::write_json(&manifest_path, &v, true)?;
+        notices.push(format!(
+            "wrote {} (keypoint_space: raw)",
+            manifest_path.display()
+        ));
+    }
+    Ok(DetectReport {
+        views: states.into_iter().map(|s| s.report).collect(),
+        frames: t,
+        crops,
+        runs,
+        times,
+        ep: pose.session.ep,
+        out: out_dir,
+        notices,
+    })
+}
+
+/// Frame pixels of the view's frames -> the keypoint space take.json declares (via the
+/// calibration's own image size); points that cannot be mapped are dropped (confidence 0).
+fn to_keypoint_space(k: &mut Keypoints67, s: &ViewState) {
+    let Some((space, calib)) = &s.out_space else {
+        return;
+    };
+    let (sx, sy) = (
+        calib.width as f64 / s.size.0 as f64,
+        calib.height as f64 / s.size.1 as f64,
+    );
+    for p in k.iter_mut().filter(|p| p[2] > 0.0) {
+        match space.from_raw(calib, &Vector2::new(p[0] * sx, p[1] * sy)) {
+            Some(q) => {
+                p[0] = q.x;
+                p[1] = q.y;
+            }
+            None => *p = [0.0; 3],
+        }
+    }
+}
+
+/// The body model on this frame of every view: keypoints in frame pixels (model order), per
+/// view, where the person is seen. Updates each view's crop for the next frame.
+#[allow(clippy::too_many_arguments)]
+fn body_frame(
+    model: &mut Model,
+    states: &mut [ViewState],
+    imgs: &[Option<RgbImage>],
+    head: Option<[f64; 3]>,
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut usize,
+) -> Result<Vec<Option<Vec<[f64; 3]>>>> {
+    let n = states.len();
+    let [iw, ih] = model.cfg.size;
+    let mediapipe = matches!(model.cfg.crop, CropRule::Mediapipe);
+    // Views that lost the person can be seeded from the others' keypoints.
+    let seeds = seed_lost_views(states, imgs);
+    let mut roi: Vec<Option<Roi>> = vec![None; n];
+    let mut passes = vec![0usize; n];
+    for v in 0..n {
+        let Some(img) = &imgs[v] else { continue };
+        roi[v] = Some(match states[v].roi {
+            Some(r) => r,
+            None => {
+                passes[v] = if mediapipe {
+                    opts.start_passes.max(1)
+                } else {
+                    0
+                };
+                match (
+                    head.and_then(|h| wearer_roi(&states[v], &h, &model.cfg)),
+                    seeds[v],
+                ) {
+                    (Some(r), _) => {
+                        states[v].report.head_seeds += 1;
+                        r
+                    }
+                    (None, Some(r)) => {
+                        states[v].report.view_seeds += 1;
+                        r
+                    }
+                    (None, None) => whole_roi(&states[v].space, img, &model.cfg),
+                }
+            }
+        });
+    }
+    let mut result: Vec<Option<Vec<[f64; 3]>>> = vec![None; n];
+    // Per view the last pass of a search that saw the person: keypoints and next crop.
+    let mut best: Vec<Option<Pass>> = vec![None; n];
+    let mut pending: Vec<usize> = (0..n).filter(|&v| roi[v].is_some()).collect();
+    while !pending.is_empty() {
+        let jobs: Vec<(&RgbImage, PixelSpace, Roi)> = pending
+            .iter()
+            .map(|&v| {
+                (
+                    imgs[v].as_ref().expect("pending views have frames"),
+                    states[v].space,
+                    roi[v].expect("pending views have crops"),
+                )
+            })
+            .collect();
+        *crops += jobs.len();
+        let decoded = model.run(&jobs, opts, times, runs)?;
+        let tt = Instant::now();
+        let mut next = vec![];
+        for (&v, d) in pending.iter().zip(decoded) {
+            let r = roi[v].expect("pending");
+            let seen = d.presence >= opts.min_presence;
+            // Keypoints in working space.
+            let work = r.points_to_work(&d.points, iw, ih);
+            let follow = if mediapipe {
+                seen.then(|| track::pose_roi(&work)).flatten()
+            } else if let CropRule::Box { box_scale } = model.cfg.crop {
+                track::keypoint_box(&work, 0.3)
+                    .map(|b| Roi::boxed(b, box_scale, iw as f64 / ih as f64))
+                    .filter(|_| seen)
+            } else {
+                None
+            };
+            if passes[v] > 1 && follow.is_some() {
+                passes[v] -= 1;
+                roi[v] = follow;
+                best[v] = Some((work, follow));
+                next.push(v);
+                continue;
+            }
+            // A later pass that loses the person falls back to the last pass that had it.
+            let (work, follow) = match (seen && follow.is_some(), best[v].take()) {
+                (true, _) => (work, follow),
+                (false, Some(b)) => (b.0, b.1),
+                (false, None) => (work, None),
+            };
+            let s = &mut states[v];
+            if follow.is_none() {
+                if s.last.is_some() {
+                    s.report.restarts += 1;
+                }
+                s.roi = None;
+                s.last = None;
+                continue;
+            }
+            s.roi = follow;
+            s.last = Some(work.clone());
+            let frame: Vec<[f64; 3]> = work
+                .iter()
+                .map(|p| match s.space.to_frame(Vector2::new(p[0], p[1])) {
+                    Some(q) => [q.x, q.y, p[2]],
+                    None => [0.0; 3],
+                })
+                .collect();
+            result[v] = Some(frame);
+        }
+        times.outputs += tt.elapsed().as_secs_f64();
+        pending = next;
+    }
+    Ok(result)
+}
+
+/// The first crop of a search from the wearer's proposal box (the Aria head's cylinder
+/// projected into the view), in working space: MediaPipe's square 1.25 x the box's longer side,
+/// a box model's box as its crop rule scales it.
+fn wearer_roi(s: &ViewState, head: &[f64; 3], cfg: &ModelConfig) -> Option<Roi> {
+    let cam = s.camera.as_ref()?;
+    let (_, mut pts) = wearer::proposal(cam, head)?;
+    // The head itself reaches above the Aria's centre: the crop holds 0.3 m more.
+    pts.extend(cam.project(&nalgebra::Vector3::new(head[0], head[1], head[2] + 0.3)));
+    let work: Vec<[f64; 3]> = pts
+        .iter()
+        .filter_map(|q| s.space.from_frame(*q))
+        .map(|w| [w.x, w.y, 1.0])
+        .collect();
+    let b = track::keypoint_box(&work, 0.5)?;
+    let r = match cfg.crop {
+        CropRule::Box { box_scale } => {
+            Roi::boxed(b, box_scale, cfg.size[0] as f64 / cfg.size[1] as f64)
+        }
+        _ => Roi::square_up(
+            Vector2::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0),
+            1.25 * (b[2] - b[0]).max(b[3] - b[1]),
+            Vector2::new(0.0, -1.0),
+        ),
+    };
+    r.is_valid().then_some(r)
+}
+
+/// The crop over a whole frame in the model's aspect (working space).
+fn whole_roi(space: &PixelSpace, img: &RgbImage, cfg: &ModelConfig) -> Roi {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let centre = space
+        .from_frame(Vector2::new(w / 2.0, h / 2.0))
+        .unwrap_or(Vector2::new(w / 2.0, h / 2.0));
+    let aspect = cfg.size[0] as f64 / cfg.size[1] as f64;
+    let mut r = Roi::boxed([0.0, 0.0, w, h], 1.0, aspect);
+    r.center = centre;
+    r
+}
+
+/// A first crop for each view that has lost the person, from the other views: the body's
+/// keypoints triangulated from the views still tracking it (their last frame), projected into
+/// the lost view; their box, 1.25 x its longer side, upright. `None` where the view tracks, has
+/// no frame or camera, or fewer than two calibrated views track the person.
+fn seed_lost_views(states: &[ViewState], imgs: &[Option<RgbImage>]) -> Vec<Option<Roi>> {
+    let mut seeds = vec![None; states.len()];
+    let tracked: Vec<usize> = (0..states.len())
+        .filter(|&v| states[v].last.is_some() && states[v].camera.is_some())
+        .collect();
+    if tracked.len() < 2 {
+        return seeds;
+    }
+    let tri_opts = crate::triangulate::TriOptions::default();
+    for v in 0..states.len() {
+        if states[v].roi.is_some() || imgs[v].is_none() {
+            continue;
+        }
+        let Some(cam) = states[v].camera else {
+            continue;
+        };
+        let mut projected = vec![];
+        let count = states[tracked[0]].last.as_ref().map_or(0, Vec::len).min(33);
+        for k in 0..count {
+            let obs: Vec<crate::triangulate::cpu::Obs> = tracked
+                .iter()
+                .filter_map(|&w| {
+                    let s = &states[w];
+                    let p = s.last.as_ref()?[k];
+                    if p[2] < 0.5 {
+                        return None;
+                    }
+                    let q = s.space.to_frame(Vector2::new(p[0], p[1]))?;
+                    let c = s.camera.as_ref()?;
+                    match crate::triangulate::cpu::prepare(
+                        w,
+                        c,
+                        [q.x as f32, q.y as f32, 1.0],
+                        &tri_opts,
+                    ) {
+                        crate::triangulate::cpu::Prepared::Ok(o) => Some(o),
+                        _ => None,
+                    }
+                })
+                .collect();
+            if obs.len() < 2 {
+                continue;
+            }
+            let r = crate::triangulate::cpu::point(&obs, false, &[], &tri_opts);
+            if r.status != crate::triangulate::Status::Valid {
+                continue;
+            }
+            if let Some(uv) = cam
+                .project(&r.x)
+                .and_then(|q| states[v].space.from_frame(q))
+            {
+                projected.push([uv.x, uv.y, 1.0]);
+            }
+        }
+        if let Some(b) = track::keypoint_box(&projected, 0.5) {
+            let side = (b[2] - b[0]).max(b[3] - b[1]) * 1.25;
+            let centre = Vector2::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+            let r = Roi::square_up(centre, side.max(16.0), Vector2::new(0.0, -1.0));
+            seeds[v] = r.is_valid().then_some(r);
+        }
+    }
+    seeds
+}
+
+/// The hand model on both hands of every view with a body this frame; fills the 67-point
+/// hand blocks (frame pixels).
+#[allow(clippy::too_many_arguments)]
+fn hands_frame(
+    model: &mut Model,
+    states: &mut [ViewState],
+    imgs: &[Option<RgbImage>],
+    people: &mut [Option<Keypoints67>],
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut usize,
+) -> Result<()> {
+    let [iw, ih] = model.cfg.size;
+    // (view, left hand, crop) from the body's landmarks.
+    let mut jobs: Vec<(usize, bool, Roi)> = vec![];
+    for (v, s) in states.iter().enumerate() {
+        let (Some(body), Some(_)) = (&s.last, &imgs[v]) else {
+            continue;
+        };
+        if people[v].is_none() || body.len() < 33 {
+            continue;
+        }
+        for left in [true, false] {
+            let (w, p, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
+            if body[w][2].min(body[p][2]).min(body[i][2]) < 0.3 {
+                continue;
+            }
+            if let Some(r) = track::hand_roi_from_body(body, left) {
+                jobs.push((v, left, r));
+            }
+        }
+    }
+    // Two passes: from the body, then from the hand's own landmarks.
+    for pass in 0..2 {
+        if jobs.is_empty() {
+            break;
+        }
+        let batch: Vec<(&RgbImage, PixelSpace, Roi)> = jobs
+            .iter()
+            .map(|&(v, _, r)| {
+                (
+                    imgs[v].as_ref().expect("views with bodies have frames"),
+                    states[v].space,
+                    r,
+                )
+            })
+            .collect();
+        *crops += batch.len();
+        let decoded = model.run(&batch, opts, times, runs)?;
+        let tt = Instant::now();
+        let mut next = vec![];
+        for (&(v, left, r), d) in jobs.iter().zip(decoded) {
+            if d.presence < opts.min_presence {
+                continue;
+            }
+            let work = r.points_to_work(&d.points, iw, ih);
+            if pass == 0 {
+                if let Some(r2) = track::hand_roi_from_landmarks(&work) {
+                    next.push((v, left, r2));
+                }
+                continue;
+            }
+            let first = if left { kp::LEFT_HAND } else { kp::RIGHT_HAND };
+            let person = people[v].as_mut().expect("a body");
+            for (j, p) in work.iter().enumerate() {
+                person[first + j] = match states[v].space.to_frame(Vector2::new(p[0], p[1])) {
+                    Some(q) => [q.x, q.y, p[2]],
+                    None => [0.0; 3],
+                };
+            }
+        }
+        times.outputs += tt.elapsed().as_secs_f64();
+        jobs = next;
+    }
+    Ok(())
+}

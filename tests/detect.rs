@@ -1,0 +1,623 @@
+//! Stage 1 (`detect`) with the real MediaPipe models of ../shared/models on ONNX Runtime: a
+//! real photograph, the real 4-camera videos of ../shared/data/pose2sim_static (detect, then
+//! triangulate and fit on the result), and the errors a user meets (no runtime library, no
+//! model file, a wrong input shape, an unreadable image, a video without frames).
+
+mod common;
+
+use common::Need;
+use ehm_gpu::backend::CpuBackend;
+use ehm_gpu::detect::{self, config::Config, DetectOptions};
+use ehm_gpu::model::skeleton::kp;
+use ehm_gpu::progress::Progress;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const MODELS: &str = "models/mediapipe";
+const DATA: &str = "data/pose2sim_static";
+const ASTRONAUT: &str = "data/images/astronaut.png";
+
+fn ehm(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ehm-gpu"));
+    c.args(args).env(
+        "XDG_RUNTIME_DIR",
+        std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp".into()),
+    );
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().expect("run ehm-gpu")
+}
+
+fn models_dir() -> PathBuf {
+    common::shared_path(MODELS).parent().unwrap().to_path_buf()
+}
+
+fn options() -> DetectOptions {
+    DetectOptions {
+        models: models_dir(),
+        ..DetectOptions::default()
+    }
+}
+
+fn read_people(dir: &Path, frame: usize) -> Vec<ehm_gpu::io::openpose::Keypoints67> {
+    ehm_gpu::io::openpose::read_people(dir.join(ehm_gpu::io::openpose::frame_file_name(frame)))
+        .unwrap()
+        .0
+}
+
+fn dist(p: &[f64; 3], q: [f64; 2]) -> f64 {
+    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+}
+
+/// A take folder whose views `cams` each hold the photograph as frame 0.
+fn photo_take(cams: &[&str]) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("photo");
+    for c in cams {
+        std::fs::create_dir_all(take.join("frames").join(c)).unwrap();
+        std::fs::copy(
+            common::shared_path(ASTRONAUT),
+            take.join("frames").join(c).join("000000.png"),
+        )
+        .unwrap();
+    }
+    (dir, take)
+}
+
+/// The pose model on a real photograph (512 x 512, a person from the waist up): nose and eyes
+/// within 25 px (5% of the image) of where a person sees them, shoulders within 75 px (MediaPipe
+/// puts them about 60 px higher and further in than the shoulders under the bulky suit) and on
+/// the right sides.
+fn mediapipe_finds_the_astronauts_face_and_shoulders() {
+    let (_dir, take) = photo_take(&["cam01"]);
+    let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
+    assert_eq!((r.frames, r.views[0].detected), (1, 1), "{r:?}");
+    let people = read_people(&take.join("keypoints2d/cam01"), 0);
+    assert_eq!(people.len(), 1);
+    let k = &people[0];
+    // Looked at once: nose tip (222, 128), eyes (200, 110) and (246, 110), shoulder joints
+    // under the suit near (95, 240) and (345, 240).
+    for (i, at, tol) in [
+        (kp::NOSE, [222.0, 128.0], 25.0),
+        (kp::R_EYE, [200.0, 110.0], 25.0),
+        (kp::L_EYE, [246.0, 110.0], 25.0),
+        (kp::R_SHOULDER, [95.0, 240.0], 75.0),
+        (kp::L_SHOULDER, [345.0, 240.0], 75.0),
+    ] {
+        let d = dist(&k[i], at);
+        eprintln!("keypoint {i}: {:?}, {d:.1} px from {at:?}", k[i]);
+        assert!(
+            k[i][2] > 0.5 && d < tol,
+            "keypoint {i} at {:?}, {d:.1} px from {at:?}",
+            k[i]
+        );
+    }
+    // The person's right is the image's left.
+    assert!(
+        k[kp::R_SHOULDER][0] < k[kp::NOSE][0] - 50.0
+            && k[kp::L_SHOULDER][0] > k[kp::NOSE][0] + 40.0
+    );
+    assert!(k[kp::R_SHOULDER][1] > k[kp::NOSE][1] + 40.0);
+    // take.json records the keypoint space the files are in.
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(take.join("take.json")).unwrap()).unwrap();
+    assert_eq!(m["keypoint_space"], "raw");
+}
+
+/// A take triangulated on the CPU with the default options.
+fn triangulate(tk: &ehm_gpu::take::Take) -> ehm_gpu::triangulate::TriOutput {
+    ehm_gpu::pipeline::triangulate_take(
+        &CpuBackend::new(),
+        tk,
+        &ehm_gpu::pipeline::camera_table(tk),
+        &Default::default(),
+        &Progress::hidden(),
+    )
+    .unwrap()
+}
+
+/// The capture's videos and calibration only (no detections).
+fn video_take() -> (tempfile::TempDir, PathBuf) {
+    let src = common::shared_path(DATA);
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("static");
+    std::fs::create_dir_all(take.join("videos")).unwrap();
+    for c in 1..=4 {
+        std::fs::copy(
+            src.join(format!("videos/cam0{c}.mp4")),
+            take.join(format!("videos/cam0{c}.mp4")),
+        )
+        .unwrap();
+    }
+    std::fs::copy(
+        src.join("Calib_qualisys.toml"),
+        take.join("Calib_qualisys.toml"),
+    )
+    .unwrap();
+    (dir, take)
+}
+
+/// The real 4-camera videos: `detect` (the CLI) finds the person in every frame of every view;
+/// the four views' detections agree through the real calibration (triangulated, they reproject
+/// within a few pixels and cover nearly every body point), and the 3D person is a standing
+/// adult in a T-pose; hands sit at the wrists and point along the forearms; triangulate and
+/// fit then run on the result unchanged.
+///
+/// The OpenPose files shipped beside these videos are of another moment of the session (their
+/// person, like Pose2Sim's own .trc, stands near the world origin with the arms lowered; the
+/// videos show it 1 m away in a T-pose), so the detections are checked against the geometry,
+/// which is independent of any detector, instead.
+fn detects_triangulates_and_fits_the_real_videos() {
+    let (dir, take) = video_take();
+    let t = take.to_str().unwrap();
+    let models = models_dir();
+    let out = ehm(
+        &["detect", "--take", t, "--models", models.to_str().unwrap()],
+        &[],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success());
+    assert!(
+        stdout.contains("frames/s per stage") && stdout.contains("inference"),
+        "{stdout}"
+    );
+    let tk = ehm_gpu::pipeline::open_take_inputs(&take).unwrap();
+    assert_eq!((tk.views.len(), tk.frames), (4, 11));
+    for (v, view) in tk.views.iter().enumerate() {
+        let dir = take.join("keypoints2d").join(&view.name);
+        let (mut hands, mut hand_frames) = (0usize, 0usize);
+        for f in 0..tk.frames {
+            let p = read_people(&dir, f);
+            assert_eq!(p.len(), 1, "view {v} frame {f}: the person");
+            let k = &p[0];
+            for (wrist, elbow, block) in [
+                (kp::L_WRIST, kp::L_ELBOW, kp::LEFT_HAND),
+                (kp::R_WRIST, kp::R_ELBOW, kp::RIGHT_HAND),
+            ] {
+                if k[block][2] == 0.0 || k[wrist][2] < 0.5 || k[elbow][2] < 0.5 {
+                    continue;
+                }
+                hand_frames += 1;
+                // The hand's wrist at the body's wrist, the middle fingertip beyond it along
+                // the forearm.
+                let near = dist(&k[block], [k[wrist][0], k[wrist][1]]);
+                let fore = [k[wrist][0] - k[elbow][0], k[wrist][1] - k[elbow][1]];
+                let tip = &k[block + 12];
+                let along = (tip[0] - k[wrist][0]) * fore[0] + (tip[1] - k[wrist][1]) * fore[1];
+                let len = (fore[0].powi(2) + fore[1].powi(2)).sqrt();
+                if near < 0.5 * len && along > 0.0 {
+                    hands += 1;
+                }
+            }
+        }
+        eprintln!("view {v}: {hands} of {hand_frames} hands at the wrist and along the forearm");
+        assert!(
+            hand_frames >= 8 && hands as f64 >= 0.8 * hand_frames as f64,
+            "view {v}: {hands}/{hand_frames}"
+        );
+    }
+    let tri = triangulate(&tk);
+    let valid = tri.valid();
+    let body = [0usize, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14];
+    let (mut n, mut ok, mut err) = (0usize, 0usize, vec![]);
+    for f in 0..tk.frames {
+        for &k in &body {
+            n += 1;
+            if valid[[f, k]] == 1 {
+                ok += 1;
+                err.push(tri.reproj_px[[f, k]] as f64);
+            }
+        }
+    }
+    err.sort_by(f64::total_cmp);
+    let median = err[err.len() / 2];
+    eprintln!("body points triangulated: {ok} of {n}; median reprojection {median:.2} px");
+    assert!(
+        ok as f64 >= 0.95 * n as f64 && median < 6.0,
+        "{ok}/{n}, {median} px"
+    );
+    // A standing adult (1.72 m) in a T-pose, in the calibration's Z-up world.
+    let p = |f: usize, k: usize| {
+        let x = tri.points.slice(ndarray::s![f, k, ..]);
+        [x[0] as f64, x[1] as f64, x[2] as f64]
+    };
+    let f = 5;
+    let ankle_z = (p(f, kp::L_ANKLE)[2] + p(f, kp::R_ANKLE)[2]) / 2.0;
+    let nose_up = p(f, kp::NOSE)[2] - ankle_z;
+    let shoulder_z = (p(f, kp::L_SHOULDER)[2] + p(f, kp::R_SHOULDER)[2]) / 2.0;
+    let (lw, rw) = (p(f, kp::L_WRIST), p(f, kp::R_WRIST));
+    let span = ((lw[0] - rw[0]).powi(2) + (lw[1] - rw[1]).powi(2) + (lw[2] - rw[2]).powi(2)).sqrt();
+    eprintln!("nose {nose_up:.2} m above the ankles; wrists {span:.2} m apart, {:.2} / {:.2} m from shoulder height", lw[2] - shoulder_z, rw[2] - shoulder_z);
+    assert!(
+        (1.35..1.7).contains(&nose_up),
+        "nose {nose_up} m above the ankles"
+    );
+    assert!(span > 1.2 && span < 1.9, "wrists {span} m apart");
+    assert!((lw[2] - shoulder_z).abs() < 0.2 && (rw[2] - shoulder_z).abs() < 0.2);
+    // Fit on the detections (the synthetic model; real SMPL-H files are not shipped).
+    let model = dir.path().join("model.npz");
+    assert!(ehm(&["synth-model", "--out", model.to_str().unwrap()], &[])
+        .status
+        .success());
+    let fit = dir.path().join("fit.npz");
+    let out = ehm(
+        &[
+            "fit",
+            "--take",
+            t,
+            "--model",
+            model.to_str().unwrap(),
+            "--out",
+            fit.to_str().unwrap(),
+            "--backend",
+            "cpu",
+        ],
+        &[],
+    );
+    eprintln!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success() && fit.is_file());
+}
+
+/// The real capture as image folders (frames decoded by ffmpeg), with cam01's frame 5 black:
+/// cam01 loses the person there, and at frame 6 its search starts from the other three views'
+/// keypoints triangulated and projected into it; it finds the person again, and its detections
+/// agree with the other views as before.
+fn a_view_that_loses_the_person_is_seeded_by_the_others() {
+    let (_dir, take) = video_take();
+    for c in 1..=4 {
+        let frames = take.join(format!("frames/cam0{c}"));
+        std::fs::create_dir_all(&frames).unwrap();
+        let ok = Command::new("ffmpeg")
+            .args(["-v", "error", "-i"])
+            .arg(take.join(format!("videos/cam0{c}.mp4")))
+            .args(["-start_number", "0"])
+            .arg(frames.join("%06d.png"))
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+    }
+    std::fs::remove_dir_all(take.join("videos")).unwrap();
+    let black = image::RgbImage::new(1088, 1920);
+    black.save(take.join("frames/cam01/000005.png")).unwrap();
+    let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
+    eprintln!("{:?}", r.views);
+    let v = &r.views[0];
+    assert_eq!((v.frames, v.detected), (11, 10), "{v:?}");
+    assert!(v.restarts >= 1 && v.view_seeds >= 1, "{v:?}");
+    let tri = triangulate(&ehm_gpu::pipeline::open_take_inputs(&take).unwrap());
+    // After the seeded search cam01 is an inlier of the body points as often as before.
+    let body = [0usize, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14];
+    let inliers = |frames: std::ops::Range<usize>| {
+        frames
+            .flat_map(|f| body.iter().map(move |&k| (f, k)))
+            .filter(|&(f, k)| tri.inliers[[f, k, 0]] == 1)
+            .count()
+    };
+    let (before, after) = (inliers(0..5), inliers(6..11));
+    eprintln!("cam01 an inlier of {before} body points in frames 0-4, {after} in frames 6-10 (of {} each)", 5 * body.len());
+    assert!(after + 3 >= before, "{before} -> {after}");
+}
+
+/// Errors a user meets, each naming what is wrong.
+fn clear_errors() {
+    let (dir, take) = photo_take(&["cam01"]);
+    let t = take.to_str().unwrap();
+    let models = models_dir();
+    let m = models.to_str().unwrap();
+    let fails = |args: &[&str], env: &[(&str, &str)], want: &[&str]| {
+        let out = ehm(args, env);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(!out.status.success(), "{args:?} succeeded");
+        for w in want {
+            assert!(err.contains(w), "{args:?}: {err:?} lacks {w:?}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
+    };
+    // No runtime library.
+    fails(
+        &["detect", "--take", t, "--models", m],
+        &[("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")],
+        &["ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so"],
+    );
+    // No model file.
+    let empty = dir.path().join("no-models");
+    std::fs::create_dir_all(&empty).unwrap();
+    fails(
+        &["detect", "--take", t, "--models", empty.to_str().unwrap()],
+        &[],
+        &["pose_landmark_full.onnx", "no such model file"],
+    );
+    // A config whose input size is not the model's.
+    let cfg = dir.path().join("models.toml");
+    std::fs::write(
+        &cfg,
+        ehm_gpu::detect::config::DEFAULT_CONFIG.replacen(
+            "size = [256, 256]",
+            "size = [128, 128]",
+            1,
+        ),
+    )
+    .unwrap();
+    let with_config = |want: &[&str]| {
+        fails(
+            &[
+                "detect",
+                "--take",
+                t,
+                "--models",
+                m,
+                "--config",
+                cfg.to_str().unwrap(),
+            ],
+            &[],
+            want,
+        )
+    };
+    with_config(&["pose_landmark_full.onnx", "256", "128"]);
+    // A config that is not one.
+    std::fs::write(&cfg, "[pose]\nfile = 3\n").unwrap();
+    with_config(&["models.toml"]);
+    // An unreadable image.
+    std::fs::write(take.join("frames/cam01/000001.png"), b"not a png").unwrap();
+    fails(
+        &["detect", "--take", t, "--models", m],
+        &[],
+        &["000001.png"],
+    );
+    // A video without frames.
+    let vt = dir.path().join("v");
+    std::fs::create_dir_all(vt.join("videos")).unwrap();
+    std::fs::write(vt.join("videos/cam01.mp4"), b"").unwrap();
+    fails(
+        &["detect", "--take", vt.to_str().unwrap(), "--models", m],
+        &[],
+        &["cam01.mp4"],
+    );
+    // A take without frames at all.
+    let nt = dir.path().join("n");
+    std::fs::create_dir_all(&nt).unwrap();
+    fails(
+        &["detect", "--take", nt.to_str().unwrap(), "--models", m],
+        &[],
+        &["videos/<cam>.mp4"],
+    );
+}
+
+/// The built-in config runs as documented: MediaPipe's fixed batch of 1 is respected whatever
+/// `--batch` says (every crop its own run).
+fn a_fixed_batch_model_runs_one_crop_per_run() {
+    let (_dir, take) = photo_take(&["cam01", "cam02"]);
+    let opts = DetectOptions {
+        batch: 8,
+        config: Config {
+            hand: None,
+            ..Config::read(None).unwrap()
+        },
+        ..options()
+    };
+    let r = detect::detect_take(&take, None, &opts, &Progress::hidden()).unwrap();
+    assert_eq!(r.crops[0], r.runs, "{r:?}");
+    // Both views saw the same image: the same keypoints.
+    let a = read_people(&take.join("keypoints2d/cam01"), 0);
+    let b = read_people(&take.join("keypoints2d/cam02"), 0);
+    assert_eq!(a, b);
+}
+
+/// Tiny ONNX models written here (`Conv` maps input channel k % 3 to keypoint k of 17, then the
+/// heatmaps themselves, or SimCC vectors by `ReduceMax` and a 2x nearest `Resize`), run on a
+/// frame with a red, a green and a blue Gaussian blob: through the crop warp (half size), ONNX
+/// Runtime, the decoder and the inverse crop, every keypoint lands on its blob to a fraction of
+/// a pixel, for NCHW and NHWC inputs and RGB and BGR channel orders, with a mean and std.
+fn heatmap_and_simcc_models_decode_to_sub_pixel_accuracy() {
+    use common::onnx::{initializer, model, Node};
+    let (fw, fh, iw, ih) = (320u32, 240u32, 160i64, 120i64);
+    let node = |op: &'static str, i: &[&str], o: &str| Node {
+        op,
+        inputs: i.iter().map(|s| s.to_string()).collect(),
+        outputs: vec![o.to_string()],
+        ints: vec![],
+        int: vec![],
+    };
+    let mut w = vec![0.0f32; 17 * 3];
+    for k in 0..17 {
+        w[k * 3 + k % 3] = 1.0;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for kind in ["heatmap", "simcc"] {
+        for layout in ["nchw", "nhwc"] {
+            for colour in ["rgb", "bgr"] {
+                // Blob centres (frame pixels): sub-pixel for heatmaps; on input pixel centres
+                // (odd frame coordinates at half size) for SimCC, whose bins are half a pixel.
+                let blobs: [[f64; 2]; 3] = if kind == "heatmap" {
+                    [[100.3, 80.6], [210.7, 150.2], [60.45, 190.9]]
+                } else {
+                    [[101.0, 81.0], [211.0, 151.0], [61.0, 191.0]]
+                };
+                let mut img = image::RgbImage::new(fw, fh);
+                for (x, y, p) in img.enumerate_pixels_mut() {
+                    for (c, b) in blobs.iter().enumerate() {
+                        let d2 = (x as f64 + 0.5 - b[0]).powi(2) + (y as f64 + 0.5 - b[1]).powi(2);
+                        p.0[c] = (255.0 * (-d2 / (2.0 * 5.0f64.powi(2))).exp()).round() as u8;
+                    }
+                }
+                let take = dir.path().join(format!("{kind}-{layout}-{colour}"));
+                std::fs::create_dir_all(take.join("frames/cam01")).unwrap();
+                img.save(take.join("frames/cam01/000000.png")).unwrap();
+                let input_shape: Vec<i64> = if layout == "nchw" {
+                    vec![1, 3, ih, iw]
+                } else {
+                    vec![1, ih, iw, 3]
+                };
+                let mut nodes = vec![if layout == "nchw" {
+                    node("Identity", &["image"], "x")
+                } else {
+                    Node {
+                        ints: vec![("perm", vec![0, 3, 1, 2])],
+                        ..node("Transpose", &["image"], "x")
+                    }
+                }];
+                nodes.push(node("Conv", &["x", "w"], "hm"));
+                let mut inits = vec![initializer("w", &[17, 3, 1, 1], &w)];
+                let outputs: Vec<(&str, Vec<i64>)> = if kind == "heatmap" {
+                    nodes.push(node("Identity", &["hm"], "heatmaps"));
+                    vec![("heatmaps", vec![1, 17, ih, iw])]
+                } else {
+                    for (axis, name, bins) in [(2, "simcc_x", iw), (3, "simcc_y", ih)] {
+                        let r = format!("r{axis}");
+                        nodes.push(Node {
+                            ints: vec![("axes", vec![axis])],
+                            int: vec![("keepdims", 0)],
+                            ..node("ReduceMax", &["hm"], &r)
+                        });
+                        nodes.push(node("Resize", &[&r, "", "twice"], name));
+                        let _ = bins;
+                    }
+                    inits.push(initializer("twice", &[3], &[1.0, 1.0, 2.0]));
+                    vec![
+                        ("simcc_x", vec![1, 17, 2 * iw]),
+                        ("simcc_y", vec![1, 17, 2 * ih]),
+                    ]
+                };
+                let outs: Vec<(&str, &[i64])> = outputs.iter().map(|(n, s)| (*n, &s[..])).collect();
+                let file = take.join("tiny.onnx");
+                std::fs::write(&file, model(("image", &input_shape), &outs, &nodes, &inits))
+                    .unwrap();
+                let output = if kind == "heatmap" {
+                    r#"{ kind = "heatmap", output = "heatmaps", order = "coco17" }"#.to_string()
+                } else {
+                    r#"{ kind = "simcc", x = "simcc_x", y = "simcc_y", split = 2.0, order = "coco17" }"#.to_string()
+                };
+                let cfg = format!(
+                    "[pose]\nfile = {:?}\ninput = \"image\"\nlayout = \"{layout}\"\nsize = [{iw}, {ih}]\ncolour = \"{colour}\"\nscale = 1.0\nmean = [10.0, 20.0, 30.0]\nstd = [2.0, 2.0, 2.0]\ncrop = {{ rule = \"box\", box_scale = 1.25 }}\noutput = {output}\n",
+                    file.to_str().unwrap()
+                );
+                let opts = DetectOptions {
+                    config: Config::parse(&cfg, "tiny.toml").unwrap(),
+                    ..options()
+                };
+                detect::detect_take(&take, None, &opts, &Progress::hidden()).unwrap();
+                let k = &read_people(&take.join("keypoints2d/cam01"), 0)[0];
+                let mut worst = 0.0f64;
+                for (c, &slot) in ehm_gpu::detect::decode::COCO17_TO_BODY25.iter().enumerate() {
+                    // The model's channel c % 3 is red, green, blue in its own colour order.
+                    let blob = if colour == "rgb" { c % 3 } else { 2 - c % 3 };
+                    let d = dist(&k[slot], blobs[blob]);
+                    worst = worst.max(d);
+                    assert!(
+                        k[slot][2] > 0.99,
+                        "{kind} {layout} {colour}: keypoint {c} conf {}",
+                        k[slot][2]
+                    );
+                }
+                eprintln!("{kind} {layout} {colour}: worst keypoint {worst:.3} px from its blob");
+                let tol = if kind == "heatmap" { 0.25 } else { 1e-6 };
+                assert!(worst < tol, "{kind} {layout} {colour}: {worst} px");
+            }
+        }
+    }
+}
+
+/// Two people in one frame (the photograph twice, side by side) and an Aria head track that
+/// projects onto the right one's head: the search starts from the wearer's cylinder box, so the
+/// person detected is the wearer.
+fn the_head_track_picks_the_wearer_among_two_people() {
+    use ehm_gpu::io::trajectory::{Sample, Trajectory};
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("two");
+    std::fs::create_dir_all(take.join("frames/cam01")).unwrap();
+    let one = image::open(common::shared_path(ASTRONAUT))
+        .unwrap()
+        .to_rgb8();
+    let mut two = image::RgbImage::new(1024, 512);
+    image::imageops::replace(&mut two, &one, 0, 0);
+    image::imageops::replace(&mut two, &one, 512, 0);
+    two.save(take.join("frames/cam01/000000.png")).unwrap();
+    // A pinhole camera at the world origin looking along +Y (world Z up): f = 500, centre
+    // (512, 256). The head at (1.332, 3, 0.768) projects to (734, 128), the right copy's face.
+    std::fs::write(
+        take.join("Calib.toml"),
+        "[cam_01]\nname = \"cam_01\"\nsize = [1024.0, 512.0]\nmatrix = [[500.0, 0.0, 512.0], [0.0, 500.0, 256.0], [0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0]\nrotation = [1.5707963267948966, 0.0, 0.0]\ntranslation = [0.0, 0.0, 0.0]\nfisheye = false\n",
+    )
+    .unwrap();
+    std::fs::create_dir_all(take.join("trajectory")).unwrap();
+    Trajectory::new(vec![Sample {
+        graph_uid: "g".into(),
+        tracking_timestamp_us: 1000,
+        utc_timestamp_ns: -1,
+        t_world_device: [1.332, 3.0, 0.768],
+        q_world_device: [0.0, 0.0, 0.0, 1.0],
+        linear_velocity_device: None,
+        angular_velocity_device: None,
+        gravity_world: None,
+        quality_score: None,
+    }])
+    .write(take.join("trajectory/closed_loop_trajectory.csv"))
+    .unwrap();
+    std::fs::write(
+        take.join("take.json"),
+        r#"{"frames": 1, "head_timestamps_ns": [1000000]}"#,
+    )
+    .unwrap();
+    let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
+    assert_eq!(r.views[0].head_seeds, 1, "{r:?}");
+    let k = &read_people(&take.join("keypoints2d/cam01"), 0)[0];
+    let d = dist(&k[kp::NOSE], [222.0 + 512.0, 128.0]);
+    eprintln!("nose {:?}, {d:.1} px from the wearer's", k[kp::NOSE]);
+    assert!(d < 25.0, "nose at {:?}", k[kp::NOSE]);
+}
+
+fn main() {
+    let ort = [Need::Ort, Need::Shared(MODELS), Need::Shared(ASTRONAUT)];
+    let video = [
+        Need::Ort,
+        Need::Shared(MODELS),
+        Need::Shared(DATA),
+        Need::Ffmpeg,
+    ];
+    let errors = [
+        Need::Ort,
+        Need::Shared(MODELS),
+        Need::Shared(ASTRONAUT),
+        Need::Ffmpeg,
+    ];
+    common::run(vec![
+        common::trial(
+            "detect_mediapipe_finds_the_astronauts_face_and_shoulders",
+            &ort,
+            mediapipe_finds_the_astronauts_face_and_shoulders,
+        ),
+        common::trial(
+            "detect_triangulates_and_fits_the_real_videos",
+            &video,
+            detects_triangulates_and_fits_the_real_videos,
+        ),
+        common::trial("detect_clear_errors", &errors, clear_errors),
+        common::trial(
+            "detect_a_view_that_loses_the_person_is_seeded_by_the_others",
+            &video,
+            a_view_that_loses_the_person_is_seeded_by_the_others,
+        ),
+        common::trial(
+            "detect_the_head_track_picks_the_wearer_among_two_people",
+            &ort,
+            the_head_track_picks_the_wearer_among_two_people,
+        ),
+        common::trial(
+            "detect_heatmap_and_simcc_models_decode_to_sub_pixel_accuracy",
+            &[Need::Ort],
+            heatmap_and_simcc_models_decode_to_sub_pixel_accuracy,
+        ),
+        common::trial(
+            "detect_a_fixed_batch_model_runs_one_crop_per_run",
+            &ort,
+            a_fixed_batch_model_runs_one_crop_per_run,
+        ),
+    ])
+}
