@@ -817,6 +817,14 @@ impl ehm_gpu::backend::Backend for LosesDevice {
     ) -> ehm_gpu::Result<ehm_gpu::triangulate::TriOutput> {
         self.gpu.triangulate(input, opts, progress)
     }
+    fn crop(
+        &self,
+        frame: &image::RgbImage,
+        jobs: &[ehm_gpu::detect::crop::CropJob],
+        model: &ehm_gpu::detect::config::ModelConfig,
+    ) -> ehm_gpu::Result<Vec<f32>> {
+        self.gpu.crop(frame, jobs, model)
+    }
     fn fit_batch(
         &self,
         jobs: &[ehm_gpu::fit::FitJob],

@@ -416,15 +416,8 @@ fn a_fixed_batch_model_runs_one_crop_per_run() {
 /// Runtime, the decoder and the inverse crop, every keypoint lands on its blob to a fraction of
 /// a pixel, for NCHW and NHWC inputs and RGB and BGR channel orders, with a mean and std.
 fn heatmap_and_simcc_models_decode_to_sub_pixel_accuracy() {
-    use common::onnx::{initializer, model, Node};
+    use common::onnx::{initializer, model, node, Node};
     let (fw, fh, iw, ih) = (320u32, 240u32, 160i64, 120i64);
-    let node = |op: &'static str, i: &[&str], o: &str| Node {
-        op,
-        inputs: i.iter().map(|s| s.to_string()).collect(),
-        outputs: vec![o.to_string()],
-        ints: vec![],
-        int: vec![],
-    };
     let mut w = vec![0.0f32; 17 * 3];
     for k in 0..17 {
         w[k * 3 + k % 3] = 1.0;
@@ -524,10 +517,11 @@ fn heatmap_and_simcc_models_decode_to_sub_pixel_accuracy() {
     }
 }
 
-/// Two people in one frame (the photograph twice, side by side) and an Aria head track that
-/// projects onto the right one's head: the search starts from the wearer's cylinder box, so the
-/// person detected is the wearer.
-fn the_head_track_picks_the_wearer_among_two_people() {
+/// The photograph twice side by side (1024 x 512: faces at x 222 and 734), a pinhole camera at
+/// the world origin looking along +Y (world Z up; f = 500, centre (512, 256)), and, when `head`
+/// is given, an Aria head track of one sample there (world; (1.332, 3, 0.768) projects to (734,
+/// 128), the right copy's face).
+fn two_people_take(head: Option<[f64; 3]>) -> (tempfile::TempDir, PathBuf) {
     use ehm_gpu::io::trajectory::{Sample, Trajectory};
     let dir = tempfile::tempdir().unwrap();
     let take = dir.path().join("two");
@@ -539,38 +533,218 @@ fn the_head_track_picks_the_wearer_among_two_people() {
     image::imageops::replace(&mut two, &one, 0, 0);
     image::imageops::replace(&mut two, &one, 512, 0);
     two.save(take.join("frames/cam01/000000.png")).unwrap();
-    // A pinhole camera at the world origin looking along +Y (world Z up): f = 500, centre
-    // (512, 256). The head at (1.332, 3, 0.768) projects to (734, 128), the right copy's face.
     std::fs::write(
         take.join("Calib.toml"),
         "[cam_01]\nname = \"cam_01\"\nsize = [1024.0, 512.0]\nmatrix = [[500.0, 0.0, 512.0], [0.0, 500.0, 256.0], [0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0]\nrotation = [1.5707963267948966, 0.0, 0.0]\ntranslation = [0.0, 0.0, 0.0]\nfisheye = false\n",
     )
     .unwrap();
-    std::fs::create_dir_all(take.join("trajectory")).unwrap();
-    Trajectory::new(vec![Sample {
-        graph_uid: "g".into(),
-        tracking_timestamp_us: 1000,
-        utc_timestamp_ns: -1,
-        t_world_device: [1.332, 3.0, 0.768],
-        q_world_device: [0.0, 0.0, 0.0, 1.0],
-        linear_velocity_device: None,
-        angular_velocity_device: None,
-        gravity_world: None,
-        quality_score: None,
-    }])
-    .write(take.join("trajectory/closed_loop_trajectory.csv"))
-    .unwrap();
-    std::fs::write(
-        take.join("take.json"),
-        r#"{"frames": 1, "head_timestamps_ns": [1000000]}"#,
-    )
-    .unwrap();
+    if let Some(head) = head {
+        std::fs::create_dir_all(take.join("trajectory")).unwrap();
+        Trajectory::new(vec![Sample {
+            graph_uid: "g".into(),
+            tracking_timestamp_us: 1000,
+            utc_timestamp_ns: -1,
+            t_world_device: head,
+            q_world_device: [0.0, 0.0, 0.0, 1.0],
+            linear_velocity_device: None,
+            angular_velocity_device: None,
+            gravity_world: None,
+            quality_score: None,
+        }])
+        .write(take.join("trajectory/closed_loop_trajectory.csv"))
+        .unwrap();
+        std::fs::write(
+            take.join("take.json"),
+            r#"{"frames": 1, "head_timestamps_ns": [1000000]}"#,
+        )
+        .unwrap();
+    }
+    (dir, take)
+}
+
+/// The nose of the one person detected in frame 0 of `take`'s cam01, and its distance from the
+/// face at x = `face_x`.
+fn nose_from(take: &Path, face_x: f64) -> f64 {
+    let k = &read_people(&take.join("keypoints2d/cam01"), 0)[0];
+    let d = dist(&k[kp::NOSE], [face_x, 128.0]);
+    eprintln!(
+        "nose {:?}, {d:.1} px from the face at x = {face_x}",
+        k[kp::NOSE]
+    );
+    d
+}
+
+/// Two people in one frame and an Aria head track that projects onto the right one's head: the
+/// search starts from the wearer's cylinder box, so the person detected is the wearer.
+fn the_head_track_picks_the_wearer_among_two_people() {
+    let (_dir, take) = two_people_take(Some([1.332, 3.0, 0.768]));
     let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
     assert_eq!(r.views[0].head_seeds, 1, "{r:?}");
-    let k = &read_people(&take.join("keypoints2d/cam01"), 0)[0];
-    let d = dist(&k[kp::NOSE], [222.0 + 512.0, 128.0]);
-    eprintln!("nose {:?}, {d:.1} px from the wearer's", k[kp::NOSE]);
-    assert!(d < 25.0, "nose at {:?}", k[kp::NOSE]);
+    assert!(nose_from(&take, 222.0 + 512.0) < 25.0);
+}
+
+/// A person detector (a tiny ONNX model written here that returns two fixed boxes, the right
+/// person at score 0.9 and the left at 0.8, whatever the frame) seeds the search: without a head
+/// track from its best box (the right person); with the head over the left person, from the box
+/// that agrees with the wearer's proposal (the left person), though it scores lower. Its other
+/// box gives the second person, listed after the one followed.
+fn a_person_detector_seeds_the_search() {
+    use common::onnx::{initializer, model, node, Node};
+    // The whole 1024 x 512 frame padded into 320 x 320: 3.2 frame pixels per input pixel, input
+    // y = (frame y + 256) / 3.2. Boxes (frame): right [560, 20, 1000, 512], left [150, 60, 300,
+    // 420] (overlapping the wearer's proposal, about [172, 78, 272, 378], by IoU 0.56).
+    let to_in = |b: [f32; 4]| {
+        [
+            b[0] / 3.2,
+            (b[1] + 256.0) / 3.2,
+            b[2] / 3.2,
+            (b[3] + 256.0) / 3.2,
+        ]
+    };
+    let (r, l) = (
+        to_in([560.0, 20.0, 1000.0, 512.0]),
+        to_in([150.0, 60.0, 300.0, 420.0]),
+    );
+    let fixed = [
+        r[0], r[1], r[2], r[3], 0.9, 0.0, l[0], l[1], l[2], l[3], 0.8, 0.0,
+    ];
+    let nodes = vec![
+        Node {
+            ints: vec![("axes", vec![1, 2, 3])],
+            int: vec![("keepdims", 0)],
+            ..node("ReduceMean", &["images"], "m")
+        },
+        node("Mul", &["m", "zero"], "z"),
+        node("Add", &["fixed", "z"], "boxes"),
+    ];
+    let onnx = model(
+        ("images", &[1, 3, 320, 320]),
+        &[("boxes", &[1, 2, 6])],
+        &nodes,
+        &[
+            initializer("zero", &[1], &[0.0]),
+            initializer("fixed", &[1, 2, 6], &fixed),
+        ],
+    );
+    for (head, face_x) in [(None, 734.0), (Some([-1.74, 3.0, 0.768]), 222.0)] {
+        let (dir, take) = two_people_take(head);
+        let file = dir.path().join("detector.onnx");
+        std::fs::write(&file, &onnx).unwrap();
+        let text = format!(
+            "{}\n[detector]\nfile = {:?}\ninput = \"images\"\nlayout = \"nchw\"\nsize = [320, 320]\ncrop = {{ rule = \"whole\" }}\noutput = {{ kind = \"boxes\", output = \"boxes\", min_score = 0.5, class = 0 }}\n",
+            ehm_gpu::detect::config::DEFAULT_CONFIG,
+            file.to_str().unwrap()
+        );
+        let opts = DetectOptions {
+            config: Config::parse(&text, "models.toml").unwrap(),
+            ..options()
+        };
+        let rep = detect::detect_take(&take, None, &opts, &Progress::hidden()).unwrap();
+        let v = &rep.views[0];
+        eprintln!("{v:?}");
+        assert_eq!(
+            (v.detector_seeds, v.head_seeds),
+            (1, usize::from(head.is_some()))
+        );
+        assert!(nose_from(&take, face_x) < 25.0);
+    }
+}
+
+/// The crop warp through `Backend::crop` (the path `detect` takes), on both backends: a frame
+/// whose red channel is the pixel's column and green its row, so that bilinear sampling is exact
+/// and every input pixel's value says where it was sampled: rotated crops in frame pixels and in
+/// an undistorted (KB4 fisheye) working space, a crop partly off the frame, NCHW / RGB and NHWC /
+/// BGR with a mean and std. Inside the frame every value is the ramp at the place the crop maps
+/// the pixel to (within 2e-3); the GPU's and the CPU's crops agree everywhere (within 2e-3).
+fn crop_warp_samples_where_the_crop_maps(b: &dyn ehm_gpu::backend::Backend) {
+    use ehm_gpu::detect::config::{Colour, TensorLayout};
+    use ehm_gpu::detect::crop::{CropJob, PixelSpace, Roi};
+    use ehm_gpu::geometry::camera::{Distortion, Intrinsics};
+    use nalgebra::Vector2;
+    let frame = image::RgbImage::from_fn(256, 256, |x, y| image::Rgb([x as u8, y as u8, 128]));
+    let fisheye = Intrinsics {
+        width: 256,
+        height: 256,
+        fx: 150.0,
+        fy: 150.0,
+        cx: 128.0,
+        cy: 128.0,
+        distortion: Distortion::Fisheye([0.1, -0.05, 0.01, 0.0]),
+    };
+    let roi = |cx: f64, cy: f64, w: f64, h: f64, rot: f64| Roi {
+        center: Vector2::new(cx, cy),
+        size: Vector2::new(w, h),
+        rotation: rot,
+    };
+    let jobs = [
+        CropJob {
+            space: PixelSpace::Frame,
+            roi: roi(128.0, 120.0, 100.0, 80.0, 0.3),
+        },
+        CropJob {
+            space: PixelSpace::for_frame(Some(&fisheye), 256, 256),
+            roi: roi(110.0, 140.0, 90.0, 70.0, -0.5),
+        },
+        CropJob {
+            space: PixelSpace::Frame,
+            roi: roi(20.0, 20.0, 120.0, 90.0, 0.0),
+        },
+    ];
+    assert!(matches!(jobs[1].space, PixelSpace::Pinhole { .. }));
+    let base = Config::read(None).unwrap().pose;
+    for (layout, colour, mean, std) in [
+        (TensorLayout::Nchw, Colour::Rgb, [0.0f32; 3], [1.0f32; 3]),
+        (
+            TensorLayout::Nhwc,
+            Colour::Bgr,
+            [10.0, 20.0, 30.0],
+            [2.0, 3.0, 4.0],
+        ),
+    ] {
+        let cfg = ehm_gpu::detect::config::ModelConfig {
+            layout,
+            colour,
+            size: [64, 48],
+            scale: 1.0,
+            mean,
+            std,
+            ..base.clone()
+        };
+        let got = b.crop(&frame, &jobs, &cfg).unwrap();
+        let cpu = ehm_gpu::detect::crop::warp_jobs(&frame, &jobs, &cfg);
+        let (iw, ih) = (64usize, 48usize);
+        let plane = iw * ih;
+        assert_eq!(got.len(), jobs.len() * plane * 3);
+        let at = |j: usize, i: usize, c: usize| match layout {
+            TensorLayout::Nchw => j * plane * 3 + c * plane + i,
+            TensorLayout::Nhwc => j * plane * 3 + i * 3 + c,
+        };
+        let (mut worst, mut worst_cpu, mut checked) = (0.0f64, 0.0f64, 0usize);
+        for (j, job) in jobs.iter().enumerate() {
+            for i in 0..plane {
+                let (x, y) = ((i % iw) as f64 + 0.5, (i / iw) as f64 + 0.5);
+                let q = job.space.to_frame(job.roi.to_work(x, y, 64, 48)).unwrap();
+                for c in 0..3 {
+                    worst_cpu = worst_cpu.max((got[at(j, i, c)] - cpu[at(j, i, c)]).abs() as f64);
+                }
+                if !(q.x >= 0.5 && q.x < 255.5 && q.y >= 0.5 && q.y < 255.5) {
+                    continue;
+                }
+                let rgb = [q.x - 0.5, q.y - 0.5, 128.0];
+                for c in 0..3 {
+                    let src = if colour == Colour::Rgb { c } else { 2 - c };
+                    let want = (rgb[src] - mean[c] as f64) / std[c] as f64;
+                    worst = worst.max((got[at(j, i, c)] as f64 - want).abs());
+                }
+                checked += 1;
+            }
+        }
+        eprintln!("{} {layout:?} {colour:?}: {checked} pixels inside the frame, worst {worst:.2e} from the ramp, {worst_cpu:.2e} from the CPU", b.name());
+        assert!(
+            checked > plane && worst < 2e-3 && worst_cpu < 2e-3,
+            "{worst} {worst_cpu}"
+        );
+    }
 }
 
 fn main() {
@@ -587,7 +761,12 @@ fn main() {
         Need::Shared(ASTRONAUT),
         Need::Ffmpeg,
     ];
-    common::run(vec![
+    let mut trials = common::on_backends(
+        "detect_crop_warp_samples_where_the_crop_maps",
+        &[],
+        crop_warp_samples_where_the_crop_maps,
+    );
+    trials.extend(vec![
         common::trial(
             "detect_mediapipe_finds_the_astronauts_face_and_shoulders",
             &ort,
@@ -610,6 +789,11 @@ fn main() {
             the_head_track_picks_the_wearer_among_two_people,
         ),
         common::trial(
+            "detect_a_person_detector_seeds_the_search",
+            &ort,
+            a_person_detector_seeds_the_search,
+        ),
+        common::trial(
             "detect_heatmap_and_simcc_models_decode_to_sub_pixel_accuracy",
             &[Need::Ort],
             heatmap_and_simcc_models_decode_to_sub_pixel_accuracy,
@@ -619,5 +803,6 @@ fn main() {
             &ort,
             a_fixed_batch_model_runs_one_crop_per_run,
         ),
-    ])
+    ]);
+    common::run(trials)
 }

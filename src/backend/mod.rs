@@ -55,6 +55,14 @@ pub trait Backend: Send + Sync {
     /// Fits every job (stage 3), as one batch where the backend can. A take that fails carries
     /// its own error in the result; an error of the whole batch (the device lost) is returned.
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch>;
+    /// The crop warp of stage 1: the crops `jobs` of `frame` as `model`'s inputs, one after
+    /// another (each height x width x 3 values in the model's layout and channel order).
+    fn crop(
+        &self,
+        frame: &image::RgbImage,
+        jobs: &[crate::detect::crop::CropJob],
+        model: &crate::detect::config::ModelConfig,
+    ) -> Result<Vec<f32>>;
     /// Sets the device memory one fit batch may take, bytes (GPU; the CPU ignores it).
     fn set_memory_budget(&self, _bytes: u64) {}
     /// Compiles what the fit needs ahead of the first batch (GPU kernels; nothing on the CPU).
@@ -84,6 +92,14 @@ impl<B: Backend + ?Sized> Backend for std::sync::Arc<B> {
     }
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
         (**self).fit_batch(jobs, progress)
+    }
+    fn crop(
+        &self,
+        frame: &image::RgbImage,
+        jobs: &[crate::detect::crop::CropJob],
+        model: &crate::detect::config::ModelConfig,
+    ) -> Result<Vec<f32>> {
+        (**self).crop(frame, jobs, model)
     }
     fn set_memory_budget(&self, bytes: u64) {
         (**self).set_memory_budget(bytes)

@@ -22,6 +22,10 @@ pub enum What {
     /// Overlay rendering (GPU render pipeline, PNG per view and frame) of a fitted synthetic
     /// take, beside the CPU time of fitting that take.
     Render,
+    /// The detect stage's crop warp: rotated 256x256 crops of a 3840x2160 fisheye frame,
+    /// undistorted through KB4, 8 per frame (a frame's body and hand crops), with the frame's
+    /// upload and the crops' read-back on the GPU.
+    Crop,
 }
 
 /// Arguments of `bench`.
@@ -106,6 +110,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         What::Fit => 1000,
         What::Read => 3000,
         What::Render => 300,
+        What::Crop => 20,
     });
     match a.what {
         What::Skin => {
@@ -162,6 +167,60 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                     seconds: s,
                     items: (frames * 67) as f64,
                     unit: "points/s",
+                });
+            }
+        }
+        What::Crop => {
+            use ehm_gpu::detect::crop::{CropJob, PixelSpace, Roi};
+            let calib = ehm_gpu::geometry::camera::Intrinsics {
+                width: 3840,
+                height: 2160,
+                fx: 1800.0,
+                fy: 1800.0,
+                cx: 1920.0,
+                cy: 1080.0,
+                distortion: ehm_gpu::geometry::camera::Distortion::Fisheye([
+                    0.02, -0.01, 0.003, -0.0005,
+                ]),
+            };
+            let frame = image::RgbImage::from_fn(3840, 2160, |x, y| {
+                image::Rgb([(x % 251) as u8, (y % 241) as u8, ((x ^ y) % 239) as u8])
+            });
+            let space = PixelSpace::for_frame(Some(&calib), 3840, 2160);
+            let jobs: Vec<CropJob> = (0..8)
+                .map(|i| CropJob {
+                    space,
+                    roi: Roi {
+                        center: nalgebra::Vector2::new(
+                            600.0 + 350.0 * i as f64,
+                            500.0 + 120.0 * i as f64,
+                        ),
+                        size: nalgebra::Vector2::new(
+                            200.0 + 60.0 * i as f64,
+                            200.0 + 60.0 * i as f64,
+                        ),
+                        rotation: 0.2 * i as f64,
+                    },
+                })
+                .collect();
+            let cfg = ehm_gpu::detect::config::Config::read(None)?.pose;
+            println!(
+                "crop: {frames} frames of 3840x2160 (KB4 fisheye), {} rotated {}x{} crops each, undistorted in the warp, NHWC floats",
+                jobs.len(),
+                cfg.size[0],
+                cfg.size[1]
+            );
+            for b in &bs {
+                b.crop(&frame, &jobs, &cfg)?;
+                let s = best_of(a.repeat, || {
+                    (0..frames).try_for_each(|_| b.crop(&frame, &jobs, &cfg).map(|_| ()))
+                })?;
+                rows.push(Row {
+                    backend: b.name(),
+                    what: "warp (with transfers)".into(),
+                    seconds: s,
+                    items: (frames * jobs.len()) as f64,
+                    unit: "crops/s",
                 });
             }
         }

@@ -4,7 +4,17 @@ use ehm_gpu::detect::{self, config::Config, runtime::Ep, DetectOptions};
 use ehm_gpu::progress::Progress;
 use ehm_gpu::{Error, Result};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
+
+/// Where the crop warp runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CropOn {
+    /// The CPU twin.
+    Cpu,
+    /// A GPU adapter (WGSL kernel).
+    Gpu,
+}
 
 /// Arguments of `detect`.
 #[derive(clap::Args)]
@@ -44,6 +54,10 @@ pub struct DetectArgs {
     /// model config.
     #[arg(long)]
     dump_crops: Option<PathBuf>,
+    /// Where the crop warp runs: cpu (default; ONNX Runtime reads host memory, so the GPU warp
+    /// adds an upload of each frame and a read-back of its crops) or gpu (any adapter).
+    #[arg(long, value_enum, default_value_t = CropOn::Cpu)]
+    crop_on: CropOn,
     /// Presence score under which a view has lost the person and searches again.
     #[arg(long, default_value_t = 0.5)]
     min_presence: f64,
@@ -83,6 +97,12 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         min_presence: a.min_presence,
         start_passes: a.start_passes,
         dump_crops: a.dump_crops.clone(),
+        crop_backend: match a.crop_on {
+            CropOn::Cpu => Arc::new(ehm_gpu::backend::CpuBackend::new()),
+            CropOn::Gpu => {
+                Arc::from(ehm_gpu::backend::select(ehm_gpu::backend::BackendChoice::Gpu)?.backend)
+            }
+        },
     };
     if let Some(d) = &a.dump_crops {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
@@ -104,13 +124,28 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         r.out.display()
     );
     println!(
-        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11}  source",
-        "view", "frames", "detected", "hands", "restarts", "head seeds", "view seeds"
+        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15}  source",
+        "view",
+        "frames",
+        "detected",
+        "hands",
+        "restarts",
+        "head seeds",
+        "view seeds",
+        "detector seeds"
     );
     for v in &r.views {
         println!(
-            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11}  {}",
-            v.name, v.frames, v.detected, v.hands, v.restarts, v.head_seeds, v.view_seeds, v.source
+            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15}  {}",
+            v.name,
+            v.frames,
+            v.detected,
+            v.hands,
+            v.restarts,
+            v.head_seeds,
+            v.view_seeds,
+            v.detector_seeds,
+            v.source
         );
     }
     let view_frames: usize = r.views.iter().map(|v| v.frames).sum();

@@ -28,7 +28,12 @@
 //! `wholebody133`), `simcc` (`x`, `y`: N x K x (split W), N x K x (split H); `split`, default
 //! 2; `order` as for heatmaps). A `heatmap` or `simcc` body model takes `crop = { rule = "box" }`:
 //! the person box (the previous frame's keypoints, else the whole frame) scaled by `box_scale` and
-//! padded to the input's aspect.
+//! padded to the input's aspect. A person detector is an optional `[detector]` model with
+//! `crop = { rule = "whole" }` (the whole frame, padded to its input's aspect) and `output = {
+//! kind = "boxes", output = "...", min_score = 0.5, class = 0 }` (per box x1, y1, x2, y2 in input
+//! pixels, a score, optionally a class; shape (N,) M x 5 or 6): a view's search for the person
+//! starts from its best box, or, with an Aria head track, from the box that agrees with the
+//! wearer's proposal (score above 0.7, IoU above 0.3).
 
 use std::path::{Path, PathBuf};
 
@@ -66,6 +71,8 @@ pub enum CropRule {
     Mediapipe,
     /// A hand's square from the body's wrist and hand points, rotated so the fingers point up.
     Hand,
+    /// The whole frame, padded to the input's aspect (a person detector).
+    Whole,
     /// The person's box scaled by `box_scale`, padded to the input's aspect, not rotated.
     Box {
         /// Scale of the box about its centre.
@@ -113,6 +120,17 @@ pub enum OutputKind {
         /// The keypoint order.
         order: Order,
     },
+    /// Person boxes: per box x1, y1, x2, y2 (input pixels), score and optionally a class.
+    Boxes {
+        /// The boxes output ((N,) M, 5 or 6).
+        output: String,
+        /// Boxes scoring below this are dropped.
+        #[serde(default = "default_min_score")]
+        min_score: f64,
+        /// Keep only this class (sixth value), when given.
+        #[serde(default)]
+        class: Option<u32>,
+    },
     /// SimCC coordinate classification.
     Simcc {
         /// The x output (N, K, split W).
@@ -131,6 +149,10 @@ fn default_split() -> f64 {
     2.0
 }
 
+fn default_min_score() -> f64 {
+    0.5
+}
+
 impl OutputKind {
     /// The output names a run must return, in the order the decoders take them.
     pub fn names(&self) -> Vec<&str> {
@@ -143,7 +165,7 @@ impl OutputKind {
                 landmarks,
                 presence,
             } => vec![landmarks, presence],
-            OutputKind::Heatmap { output, .. } => vec![output],
+            OutputKind::Heatmap { output, .. } | OutputKind::Boxes { output, .. } => vec![output],
             OutputKind::Simcc { x, y, .. } => vec![x, y],
         }
     }
@@ -199,6 +221,10 @@ pub struct Config {
     /// The hand model (both hands), if any.
     #[serde(default)]
     pub hand: Option<ModelConfig>,
+    /// A person detector, if any: where a view's search for the person starts (its best box,
+    /// or the one that agrees with the Aria head's proposal).
+    #[serde(default)]
+    pub detector: Option<ModelConfig>,
 }
 
 /// The built-in config: the MediaPipe pose and hand landmark models of `../shared/models`
@@ -289,6 +315,11 @@ impl ModelConfig {
                 return bad("crop.box_scale", "a number in 0.1..=10");
             }
         }
+        if let OutputKind::Boxes { min_score, .. } = self.output {
+            if !(0.0..=1.0).contains(&min_score) {
+                return bad("output.min_score", "a number in 0..=1");
+            }
+        }
         if let OutputKind::Simcc { split, .. } = self.output {
             if !(split.is_finite() && (0.1..=64.0).contains(&split)) {
                 return bad("output.split", "a number in 0.1..=64");
@@ -302,11 +333,12 @@ impl ModelConfig {
                     OutputKind::Heatmap { .. } | OutputKind::Simcc { .. },
                     CropRule::Box { .. }
                 )
+                | (OutputKind::Boxes { .. }, CropRule::Whole)
         );
         if !rule_fits {
             return bad(
                 "crop",
-                "the rule of the output kind: mediapipe for mediapipe_pose, hand for mediapipe_hand, box for heatmap and simcc",
+                "the rule of the output kind: mediapipe for mediapipe_pose, hand for mediapipe_hand, box for heatmap and simcc, whole for boxes",
             );
         }
         Ok(())

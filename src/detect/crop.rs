@@ -206,6 +206,27 @@ pub fn warp(frame: &RgbImage, space: &PixelSpace, roi: &Roi, model: &ModelConfig
     }
 }
 
+/// One crop of a frame: where, in which working space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CropJob {
+    /// The view's working space.
+    pub space: PixelSpace,
+    /// The crop.
+    pub roi: Roi,
+}
+
+/// The crops `jobs` of `frame` as `model`'s inputs, one after another (the CPU backend's crop
+/// warp; crops in parallel).
+pub fn warp_jobs(frame: &RgbImage, jobs: &[CropJob], model: &ModelConfig) -> Vec<f32> {
+    use rayon::prelude::*;
+    let per = (model.size[0] * model.size[1] * 3) as usize;
+    let mut out = vec![0.0f32; per * jobs.len()];
+    out.par_chunks_mut(per.max(1))
+        .zip(jobs)
+        .for_each(|(slot, j)| warp(frame, &j.space, &j.roi, model, slot));
+    out
+}
+
 /// The frame pixel of input pixel coordinate `(x, y)` of `model`'s crop `roi` in `space`.
 pub fn input_to_frame(
     space: &PixelSpace,

@@ -15,6 +15,8 @@ pub struct Decoded {
     pub points: Vec<[f64; 3]>,
     /// Whether the model sees its target at all (MediaPipe's presence; 1 for the others).
     pub presence: f64,
+    /// A detector's boxes: x1, y1, x2, y2 (input pixels), score; best first.
+    pub boxes: Vec<[f64; 5]>,
 }
 
 /// Landmarks of MediaPipe's pose model (33 BlazePose points and 6 auxiliary ones).
@@ -75,7 +77,11 @@ pub fn decode(
                 .chunks_exact(5)
                 .map(|v| [v[0] as f64, v[1] as f64, sigmoid(v[3] as f64)])
                 .collect();
-            Ok(Decoded { points, presence })
+            Ok(Decoded {
+                points,
+                presence,
+                boxes: vec![],
+            })
         }
         OutputKind::MediapipeHand { .. } => {
             let l = item(&outputs[0], b, 21 * 3, "landmarks", model)?;
@@ -84,7 +90,11 @@ pub fn decode(
                 .chunks_exact(3)
                 .map(|v| [v[0] as f64, v[1] as f64, presence])
                 .collect();
-            Ok(Decoded { points, presence })
+            Ok(Decoded {
+                points,
+                presence,
+                boxes: vec![],
+            })
         }
         OutputKind::Heatmap { order, .. } => {
             let o = &outputs[0];
@@ -110,6 +120,50 @@ pub fn decode(
             Ok(Decoded {
                 points,
                 presence: 1.0,
+                boxes: vec![],
+            })
+        }
+        OutputKind::Boxes {
+            min_score, class, ..
+        } => {
+            let o = &outputs[0];
+            // (M, 5|6) for a batch of one, or (N, M, 5|6).
+            let (n, m, w) = match o.shape[..] {
+                [m, w] => (1, m, w),
+                [n, m, w] => (n, m, w),
+                _ => (0, 0, 0),
+            };
+            if !(w == 5 || w == 6) || b >= n || o.data.len() != n * m * w {
+                return Err(Error::invalid(
+                    model,
+                    "boxes",
+                    format!(
+                        "(N, M, 5 or 6) or (M, 5 or 6) values for batch item {b}, found shape {:?}",
+                        o.shape
+                    ),
+                ));
+            }
+            let mut boxes: Vec<[f64; 5]> = o.data[b * m * w..(b + 1) * m * w]
+                .chunks_exact(w)
+                .filter(|r| r.iter().all(|v| v.is_finite()))
+                .filter(|r| (r[4] as f64) >= *min_score)
+                .filter(|r| class.is_none_or(|c| w == 6 && r[5].round() as i64 == c as i64))
+                .filter(|r| r[2] > r[0] && r[3] > r[1])
+                .map(|r| {
+                    [
+                        r[0] as f64,
+                        r[1] as f64,
+                        r[2] as f64,
+                        r[3] as f64,
+                        r[4] as f64,
+                    ]
+                })
+                .collect();
+            boxes.sort_by(|a, b| b[4].total_cmp(&a[4]));
+            Ok(Decoded {
+                points: vec![],
+                presence: boxes.first().map_or(0.0, |b| b[4]),
+                boxes,
             })
         }
         OutputKind::Simcc { split, order, .. } => {
@@ -153,6 +207,7 @@ pub fn decode(
             Ok(Decoded {
                 points,
                 presence: 1.0,
+                boxes: vec![],
             })
         }
     }
@@ -336,6 +391,47 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("m.onnx") && e.contains("133"), "{e}");
+    }
+
+    #[test]
+    fn boxes_are_filtered_by_score_and_class_best_first() {
+        let kind = OutputKind::Boxes {
+            output: "boxes".into(),
+            min_score: 0.5,
+            class: Some(0),
+        };
+        #[rustfmt::skip]
+        let data = vec![
+            0.0, 0.0, 10.0, 10.0, 0.625, 0.0, // kept
+            5.0, 5.0, 20.0, 30.0, 0.875, 0.0, // kept, best
+            1.0, 1.0, 2.0, 2.0, 0.95, 3.0,  // another class
+            1.0, 1.0, 2.0, 2.0, 0.4, 0.0,   // below the score
+            9.0, 9.0, 1.0, 1.0, 0.99, 0.0,  // empty box
+        ];
+        let two_d = [Output {
+            shape: vec![5, 6],
+            data: data.clone(),
+        }];
+        let d = decode(&kind, &two_d, 0, 320, 320, "det.onnx").unwrap();
+        assert_eq!(
+            d.boxes,
+            vec![[5.0, 5.0, 20.0, 30.0, 0.875], [0.0, 0.0, 10.0, 10.0, 0.625]]
+        );
+        assert_eq!(d.presence, 0.875);
+        let three_d = [Output {
+            shape: vec![1, 5, 6],
+            data,
+        }];
+        assert_eq!(
+            decode(&kind, &three_d, 0, 320, 320, "det.onnx")
+                .unwrap()
+                .boxes,
+            d.boxes
+        );
+        let e = decode(&kind, &three_d, 1, 320, 320, "det.onnx")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("det.onnx"), "{e}");
     }
 
     #[test]

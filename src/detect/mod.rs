@@ -45,7 +45,7 @@ use runtime::{Ep, Session};
 const HEAD_FRAMES: usize = 1 << 17;
 
 /// Options of [`detect_take`].
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct DetectOptions {
     /// The models.
     pub config: Config,
@@ -65,6 +65,9 @@ pub struct DetectOptions {
     pub min_presence: f64,
     /// Writes every crop as the model sees it (`%06d.png`, in run order) to this folder.
     pub dump_crops: Option<PathBuf>,
+    /// Where the crop warp runs (default the CPU: with ONNX Runtime reading host memory, the GPU
+    /// warp adds an upload of the frame and a read-back of the crops; see the README).
+    pub crop_backend: std::sync::Arc<dyn crate::backend::Backend>,
 }
 
 impl Default for DetectOptions {
@@ -79,6 +82,7 @@ impl Default for DetectOptions {
             start_passes: 3,
             min_presence: 0.5,
             dump_crops: None,
+            crop_backend: std::sync::Arc::new(crate::backend::CpuBackend::new()),
         }
     }
 }
@@ -115,6 +119,11 @@ pub struct ViewReport {
     pub head_seeds: usize,
     /// Searches started from the other views' keypoints.
     pub view_seeds: usize,
+    /// Searches started from a person detector's box (its best, or the one refining the
+    /// wearer's proposal).
+    pub detector_seeds: usize,
+    /// People found besides the one followed (from the detector's other boxes), over all frames.
+    pub other_people: usize,
 }
 
 /// What [`detect_take`] did.
@@ -233,10 +242,24 @@ impl Model {
         let mut out = Vec::with_capacity(jobs.len());
         for chunk in jobs.chunks(max) {
             let t0 = Instant::now();
-            let mut data = vec![0.0f32; per * chunk.len()];
-            for ((img, space, roi), slot) in chunk.iter().zip(data.chunks_exact_mut(per)) {
-                crop::warp(img, space, roi, &self.cfg, slot);
-                if let Some(d) = dump {
+            // Crops of one frame go to the crop backend together.
+            let mut data = Vec::with_capacity(per * chunk.len());
+            let mut i = 0;
+            while i < chunk.len() {
+                let img = chunk[i].0;
+                let n = chunk[i..]
+                    .iter()
+                    .take_while(|j| std::ptr::eq(j.0, img))
+                    .count();
+                let crops: Vec<crop::CropJob> = chunk[i..i + n]
+                    .iter()
+                    .map(|&(_, space, roi)| crop::CropJob { space, roi })
+                    .collect();
+                data.extend(opts.crop_backend.crop(img, &crops, &self.cfg)?);
+                i += n;
+            }
+            if let Some(d) = dump {
+                for slot in data.chunks_exact(per) {
                     dump_crop(d, &self.cfg, slot)?;
                 }
             }
@@ -399,6 +422,8 @@ pub fn detect_take(
                 restarts: 0,
                 head_seeds: 0,
                 view_seeds: 0,
+                detector_seeds: 0,
+                other_people: 0,
             },
             name,
             source,
@@ -414,6 +439,10 @@ pub fn detect_take(
         });
     }
     let mut pose = Model::open(&opts.config.pose, opts, &mut notices)?;
+    let mut detector = match &opts.config.detector {
+        Some(d) => Some(Model::open(d, opts, &mut notices)?),
+        None => None,
+    };
     let mut hand = match &opts.config.hand {
         Some(h) => Some(Model::open(h, opts, &mut notices)?),
         None => None,
@@ -476,10 +505,19 @@ pub fn detect_take(
         if states.iter().all(|s| s.done) {
             break;
         }
-        let mut people: Vec<Option<Keypoints67>> = vec![None; states.len()];
         let head = heads.as_ref().and_then(|h| h.get(t).copied().flatten());
+        // The detector's boxes on every view with a frame (working space, best first).
+        let mut boxes: Vec<Vec<[f64; 5]>> = vec![vec![]; states.len()];
+        if let Some(d) = detector.as_mut() {
+            let with: Vec<usize> = (0..states.len()).filter(|&v| imgs[v].is_some()).collect();
+            let found = detect_boxes(d, &states, &imgs, &with, opts, &mut times, &mut runs)?;
+            for (&v, b) in with.iter().zip(found) {
+                boxes[v] = b;
+            }
+        }
         let body = body_frame(
             &mut pose,
+            &boxes,
             &mut states,
             &imgs,
             head,
@@ -488,24 +526,60 @@ pub fn detect_take(
             &mut runs,
             &mut crops[0],
         )?;
-        let tt = Instant::now();
-        for (v, b) in body.into_iter().enumerate() {
-            if let Some(points) = b {
-                people[v] = Some(match pose.cfg.output {
-                    OutputKind::MediapipePose { .. } => decode::blazepose_to_67(&points),
-                    OutputKind::Heatmap { order, .. } | OutputKind::Simcc { order, .. } => {
-                        decode::order_to_67(order, &points)
-                    }
-                    OutputKind::MediapipeHand { .. } => unreachable!("validated config"),
-                });
+        // Per view the people (the one followed first) and their keypoints in working space.
+        let mut bodies: Vec<Vec<Vec<[f64; 3]>>> = states
+            .iter()
+            .zip(&body)
+            .map(|(s, b)| match (b, &s.last) {
+                (Some(_), Some(l)) => vec![l.clone()],
+                _ => vec![],
+            })
+            .collect();
+        if detector.is_some() {
+            let others = other_people(
+                &mut pose,
+                &boxes,
+                &states,
+                &imgs,
+                opts,
+                &mut times,
+                &mut runs,
+                &mut crops[0],
+            )?;
+            for (v, o) in others.into_iter().enumerate() {
+                states[v].report.other_people += o.len();
+                bodies[v].extend(o);
             }
         }
+        let tt = Instant::now();
+        let mut people: Vec<Vec<Keypoints67>> = bodies
+            .iter()
+            .zip(&states)
+            .map(|(list, s)| {
+                list.iter()
+                    .map(|work| {
+                        let points = to_frame_points(&s.space, work);
+                        match pose.cfg.output {
+                            OutputKind::MediapipePose { .. } => decode::blazepose_to_67(&points),
+                            OutputKind::Heatmap { order, .. } | OutputKind::Simcc { order, .. } => {
+                                decode::order_to_67(order, &points)
+                            }
+                            OutputKind::MediapipeHand { .. } | OutputKind::Boxes { .. } => {
+                                unreachable!("validated config")
+                            }
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
         times.outputs += tt.elapsed().as_secs_f64();
-        if let Some(h) = hand.as_mut() {
+        // Hands from the body's wrist and hand points (BlazePose bodies).
+        if let (Some(h), OutputKind::MediapipePose { .. }) = (hand.as_mut(), &pose.cfg.output) {
             hands_frame(
                 h,
-                &mut states,
+                &states,
                 &imgs,
+                &bodies,
                 &mut people,
                 opts,
                 &mut times,
@@ -519,15 +593,14 @@ pub fn detect_take(
             if imgs[v].is_none() && s.done {
                 continue;
             }
-            let mut list = vec![];
-            if let Some(mut k) = people[v] {
-                to_keypoint_space(&mut k, s);
-                s.report.detected += 1;
+            let mut list = std::mem::take(&mut people[v]);
+            s.report.detected += usize::from(!list.is_empty());
+            for k in list.iter_mut() {
+                to_keypoint_space(k, s);
                 s.report.hands += [kp::LEFT_HAND, kp::RIGHT_HAND]
                     .iter()
                     .filter(|&&h| k[h][2] > 0.0)
                     .count();
-                list.push(k);
             }
             openpose::write_frame(
                 out_dir.join(&s.name).join(openpose::frame_file_name(t)),
@@ -602,6 +675,7 @@ fn to_keypoint_space(k: &mut Keypoints67, s: &ViewState) {
 #[allow(clippy::too_many_arguments)]
 fn body_frame(
     model: &mut Model,
+    boxes: &[Vec<[f64; 5]>],
     states: &mut [ViewState],
     imgs: &[Option<RgbImage>],
     head: Option<[f64; 3]>,
@@ -611,7 +685,6 @@ fn body_frame(
     crops: &mut usize,
 ) -> Result<Vec<Option<Vec<[f64; 3]>>>> {
     let n = states.len();
-    let [iw, ih] = model.cfg.size;
     let mediapipe = matches!(model.cfg.crop, CropRule::Mediapipe);
     // Views that lost the person can be seeded from the others' keypoints.
     let seeds = seed_lost_views(states, imgs);
@@ -619,43 +692,114 @@ fn body_frame(
     let mut passes = vec![0usize; n];
     for v in 0..n {
         let Some(img) = &imgs[v] else { continue };
-        roi[v] = Some(match states[v].roi {
-            Some(r) => r,
-            None => {
-                passes[v] = if mediapipe {
-                    opts.start_passes.max(1)
-                } else {
-                    0
-                };
-                match (
-                    head.and_then(|h| wearer_roi(&states[v], &h, &model.cfg)),
-                    seeds[v],
-                ) {
-                    (Some(r), _) => {
-                        states[v].report.head_seeds += 1;
-                        r
-                    }
-                    (None, Some(r)) => {
-                        states[v].report.view_seeds += 1;
-                        r
-                    }
-                    (None, None) => whole_roi(&states[v].space, img, &model.cfg),
+        if let Some(r) = states[v].roi {
+            roi[v] = Some(r);
+            continue;
+        }
+        passes[v] = if mediapipe {
+            opts.start_passes.max(1)
+        } else {
+            0
+        };
+        let s = &mut states[v];
+        // The wearer's proposal, refined by the detector's box that agrees with it.
+        let wearer = head.and_then(|h| wearer_box(s, &h)).map(|p| {
+            let agreeing = boxes[v]
+                .iter()
+                .map(|b| ([b[0], b[1], b[2], b[3]], b[4]))
+                .filter(|(b, score)| {
+                    *score > DETECTOR_WEARER_SCORE && iou(b, &p) > DETECTOR_WEARER_IOU
+                })
+                .max_by(|a, b| iou(&a.0, &p).total_cmp(&iou(&b.0, &p)));
+            match agreeing {
+                Some((b, _)) => {
+                    s.report.detector_seeds += 1;
+                    b
                 }
+                None => p,
             }
         });
+        let best_box = boxes[v].first().map(|b| [b[0], b[1], b[2], b[3]]);
+        roi[v] = Some(
+            if let Some(r) = wearer.and_then(|b| roi_from_box(&b, &model.cfg)) {
+                s.report.head_seeds += 1;
+                r
+            } else if let Some(r) = best_box.and_then(|b| roi_from_box(&b, &model.cfg)) {
+                s.report.detector_seeds += 1;
+                r
+            } else if let Some(r) = seeds[v] {
+                s.report.view_seeds += 1;
+                r
+            } else {
+                whole_roi(&s.space, img, &model.cfg)
+            },
+        );
     }
+    let views: Vec<usize> = (0..n).filter(|&v| roi[v].is_some()).collect();
+    let starts: Vec<(usize, Roi, usize)> = views
+        .iter()
+        .map(|&v| (v, roi[v].expect("views with crops"), passes[v]))
+        .collect();
+    let found = body_passes(model, states, imgs, &starts, opts, times, runs, crops)?;
     let mut result: Vec<Option<Vec<[f64; 3]>>> = vec![None; n];
-    // Per view the last pass of a search that saw the person: keypoints and next crop.
-    let mut best: Vec<Option<Pass>> = vec![None; n];
-    let mut pending: Vec<usize> = (0..n).filter(|&v| roi[v].is_some()).collect();
+    for (&v, f) in views.iter().zip(found) {
+        let s = &mut states[v];
+        let Some((work, follow)) = f else {
+            if s.last.is_some() {
+                s.report.restarts += 1;
+            }
+            s.roi = None;
+            s.last = None;
+            continue;
+        };
+        s.roi = follow;
+        result[v] = Some(to_frame_points(&s.space, &work));
+        s.last = Some(work);
+    }
+    Ok(result)
+}
+
+/// Working-space keypoints to frame pixels (confidence 0 where the camera cannot see them).
+fn to_frame_points(space: &PixelSpace, work: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    work.iter()
+        .map(|p| match space.to_frame(Vector2::new(p[0], p[1])) {
+            Some(q) => [q.x, q.y, p[2]],
+            None => [0.0; 3],
+        })
+        .collect()
+}
+
+/// The body model from the crops `starts` (view, first crop, passes: each pass but the last
+/// places the next crop from its landmarks), all views' crops of a pass as one batch. Per start
+/// the keypoints (working space) and the crop for the next frame, or `None` where the person
+/// is not seen (a later pass that loses it falls back to the last pass that had it).
+#[allow(clippy::too_many_arguments)]
+fn body_passes(
+    model: &mut Model,
+    states: &[ViewState],
+    imgs: &[Option<RgbImage>],
+    starts: &[(usize, Roi, usize)],
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut usize,
+) -> Result<Vec<Option<Pass>>> {
+    let [iw, ih] = model.cfg.size;
+    let mediapipe = matches!(model.cfg.crop, CropRule::Mediapipe);
+    let mut roi: Vec<Roi> = starts.iter().map(|s| s.1).collect();
+    let mut passes: Vec<usize> = starts.iter().map(|s| s.2).collect();
+    let mut best: Vec<Option<Pass>> = vec![None; starts.len()];
+    let mut result: Vec<Option<Pass>> = vec![None; starts.len()];
+    let mut pending: Vec<usize> = (0..starts.len()).collect();
     while !pending.is_empty() {
         let jobs: Vec<(&RgbImage, PixelSpace, Roi)> = pending
             .iter()
-            .map(|&v| {
+            .map(|&j| {
+                let v = starts[j].0;
                 (
-                    imgs[v].as_ref().expect("pending views have frames"),
+                    imgs[v].as_ref().expect("views with crops have frames"),
                     states[v].space,
-                    roi[v].expect("pending views have crops"),
+                    roi[j],
                 )
             })
             .collect();
@@ -663,11 +807,9 @@ fn body_frame(
         let decoded = model.run(&jobs, opts, times, runs)?;
         let tt = Instant::now();
         let mut next = vec![];
-        for (&v, d) in pending.iter().zip(decoded) {
-            let r = roi[v].expect("pending");
+        for (&j, d) in pending.iter().zip(decoded) {
             let seen = d.presence >= opts.min_presence;
-            // Keypoints in working space.
-            let work = r.points_to_work(&d.points, iw, ih);
+            let work = roi[j].points_to_work(&d.points, iw, ih);
             let follow = if mediapipe {
                 seen.then(|| track::pose_roi(&work)).flatten()
             } else if let CropRule::Box { box_scale } = model.cfg.crop {
@@ -677,38 +819,17 @@ fn body_frame(
             } else {
                 None
             };
-            if passes[v] > 1 && follow.is_some() {
-                passes[v] -= 1;
-                roi[v] = follow;
-                best[v] = Some((work, follow));
-                next.push(v);
+            if let (true, Some(f)) = (passes[j] > 1, follow) {
+                passes[j] -= 1;
+                roi[j] = f;
+                best[j] = Some((work, follow));
+                next.push(j);
                 continue;
             }
-            // A later pass that loses the person falls back to the last pass that had it.
-            let (work, follow) = match (seen && follow.is_some(), best[v].take()) {
-                (true, _) => (work, follow),
-                (false, Some(b)) => (b.0, b.1),
-                (false, None) => (work, None),
+            result[j] = match (follow.is_some(), best[j].take()) {
+                (true, _) => Some((work, follow)),
+                (false, b) => b,
             };
-            let s = &mut states[v];
-            if follow.is_none() {
-                if s.last.is_some() {
-                    s.report.restarts += 1;
-                }
-                s.roi = None;
-                s.last = None;
-                continue;
-            }
-            s.roi = follow;
-            s.last = Some(work.clone());
-            let frame: Vec<[f64; 3]> = work
-                .iter()
-                .map(|p| match s.space.to_frame(Vector2::new(p[0], p[1])) {
-                    Some(q) => [q.x, q.y, p[2]],
-                    None => [0.0; 3],
-                })
-                .collect();
-            result[v] = Some(frame);
         }
         times.outputs += tt.elapsed().as_secs_f64();
         pending = next;
@@ -716,23 +837,77 @@ fn body_frame(
     Ok(result)
 }
 
-/// The first crop of a search from the wearer's proposal box (the Aria head's cylinder
-/// projected into the view), in working space: MediaPipe's square 1.25 x the box's longer side,
-/// a box model's box as its crop rule scales it.
-fn wearer_roi(s: &ViewState, head: &[f64; 3], cfg: &ModelConfig) -> Option<Roi> {
+/// Further people per view from the detector's boxes: each box that overlaps neither the view's
+/// person (its keypoints' box) nor an earlier box by more than [`OTHER_PERSON_IOU`] is searched
+/// from, as a new search; the people found, in working space, best box first.
+#[allow(clippy::too_many_arguments)]
+fn other_people(
+    model: &mut Model,
+    boxes: &[Vec<[f64; 5]>],
+    states: &[ViewState],
+    imgs: &[Option<RgbImage>],
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut usize,
+) -> Result<Vec<Vec<Vec<[f64; 3]>>>> {
+    let passes = if matches!(model.cfg.crop, CropRule::Mediapipe) {
+        opts.start_passes.max(1)
+    } else {
+        0
+    };
+    let mut starts = vec![];
+    for (v, bs) in boxes.iter().enumerate() {
+        let mut taken: Vec<[f64; 4]> = states[v]
+            .last
+            .as_ref()
+            .and_then(|l| track::keypoint_box(l, 0.3))
+            .into_iter()
+            .collect();
+        for b in bs {
+            let b = [b[0], b[1], b[2], b[3]];
+            if taken.iter().any(|t| iou(t, &b) > OTHER_PERSON_IOU) {
+                continue;
+            }
+            taken.push(b);
+            if let Some(r) = roi_from_box(&b, &model.cfg) {
+                starts.push((v, r, passes));
+            }
+        }
+    }
+    let found = body_passes(model, states, imgs, &starts, opts, times, runs, crops)?;
+    let mut out = vec![vec![]; states.len()];
+    for (&(v, _, _), f) in starts.iter().zip(found) {
+        if let Some((work, _)) = f {
+            out[v].push(work);
+        }
+    }
+    Ok(out)
+}
+
+/// Detector boxes overlapping a person already found by more than this IoU are that person.
+pub const OTHER_PERSON_IOU: f64 = 0.3;
+
+/// The wearer's proposal box (the Aria head's cylinder projected into the view, and 0.3 m above
+/// the head, which reaches above the Aria's centre) in working space.
+fn wearer_box(s: &ViewState, head: &[f64; 3]) -> Option<[f64; 4]> {
     let cam = s.camera.as_ref()?;
     let (_, mut pts) = wearer::proposal(cam, head)?;
-    // The head itself reaches above the Aria's centre: the crop holds 0.3 m more.
     pts.extend(cam.project(&nalgebra::Vector3::new(head[0], head[1], head[2] + 0.3)));
     let work: Vec<[f64; 3]> = pts
         .iter()
         .filter_map(|q| s.space.from_frame(*q))
         .map(|w| [w.x, w.y, 1.0])
         .collect();
-    let b = track::keypoint_box(&work, 0.5)?;
+    track::keypoint_box(&work, 0.5)
+}
+
+/// The first crop of a search from a person box (working space): MediaPipe's square 1.25 x the
+/// box's longer side, upright; a box model's box as its crop rule scales it.
+fn roi_from_box(b: &[f64; 4], cfg: &ModelConfig) -> Option<Roi> {
     let r = match cfg.crop {
         CropRule::Box { box_scale } => {
-            Roi::boxed(b, box_scale, cfg.size[0] as f64 / cfg.size[1] as f64)
+            Roi::boxed(*b, box_scale, cfg.size[0] as f64 / cfg.size[1] as f64)
         }
         _ => Roi::square_up(
             Vector2::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0),
@@ -741,6 +916,70 @@ fn wearer_roi(s: &ViewState, head: &[f64; 3], cfg: &ModelConfig) -> Option<Roi> 
         ),
     };
     r.is_valid().then_some(r)
+}
+
+/// Intersection over union of two boxes.
+fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// A detector box must score above this to refine the wearer's proposal.
+pub const DETECTOR_WEARER_SCORE: f64 = 0.7;
+/// ... and overlap the proposal by more than this IoU.
+pub const DETECTOR_WEARER_IOU: f64 = 0.3;
+
+/// The person detector on the whole frames of the views `views`: each one's boxes in working
+/// space, best first.
+fn detect_boxes(
+    detector: &mut Model,
+    states: &[ViewState],
+    imgs: &[Option<RgbImage>],
+    views: &[usize],
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+) -> Result<Vec<Vec<[f64; 5]>>> {
+    let [iw, ih] = detector.cfg.size;
+    let jobs: Vec<(&RgbImage, PixelSpace, Roi)> = views
+        .iter()
+        .filter_map(|&v| {
+            let img = imgs[v].as_ref()?;
+            Some((
+                img,
+                states[v].space,
+                whole_roi(&states[v].space, img, &detector.cfg),
+            ))
+        })
+        .collect();
+    let decoded = detector.run(&jobs, opts, times, runs)?;
+    Ok(jobs
+        .iter()
+        .zip(decoded)
+        .map(|((_, _, r), d)| {
+            d.boxes
+                .iter()
+                .map(|b| {
+                    let p0 = r.to_work(b[0], b[1], iw, ih);
+                    let p1 = r.to_work(b[2], b[3], iw, ih);
+                    [
+                        p0.x.min(p1.x),
+                        p0.y.min(p1.y),
+                        p0.x.max(p1.x),
+                        p0.y.max(p1.y),
+                        b[4],
+                    ]
+                })
+                .collect()
+        })
+        .collect())
 }
 
 /// The crop over a whole frame in the model's aspect (working space).
@@ -828,31 +1067,31 @@ fn seed_lost_views(states: &[ViewState], imgs: &[Option<RgbImage>]) -> Vec<Optio
 #[allow(clippy::too_many_arguments)]
 fn hands_frame(
     model: &mut Model,
-    states: &mut [ViewState],
+    states: &[ViewState],
     imgs: &[Option<RgbImage>],
-    people: &mut [Option<Keypoints67>],
+    bodies: &[Vec<Vec<[f64; 3]>>],
+    people: &mut [Vec<Keypoints67>],
     opts: &DetectOptions,
     times: &mut StageTimes,
     runs: &mut usize,
     crops: &mut usize,
 ) -> Result<()> {
     let [iw, ih] = model.cfg.size;
-    // (view, left hand, crop) from the body's landmarks.
-    let mut jobs: Vec<(usize, bool, Roi)> = vec![];
-    for (v, s) in states.iter().enumerate() {
-        let (Some(body), Some(_)) = (&s.last, &imgs[v]) else {
-            continue;
-        };
-        if people[v].is_none() || body.len() < 33 {
+    // ((view, person), left hand, crop) from the bodies' BlazePose landmarks.
+    let mut jobs: Vec<((usize, usize), bool, Roi)> = vec![];
+    for (v, list) in bodies.iter().enumerate() {
+        if imgs[v].is_none() {
             continue;
         }
-        for left in [true, false] {
-            let (w, p, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
-            if body[w][2].min(body[p][2]).min(body[i][2]) < 0.3 {
-                continue;
-            }
-            if let Some(r) = track::hand_roi_from_body(body, left) {
-                jobs.push((v, left, r));
+        for (p, body) in list.iter().enumerate().filter(|(_, b)| b.len() >= 33) {
+            for left in [true, false] {
+                let (w, pk, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
+                if body[w][2].min(body[pk][2]).min(body[i][2]) < 0.3 {
+                    continue;
+                }
+                if let Some(r) = track::hand_roi_from_body(body, left) {
+                    jobs.push(((v, p), left, r));
+                }
             }
         }
     }
@@ -863,7 +1102,7 @@ fn hands_frame(
         }
         let batch: Vec<(&RgbImage, PixelSpace, Roi)> = jobs
             .iter()
-            .map(|&(v, _, r)| {
+            .map(|&((v, _), _, r)| {
                 (
                     imgs[v].as_ref().expect("views with bodies have frames"),
                     states[v].space,
@@ -875,24 +1114,24 @@ fn hands_frame(
         let decoded = model.run(&batch, opts, times, runs)?;
         let tt = Instant::now();
         let mut next = vec![];
-        for (&(v, left, r), d) in jobs.iter().zip(decoded) {
+        for (&((v, p), left, r), d) in jobs.iter().zip(decoded) {
             if d.presence < opts.min_presence {
                 continue;
             }
             let work = r.points_to_work(&d.points, iw, ih);
             if pass == 0 {
                 if let Some(r2) = track::hand_roi_from_landmarks(&work) {
-                    next.push((v, left, r2));
+                    next.push(((v, p), left, r2));
                 }
                 continue;
             }
             let first = if left { kp::LEFT_HAND } else { kp::RIGHT_HAND };
-            let person = people[v].as_mut().expect("a body");
-            for (j, p) in work.iter().enumerate() {
-                person[first + j] = match states[v].space.to_frame(Vector2::new(p[0], p[1])) {
-                    Some(q) => [q.x, q.y, p[2]],
-                    None => [0.0; 3],
-                };
+            let person = &mut people[v][p];
+            for (j, q) in to_frame_points(&states[v].space, &work)
+                .into_iter()
+                .enumerate()
+            {
+                person[first + j] = q;
             }
         }
         times.outputs += tt.elapsed().as_secs_f64();

@@ -10,6 +10,17 @@ pub struct Node {
     pub int: Vec<(&'static str, i64)>,
 }
 
+/// A node without attributes.
+pub fn node(op: &'static str, inputs: &[&str], output: &str) -> Node {
+    Node {
+        op,
+        inputs: inputs.iter().map(|s| s.to_string()).collect(),
+        outputs: vec![output.to_string()],
+        ints: vec![],
+        int: vec![],
+    }
+}
+
 fn varint(mut v: u64, out: &mut Vec<u8>) {
     loop {
         let b = (v & 0x7f) as u8;

@@ -53,6 +53,15 @@ impl Backend for CpuBackend {
         })
     }
 
+    fn crop(
+        &self,
+        frame: &image::RgbImage,
+        jobs: &[crate::detect::crop::CropJob],
+        model: &crate::detect::config::ModelConfig,
+    ) -> Result<Vec<f32>> {
+        Ok(crate::detect::crop::warp_jobs(frame, jobs, model))
+    }
+
     fn triangulate(
         &self,
         input: &TriInput,

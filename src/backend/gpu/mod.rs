@@ -2,6 +2,7 @@
 
 pub mod camera;
 pub mod context;
+pub mod crop;
 pub mod fit;
 pub mod render;
 pub mod shaders;
@@ -99,6 +100,16 @@ impl Backend for GpuBackend {
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
         self.ctx.alive()?;
         fit::fit_batch(&self.ctx, jobs, self.memory_budget(), progress)
+    }
+
+    fn crop(
+        &self,
+        frame: &image::RgbImage,
+        jobs: &[crate::detect::crop::CropJob],
+        model: &crate::detect::config::ModelConfig,
+    ) -> Result<Vec<f32>> {
+        self.ctx.alive()?;
+        crop::run(&self.ctx, frame, jobs, model)
     }
 
     fn set_memory_budget(&self, bytes: u64) {

@@ -49,6 +49,7 @@ shader_files!(
     "fit/lm.wgsl",
     "fit/lm_check.wgsl",
     "render/overlay.wgsl",
+    "detect/crop.wgsl",
 );
 
 /// The kernels: the files with a compute, vertex or fragment entry point.

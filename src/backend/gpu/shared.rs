@@ -154,6 +154,7 @@ pub fn generated(path: &str) -> Option<String> {
         "gen/tri.wgsl" => super::triangulate::wgsl(),
         "gen/fit.wgsl" => super::fit::wgsl(),
         "gen/render.wgsl" => super::render::wgsl(),
+        "gen/crop.wgsl" => super::crop::wgsl(),
         _ => return None,
     };
     Some(text)
@@ -167,6 +168,7 @@ pub const GENERATED: &[&str] = &[
     "gen/tri.wgsl",
     "gen/fit.wgsl",
     "gen/render.wgsl",
+    "gen/crop.wgsl",
 ];
 
 /// SMPL-H constants: the kinematic tree and the vertex keypoint ids (spec/smplh.md 1.3 and 2).
@@ -246,6 +248,8 @@ mod tests {
         check::<super::super::skin::SkinParams>(true);
         check::<super::super::triangulate::TriParams>(true);
         check::<super::super::render::RenderStyle>(true);
+        check::<super::super::crop::CropParams>(true);
+        check::<super::super::crop::CropJobGpu>(false);
         for p in GENERATED {
             assert!(generated(p).is_some(), "{p}");
         }
