@@ -117,6 +117,36 @@ fn triangulate(tk: &ehm_gpu::take::Take) -> ehm_gpu::triangulate::TriOutput {
     .unwrap()
 }
 
+/// `detect` with the crop warp on the GPU (`--crop-on gpu`, the same path users take) finds the
+/// keypoints the CPU crop warp finds on the photograph, within 0.5 px.
+fn the_gpu_crop_warp_detects_what_the_cpu_does() {
+    let (_dir, take) = photo_take(&["cam01"]);
+    let cpu = detect::detect_take(
+        &take,
+        Some(&take.join("cpu")),
+        &options(),
+        &Progress::hidden(),
+    )
+    .unwrap();
+    let opts = DetectOptions {
+        crop_backend: common::gpu().expect("a GPU trial"),
+        ..options()
+    };
+    let gpu =
+        detect::detect_take(&take, Some(&take.join("gpu")), &opts, &Progress::hidden()).unwrap();
+    assert_eq!(cpu.crops, gpu.crops);
+    let a = &read_people(&take.join("cpu/cam01"), 0)[0];
+    let b = &read_people(&take.join("gpu/cam01"), 0)[0];
+    let worst = a
+        .iter()
+        .zip(b)
+        .filter(|(p, _)| p[2] > 0.5)
+        .map(|(p, q)| dist(p, [q[0], q[1]]))
+        .fold(0.0f64, f64::max);
+    eprintln!("GPU against CPU crop warp: worst confident keypoint {worst:.3} px apart");
+    assert!(worst < 0.5, "{worst} px");
+}
+
 /// The capture's videos and calibration only (no detections).
 fn video_take() -> (tempfile::TempDir, PathBuf) {
     let src = common::shared_path(DATA);
@@ -391,8 +421,10 @@ fn clear_errors() {
 }
 
 /// The built-in config runs as documented: MediaPipe's fixed batch of 1 is respected whatever
-/// `--batch` says (every crop its own run).
-fn a_fixed_batch_model_runs_one_crop_per_run() {
+/// `--batch` says (every crop its own run); a model with a dynamic batch takes the crops of
+/// every view of a frame in one run (a tiny heatmap model written here, three views); `--ep
+/// cuda` with a runtime library that lacks CUDA runs on the CPU with a notice.
+fn batches_follow_the_model_and_a_missing_provider_falls_back() {
     let (_dir, take) = photo_take(&["cam01", "cam02"]);
     let opts = DetectOptions {
         batch: 8,
@@ -408,6 +440,56 @@ fn a_fixed_batch_model_runs_one_crop_per_run() {
     let a = read_people(&take.join("keypoints2d/cam01"), 0);
     let b = read_people(&take.join("keypoints2d/cam02"), 0);
     assert_eq!(a, b);
+    // A dynamic batch: one run for the three views' crops.
+    use common::onnx::{initializer, model, node};
+    let (_d3, take3) = photo_take(&["cam01", "cam02", "cam03"]);
+    let file = take3.join("dynamic3.onnx");
+    let mut w = vec![0.0f32; 17 * 3];
+    for k in 0..17 {
+        w[k * 3 + k % 3] = 1.0;
+    }
+    std::fs::write(
+        &file,
+        model(
+            ("image", &[-1, 3, 64, 48]),
+            &[("heatmaps", &[-1, 17, 64, 48])],
+            &[node("Conv", &["image", "w"], "heatmaps")],
+            &[initializer("w", &[17, 3, 1, 1], &w)],
+        ),
+    )
+    .unwrap();
+    let text = format!(
+        "[pose]\nfile = {:?}\ninput = \"image\"\nlayout = \"nchw\"\nsize = [48, 64]\ncrop = {{ rule = \"box\" }}\noutput = {{ kind = \"heatmap\", output = \"heatmaps\", order = \"coco17\" }}\n",
+        file.to_str().unwrap()
+    );
+    let opts = DetectOptions {
+        batch: 8,
+        config: Config::parse(&text, "dynamic.toml").unwrap(),
+        ..options()
+    };
+    let r = detect::detect_take(&take3, None, &opts, &Progress::hidden()).unwrap();
+    assert_eq!((r.crops[0], r.runs), (3, 1), "{r:?}");
+    // --ep cuda on a CPU-only runtime library.
+    let (_d4, take4) = photo_take(&["cam01"]);
+    let models = models_dir();
+    let out = ehm(
+        &[
+            "detect",
+            "--take",
+            take4.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "--ep",
+            "cuda",
+        ],
+        &[],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("no CUDAExecutionProvider") && err.contains("on the CPU"),
+        "{err}"
+    );
 }
 
 /// Tiny ONNX models written here (`Conv` maps input channel k % 3 to keypoint k of 17, then the
@@ -789,6 +871,16 @@ fn main() {
             the_head_track_picks_the_wearer_among_two_people,
         ),
         common::trial(
+            "detect_the_gpu_crop_warp_detects_what_the_cpu_does",
+            &[
+                Need::Ort,
+                Need::Shared(MODELS),
+                Need::Shared(ASTRONAUT),
+                Need::Gpu,
+            ],
+            the_gpu_crop_warp_detects_what_the_cpu_does,
+        ),
+        common::trial(
             "detect_a_person_detector_seeds_the_search",
             &ort,
             a_person_detector_seeds_the_search,
@@ -799,9 +891,9 @@ fn main() {
             heatmap_and_simcc_models_decode_to_sub_pixel_accuracy,
         ),
         common::trial(
-            "detect_a_fixed_batch_model_runs_one_crop_per_run",
+            "detect_batches_follow_the_model_and_a_missing_provider_falls_back",
             &ort,
-            a_fixed_batch_model_runs_one_crop_per_run,
+            batches_follow_the_model_and_a_missing_provider_falls_back,
         ),
     ]);
     common::run(trials)

@@ -52,7 +52,11 @@ fn value_info(name: &str, shape: &[i64]) -> Vec<u8> {
     let mut dims = vec![];
     for &d in shape {
         let mut dim = vec![];
-        int_field(1, d, &mut dim);
+        if d < 0 {
+            bytes_field(2, b"N", &mut dim); // a dynamic dimension
+        } else {
+            int_field(1, d, &mut dim);
+        }
         bytes_field(1, &dim, &mut dims);
     }
     let mut tensor = vec![];
@@ -79,7 +83,8 @@ pub fn initializer(name: &str, dims: &[i64], values: &[f32]) -> Vec<u8> {
     t
 }
 
-/// A model (opset 13) with one float input and float outputs of the given shapes.
+/// A model (opset 13) with one float input and float outputs of the given shapes (a negative
+/// dimension is dynamic).
 pub fn model(
     input: (&str, &[i64]),
     outputs: &[(&str, &[i64])],
