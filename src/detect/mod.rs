@@ -759,12 +759,15 @@ fn body_frame(
     Ok(result)
 }
 
-/// Working-space keypoints to frame pixels (confidence 0 where the camera cannot see them).
+/// Working-space keypoints to frame pixels; a point the camera cannot see, or that a model gave
+/// as a non-finite number, is missing ((0, 0, 0): the keypoint files stay readable).
 fn to_frame_points(space: &PixelSpace, work: &[[f64; 3]]) -> Vec<[f64; 3]> {
     work.iter()
         .map(|p| match space.to_frame(Vector2::new(p[0], p[1])) {
-            Some(q) => [q.x, q.y, p[2]],
-            None => [0.0; 3],
+            Some(q) if q.x.is_finite() && q.y.is_finite() && p[2].is_finite() => {
+                [q.x, q.y, p[2].clamp(0.0, 1.0)]
+            }
+            _ => [0.0; 3],
         })
         .collect()
 }
@@ -1138,4 +1141,24 @@ fn hands_frame(
         jobs = next;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_model_outputs_become_missing_points() {
+        let pts = [
+            [10.0, 20.0, 0.9],
+            [f64::NAN, 1.0, 0.9],
+            [1.0, 2.0, f64::NAN],
+            [f64::INFINITY, 1.0, 1.0],
+            [3.0, 4.0, 1.5],
+        ];
+        let out = to_frame_points(&PixelSpace::Frame, &pts);
+        assert_eq!(out[0], [10.0, 20.0, 0.9]);
+        assert!(out[1..4].iter().all(|p| *p == [0.0; 3]));
+        assert_eq!(out[4], [3.0, 4.0, 1.0]);
+    }
 }
