@@ -523,14 +523,11 @@ fn camera_sources(
     Ok(found)
 }
 
-/// The calibrated cameras of a take folder by name, whether or not it has keypoints yet (the
-/// detect stage undistorts crops through them); warnings of the readers are dropped.
-pub fn calibrated_cameras(dir: &Path) -> Result<Vec<(String, Camera)>> {
-    let manifest = match opt_path(dir.join("take.json")) {
-        Some(p) => TakeManifest::read(p)?,
-        None => TakeManifest::default(),
-    };
-    let (sources, _, _) = camera_sources(dir, &manifest, &[], &mut vec![])?;
+/// The calibrated cameras of a take folder (with its take.json `manifest`) by name, whether or
+/// not it has keypoints yet (the detect stage undistorts crops through them); warnings of the
+/// readers are dropped.
+pub fn calibrated_cameras(dir: &Path, manifest: &TakeManifest) -> Result<Vec<(String, Camera)>> {
+    let (sources, _, _) = camera_sources(dir, manifest, &[], &mut vec![])?;
     Ok(sources.into_iter().map(|s| (s.name, s.calib)).collect())
 }
 
@@ -1345,19 +1342,20 @@ fn head_times(dir: &Path, manifest: &TakeManifest) -> Result<HeadTimes> {
     })
 }
 
-/// The head track of a take folder for `frames` frames at `fps` (where frames are timed by
-/// fps), when it has `trajectory/closed_loop_trajectory.csv`, whether or not it has keypoints
-/// yet (the detect stage places the wearer's first crop with it). With take.json
-/// `head_timestamps_ns`, as many frames as it lists.
-pub fn head_track_of(dir: &Path, frames: usize, fps: f64) -> Result<Option<Vec<Option<[f64; 3]>>>> {
+/// The head track of a take folder (with its take.json `manifest`) for `frames` frames at
+/// `fps` (where frames are timed by fps), when it has `trajectory/closed_loop_trajectory.csv`,
+/// whether or not it has keypoints yet (the detect stage places the wearer's first crop with
+/// it). With take.json `head_timestamps_ns`, as many frames as it lists.
+pub fn head_track_of(
+    dir: &Path,
+    manifest: &TakeManifest,
+    frames: usize,
+    fps: f64,
+) -> Result<Option<Vec<Option<[f64; 3]>>>> {
     let Some(traj) = opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv")) else {
         return Ok(None);
     };
-    let manifest = match opt_path(dir.join("take.json")) {
-        Some(p) => TakeManifest::read(p)?,
-        None => TakeManifest::default(),
-    };
-    let times = head_times(dir, &manifest)?;
+    let times = head_times(dir, manifest)?;
     let frames = match &times {
         HeadTimes::Given(t) => t.len(),
         _ => frames,

@@ -338,6 +338,8 @@ struct ViewState {
     size: (u32, u32),
     /// The source's frame rate, when it says.
     fps: Option<f64>,
+    /// Its frame count, where it tells without decoding (image folders).
+    count: Option<usize>,
     done: bool,
     report: ViewReport,
 }
@@ -365,7 +367,7 @@ pub fn detect_take(
     let views = find_views(take, &manifest)?;
     let mut notices = vec![];
     // Calibrations, where the take has them (undistortion, re-seeding, keypoint spaces).
-    let calibs = match crate::take::calibrated_cameras(take) {
+    let calibs = match crate::take::calibrated_cameras(take, &manifest) {
         Ok(c) => c,
         Err(e) => {
             notices.push(format!(
@@ -379,9 +381,8 @@ pub fn detect_take(
     let limit = opts.max_frames.or(manifest.frames);
     for (name, source) in views {
         let info = source.info()?;
-        let end = limit
-            .or_else(|| source.frame_count_hint())
-            .unwrap_or(crate::take::MAX_FRAMES);
+        let count = source.frame_count_hint();
+        let end = limit.or(count).unwrap_or(crate::take::MAX_FRAMES);
         let reader = source.read(0..end, info.width, info.height)?;
         let calib = calibs
             .iter()
@@ -435,6 +436,7 @@ pub fn detect_take(
             out_space,
             size: (info.width, info.height),
             fps: info.fps,
+            count,
             done: false,
         });
     }
@@ -454,7 +456,7 @@ pub fn detect_take(
     let known = limit.or_else(|| {
         states
             .iter()
-            .map(|s| s.source.frame_count_hint())
+            .map(|s| s.count)
             .collect::<Option<Vec<_>>>()
             .and_then(|c| c.into_iter().max())
     });
@@ -464,7 +466,8 @@ pub fn detect_take(
         .fps
         .or_else(|| states.iter().find_map(|s| s.fps))
         .unwrap_or(30.0);
-    let heads = match crate::take::head_track_of(take, known.unwrap_or(HEAD_FRAMES), fps) {
+    let heads = match crate::take::head_track_of(take, &manifest, known.unwrap_or(HEAD_FRAMES), fps)
+    {
         Ok(h) => h,
         Err(e) => {
             notices.push(format!("head track not used ({e})"));
@@ -1080,13 +1083,14 @@ fn hands_frame(
     crops: &mut usize,
 ) -> Result<()> {
     let [iw, ih] = model.cfg.size;
-    // ((view, person), left hand, crop) from the bodies' BlazePose landmarks.
+    // ((view, person), left hand, crop) from the bodies' BlazePose landmarks (the caller runs
+    // this for BlazePose bodies only).
     let mut jobs: Vec<((usize, usize), bool, Roi)> = vec![];
     for (v, list) in bodies.iter().enumerate() {
         if imgs[v].is_none() {
             continue;
         }
-        for (p, body) in list.iter().enumerate().filter(|(_, b)| b.len() >= 33) {
+        for (p, body) in list.iter().enumerate() {
             for left in [true, false] {
                 let (w, pk, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
                 if body[w][2].min(body[pk][2]).min(body[i][2]) < 0.3 {

@@ -106,14 +106,8 @@ impl FrameSource {
         let FrameSource::Images { dir, ext } = self else {
             return None;
         };
-        let rd = std::fs::read_dir(dir).ok()?;
-        rd.flatten()
-            .filter_map(|e| {
-                let p = e.path();
-                (p.extension()? == ext.as_str())
-                    .then(|| p.file_stem()?.to_str()?.parse::<usize>().ok())
-                    .flatten()
-            })
+        numbered_images(dir, ext)?
+            .map(|(k, _)| k)
             .filter(|&k| k < crate::take::MAX_FRAMES)
             .max()
             .map(|k| k + 1)
@@ -181,22 +175,25 @@ fn first_image(dir: &Path, ext: &str) -> Option<PathBuf> {
     if zero.is_file() {
         return Some(zero);
     }
-    let mut best: Option<(usize, PathBuf)> = None;
-    for e in std::fs::read_dir(dir).ok()?.flatten() {
+    numbered_images(dir, ext)?
+        .min_by_key(|(k, _)| *k)
+        .map(|(_, p)| p)
+}
+
+/// The `%06d.<ext>` files of `dir` (any number of digits), with their numbers; `None` when the
+/// folder cannot be read.
+fn numbered_images<'a>(
+    dir: &Path,
+    ext: &'a str,
+) -> Option<impl Iterator<Item = (usize, PathBuf)> + 'a> {
+    Some(std::fs::read_dir(dir).ok()?.flatten().filter_map(move |e| {
         let p = e.path();
-        let (Some(stem), Some(x)) = (p.file_stem(), p.extension()) else {
-            continue;
-        };
-        if x != ext {
-            continue;
+        if p.extension()? != ext {
+            return None;
         }
-        if let Some(k) = stem.to_str().and_then(|s| s.parse::<usize>().ok()) {
-            if best.as_ref().is_none_or(|(b, _)| k < *b) {
-                best = Some((k, p));
-            }
-        }
-    }
-    best.map(|(_, p)| p)
+        let k = p.file_stem()?.to_str()?.parse::<usize>().ok()?;
+        Some((k, p))
+    }))
 }
 
 /// Runs `program` with `args`, or says that it is missing.
