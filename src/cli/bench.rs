@@ -223,6 +223,28 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                     unit: "crops/s",
                 });
             }
+            if bs.iter().any(|b| b.is_gpu()) {
+                // The device's counters for one frame's crops (a device of its own, so the
+                // counts are this work's alone).
+                let g = ehm_gpu::backend::GpuBackend::new(
+                    &ehm_gpu::backend::gpu::AdapterRequest::from_env(true)?,
+                )?;
+                g.crop(&frame, &jobs, &cfg)?;
+                let before = g.ctx.stats();
+                g.crop(&frame, &jobs, &cfg)?;
+                let c = g.ctx.stats() - before;
+                println!(
+                    "gpu counters per frame ({} crops): {} dispatches, {} submits, {} waits, {} B uploaded, {} B read back, {} buffers, {} bind groups",
+                    jobs.len(),
+                    c.dispatches,
+                    c.submits,
+                    c.waits,
+                    c.uploaded,
+                    c.read_back,
+                    c.buffers,
+                    c.bind_groups
+                );
+            }
         }
         What::Fit => return fit::run(a, &bs, frames),
         What::Read => return read(a, frames),
