@@ -134,20 +134,19 @@ impl CsvIn {
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
-            .trim(csv::Trim::All)
             .from_reader(LineNormalizer::new(BufReader::new(f)));
         let mut rec = csv::StringRecord::new();
         loop {
             let got = reader
                 .read_record(&mut rec)
                 .map_err(|e| csv_error(&file, e))?;
-            if !(got && rec.len() == 1 && rec[0].trim_start_matches('\u{feff}').is_empty()) {
+            if !(got && rec.len() == 1 && rec[0].trim_start_matches('\u{feff}').trim().is_empty()) {
                 break;
             }
         }
         if rec
             .iter()
-            .all(|h| h.trim_start_matches('\u{feff}').is_empty())
+            .all(|h| h.trim_start_matches('\u{feff}').trim().is_empty())
         {
             return Err(Error::invalid(
                 &file,
@@ -250,7 +249,7 @@ impl CsvIn {
                 return Ok(());
             }
             let line = rec.position().map_or(0, |p| p.line());
-            if rec.len() == 1 && rec[0].is_empty() && self.headers.len() > 1 {
+            if rec.len() == 1 && rec[0].trim().is_empty() && self.headers.len() > 1 {
                 continue; // a blank line (in a one-column file it is an empty value)
             }
             if rec.len() != self.headers.len() {
@@ -313,9 +312,10 @@ impl Row<'_> {
         )
     }
 
-    /// The raw (trimmed) text of column `c`.
+    /// The raw text of column `c`, trimmed (fields are trimmed as they are read, not as a whole
+    /// record: most rows are read for a few of their columns).
     pub fn str(&self, c: &Col) -> &str {
-        self.rec.get(c.index).unwrap_or("")
+        self.rec.get(c.index).unwrap_or("").trim()
     }
 
     /// A non-empty string.

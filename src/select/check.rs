@@ -193,7 +193,11 @@ fn check_frame(
             let all: Vec<&[Option<cpu::Obs>]> = (0..ranked.len())
                 .filter_map(|w| pick[w].map(|i| &prepared[w][i][..]))
                 .collect();
-            head.needed().and_then(|h| consensus(&all, h, opts, &pairs))
+            head.needed()
+                .and_then(|h| match consensus(&all, h, opts, &pairs, None) {
+                    Consensus::Points(p) => p,
+                    Consensus::Kept => unreachable!("no early exit asked for"),
+                })
         });
         let next: Vec<Option<usize>> = (0..ranked.len())
             .map(|v| {
@@ -253,21 +257,42 @@ fn decide(
     if others.len() < 2 {
         return current;
     }
+    let cam = &cams[v];
+    let thr = opts.threshold_for(cam.intrinsics.width);
     let own;
     let points = match shared {
         Some(s) => s.as_ref(),
         None => {
-            own = head
-                .needed()
-                .and_then(|h| consensus(&others, h, opts, pairs));
-            own.as_ref()
+            let keep = match current {
+                // A lone candidate is only ever dropped, and only by three or more views.
+                Some(_) if ranked[v].len() == 1 && others.len() < 3 => return current,
+                Some(p) => Some(Keep {
+                    candidate: &ranked[v][p],
+                    cam,
+                    thr,
+                    share: if ranked[v].len() == 1 {
+                        DISAGREE
+                    } else {
+                        AGREE
+                    },
+                }),
+                None => None,
+            };
+            match head.needed() {
+                None => None,
+                Some(h) => match consensus(&others, h, opts, pairs, keep.as_ref()) {
+                    Consensus::Kept => return current,
+                    Consensus::Points(p) => {
+                        own = p;
+                        own.as_ref()
+                    }
+                },
+            }
         }
     };
     let Some(points) = points else {
         return current;
     };
-    let cam = &cams[v];
-    let thr = opts.threshold_for(cam.intrinsics.width);
     let scores: Vec<Option<f64>> = ranked[v]
         .iter()
         .map(|c| agreement(c, points, cam, thr))
@@ -296,18 +321,51 @@ fn decide(
     }
 }
 
+/// A pick that keeps its place whatever the rest of the consensus says: `candidate` (seen by
+/// `cam`, inlier threshold `thr`) agreeing on at least `share` of its tested keypoints.
+struct Keep<'a> {
+    candidate: &'a Keypoints67,
+    cam: &'a Camera,
+    thr: f64,
+    share: f64,
+}
+
+/// What [`consensus`] found.
+enum Consensus {
+    /// The consensus points (`None`: the other views do not agree, or it is not the wearer).
+    Points(Option<Vec<Option<Vector3<f64>>>>),
+    /// The [`Keep`] pick agrees with the points triangulated so far on at least its share of
+    /// every keypoint it could be tested on, so the decision is made: it stays.
+    Kept,
+}
+
 /// The other views' picks triangulated per keypoint, if they agree among themselves (most
 /// keypoints seen twice triangulate) and the result is the wearer: nearly every point within
 /// [`reach`] of the Aria head, an upper-body one among them.
+///
+/// With `keep`, the triangulation stops as soon as the pick's decision cannot change: its
+/// agreement ([`agreement`]) is at least `agree / tested >= agree / bound` where `bound` counts
+/// the keypoints it could still be tested on (confident in it, seen by two other views), so
+/// once `agree / bound` reaches the share the rest of the points cannot bring it below (the
+/// quotients are correctly rounded, hence monotonic), and whether the consensus would have been
+/// the wearer does not matter either: the pick stays in both cases ([`decide`]).
 fn consensus(
     others: &[&[Option<cpu::Obs>]],
     head: Option<[f64; 3]>,
     opts: &TriOptions,
     pairs: &[(usize, usize)],
-) -> Option<Vec<Option<Vector3<f64>>>> {
+    keep: Option<&Keep>,
+) -> Consensus {
     let mut points = vec![None; NUM_KEYPOINTS];
     let (mut attempted, mut valid) = (0usize, 0usize);
     let mut obs: Vec<cpu::Obs> = Vec::with_capacity(others.len());
+    let seen_twice = |k: usize| others.iter().filter(|o| o[k].is_some()).count() >= 2;
+    let bound = keep.map_or(0, |c| {
+        (0..NUM_KEYPOINTS)
+            .filter(|&k| is_tested(&c.candidate[k]) && seen_twice(k))
+            .count()
+    });
+    let mut agreeing = 0usize;
     for (k, p) in points.iter_mut().enumerate() {
         obs.clear();
         obs.extend(others.iter().filter_map(|o| o[k]));
@@ -319,15 +377,23 @@ fn consensus(
         if r.status == Status::Valid {
             *p = Some(r.x);
             valid += 1;
+            if let Some(c) = keep {
+                if agrees(&c.candidate[k], &r.x, c.cam, c.thr) == Some(true) {
+                    agreeing += 1;
+                    if bound >= MIN_TESTED && agreeing as f64 / bound as f64 >= c.share {
+                        return Consensus::Kept;
+                    }
+                }
+            }
         }
     }
     // The other views must agree among themselves: picks of different people rarely do.
     if attempted < MIN_TESTED || (valid as f64) < AGREE * attempted as f64 {
-        return None;
+        return Consensus::Points(None);
     }
     // Without a head (the consensus mode), agreement is all.
     let Some(head) = head else {
-        return Some(points);
+        return Consensus::Points(Some(points));
     };
     // The wearer's keypoints lie within reach of its head, and an upper-body one must be seen.
     let head = Vector3::from(head);
@@ -339,7 +405,7 @@ fn consensus(
             upper |= r <= UPPER_REACH_M && (p - head).norm() <= r;
         }
     }
-    (upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points)
+    Consensus::Points((upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points))
 }
 
 /// A candidate's 67 keypoints in view `w` prepared for triangulation (`None` where unusable).
@@ -420,6 +486,20 @@ fn support_picks(ranked: &[&Ranked], cams: &[Camera], opts: &TriOptions) -> Vec<
         .collect()
 }
 
+/// Whether a candidate's keypoint `q` is tested against the consensus (confident and finite).
+fn is_tested(q: &[f64; 3]) -> bool {
+    q[2] > TEST_CONF && q[2] <= 1.0 && q[0].is_finite() && q[1].is_finite()
+}
+
+/// Whether keypoint `q` lies within `thr` pixels of the consensus point `x` projected by `cam`
+/// (`None`: not tested).
+fn agrees(q: &[f64; 3], x: &Vector3<f64>, cam: &Camera, thr: f64) -> Option<bool> {
+    is_tested(q).then(|| {
+        cam.project(x)
+            .is_some_and(|uv| (uv - Vector2::new(q[0], q[1])).norm() < thr)
+    })
+}
+
 /// The share of a candidate's confident keypoints within `thr` pixels of the consensus points
 /// projected by `cam`; `None` on fewer than [`MIN_TESTED`] such keypoints.
 fn agreement(
@@ -431,15 +511,9 @@ fn agreement(
     let (mut tested, mut agree) = (0usize, 0usize);
     for (q, x) in c.iter().zip(points) {
         let Some(x) = x else { continue };
-        if !(q[2] > TEST_CONF && q[2] <= 1.0 && q[0].is_finite() && q[1].is_finite()) {
-            continue;
-        }
-        tested += 1;
-        if cam
-            .project(x)
-            .is_some_and(|uv| (uv - Vector2::new(q[0], q[1])).norm() < thr)
-        {
-            agree += 1;
+        if let Some(a) = agrees(q, x, cam, thr) {
+            tested += 1;
+            agree += usize::from(a);
         }
     }
     (tested >= MIN_TESTED).then(|| agree as f64 / tested as f64)
@@ -558,6 +632,65 @@ mod tests {
         }
         let (pick, report) = run(&s, vec![few], Vector3::zeros());
         assert_eq!((pick, report.dropped), (Some(0), 0));
+    }
+
+    /// The early exit of [`consensus`] decides only where the whole consensus decides the same:
+    /// a view-0 pick that is the wearer at some keypoints and the bystander at the others, for
+    /// every share of the two, against both thresholds (a lone pick's and a contested one's).
+    #[test]
+    fn an_early_kept_pick_is_one_the_whole_consensus_keeps() {
+        let s = scene(4, 1.0, 0.4);
+        let opts = TriOptions::default();
+        let others: Vec<Keypoints67> = (1..4).map(|v| seen(&s.cams[v], &s.wearer, false)).collect();
+        let prepared: Vec<Vec<Option<cpu::Obs>>> = others
+            .iter()
+            .enumerate()
+            .map(|(i, c)| prepare_all(i + 1, &s.cams[i + 1], c, &opts))
+            .collect();
+        let refs: Vec<&[Option<cpu::Obs>]> = prepared.iter().map(|p| &p[..]).collect();
+        let eyes: [f64; 3] = ((s.wearer[kp::L_EYE] + s.wearer[kp::R_EYE]) / 2.0).into();
+        let pairs = crate::triangulate::all_pairs(4);
+        let Consensus::Points(Some(full)) = consensus(&refs, Some(eyes), &opts, &pairs, None)
+        else {
+            panic!("the other views see the wearer");
+        };
+        let (wearer, by) = (
+            seen(&s.cams[0], &s.wearer, false),
+            seen(&s.cams[0], &s.bystander, false),
+        );
+        let thr = opts.threshold_for(s.cams[0].intrinsics.width);
+        for share in [DISAGREE, AGREE] {
+            let (mut kept, mut decided_late) = (0, 0);
+            for wrong in 0..=NUM_KEYPOINTS {
+                // The first `wrong` keypoints from the bystander.
+                let cand: Keypoints67 =
+                    std::array::from_fn(|k| if k < wrong { by[k] } else { wearer[k] });
+                let score = agreement(&cand, &full, &s.cams[0], thr).expect("tested");
+                let keep = Keep {
+                    candidate: &cand,
+                    cam: &s.cams[0],
+                    thr,
+                    share,
+                };
+                match consensus(&refs, Some(eyes), &opts, &pairs, Some(&keep)) {
+                    Consensus::Kept => {
+                        assert!(
+                            score >= share,
+                            "kept at {wrong} wrong with {score} < {share}"
+                        );
+                        kept += 1;
+                    }
+                    Consensus::Points(p) => {
+                        assert_eq!(p.as_ref(), Some(&full));
+                        decided_late += 1;
+                    }
+                }
+            }
+            assert!(
+                kept > 0 && decided_late > 0,
+                "{share}: {kept} / {decided_late}"
+            );
+        }
     }
 
     #[test]
