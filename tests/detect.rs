@@ -335,6 +335,138 @@ fn a_view_that_loses_the_person_is_seeded_by_the_others() {
     assert!(after + 3 >= before, "{before} -> {after}");
 }
 
+/// The `[palm]` config for the real palm detector of ../shared/models.
+const PALM_CONFIG: &str = r#"
+[palm]
+file = "mediapipe/palm_detection_full.onnx"
+input = "input_1"
+layout = "nhwc"
+size = [192, 192]
+colour = "rgb"
+scale = 255.0
+crop = { rule = "palm" }
+output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1", min_score = 0.5 }
+"#;
+
+/// A body model without hand points (COCO-17 heatmaps) gets its hands from the real palm
+/// detector: on a real frame of the capture (cam04, frame 0, both hands visible), a tiny model
+/// puts the elbows and wrists where MediaPipe's pose model finds them (its heatmap peaks at
+/// those places); with the palm detector and the hand model configured, both hands are found
+/// from palms, within a few pixels of the hands MediaPipe finds from its own hand points (the
+/// built-in config), and without the palm detector that body has no hands.
+fn a_body_without_hand_points_gets_hands_from_palms() {
+    use common::onnx::{initializer, model, node, Node};
+    let src = common::shared_path(DATA);
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("one");
+    let frames = take.join("frames/cam04");
+    std::fs::create_dir_all(&frames).unwrap();
+    let ok = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(src.join("videos/cam04.mp4"))
+        .args(["-frames:v", "1", "-start_number", "0"])
+        .arg(frames.join("%06d.png"))
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok);
+    // The reference: MediaPipe's body and hands (the built-in config).
+    detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
+    let reference = read_people(&take.join("keypoints2d/cam04"), 0)[0];
+    for block in [kp::LEFT_HAND, kp::RIGHT_HAND] {
+        assert!(reference[block][2] > 0.5, "the reference has both hands");
+    }
+    // The tiny COCO-17 model: fixed heatmaps (96 x 160, one cell per input pixel), peaks at the
+    // reference's elbows and wrists in the whole-frame crop (1088 x 1920 padded to 1152 x 1920
+    // about the centre: 12 frame pixels per cell).
+    let (iw, ih) = (96usize, 160usize);
+    let mut hm = vec![0.0f32; 17 * ih * iw];
+    for (coco, body25) in [
+        (7, kp::L_ELBOW),
+        (8, kp::R_ELBOW),
+        (9, kp::L_WRIST),
+        (10, kp::R_WRIST),
+    ] {
+        let q = reference[body25];
+        let x = ((q[0] - 544.0) / 1152.0 * iw as f64 + iw as f64 / 2.0).floor() as usize;
+        let y = ((q[1] - 960.0) / 1920.0 * ih as f64 + ih as f64 / 2.0).floor() as usize;
+        hm[(coco * ih + y) * iw + x] = 1.0;
+    }
+    let nodes = vec![
+        Node {
+            ints: vec![("axes", vec![1, 2, 3])],
+            int: vec![("keepdims", 0)],
+            ..node("ReduceMean", &["image"], "m")
+        },
+        node("Mul", &["m", "zero"], "z"),
+        node("Add", &["fixed", "z"], "heatmaps"),
+    ];
+    let onnx = model(
+        ("image", &[1, 3, ih as i64, iw as i64]),
+        &[("heatmaps", &[1, 17, ih as i64, iw as i64])],
+        &nodes,
+        &[
+            initializer("zero", &[1], &[0.0]),
+            initializer("fixed", &[1, 17, ih as i64, iw as i64], &hm),
+        ],
+    );
+    let file = dir.path().join("coco.onnx");
+    std::fs::write(&file, onnx).unwrap();
+    let body = format!(
+        "[pose]\nfile = {:?}\ninput = \"image\"\nlayout = \"nchw\"\nsize = [{iw}, {ih}]\ncrop = {{ rule = \"box\", box_scale = 1.25 }}\noutput = {{ kind = \"heatmap\", output = \"heatmaps\", order = \"coco17\" }}\n",
+        file.to_str().unwrap()
+    );
+    let built_in = ehm_gpu::detect::config::DEFAULT_CONFIG;
+    let hand = &built_in[built_in.find("[hand]").unwrap()..];
+    let out = dir.path().join("kp");
+    for with_palm in [false, true] {
+        let text = format!(
+            "{body}\n{hand}\n{}",
+            if with_palm { PALM_CONFIG } else { "" }
+        );
+        let opts = DetectOptions {
+            config: Config::parse(&text, "models.toml").unwrap(),
+            ..options()
+        };
+        let r = detect::detect_take(&take, Some(&out), &opts, &Progress::hidden()).unwrap();
+        let v = &r.views[0];
+        eprintln!("palm detector {with_palm}: {v:?}");
+        let k = read_people(&out.join("cam04"), 0)[0];
+        if !with_palm {
+            assert_eq!(v.hands, 0, "{v:?}");
+            continue;
+        }
+        assert_eq!((v.hands, v.palm_seeds), (2, 2), "{v:?}");
+        for (block, wrist, elbow) in [
+            (kp::LEFT_HAND, kp::L_WRIST, kp::L_ELBOW),
+            (kp::RIGHT_HAND, kp::R_WRIST, kp::R_ELBOW),
+        ] {
+            // The hand's wrist at the body's wrist, its middle fingertip beyond it along the
+            // forearm, and every point near MediaPipe's own (two crops of one hand model: a
+            // hand about 70 px long here).
+            let fore = [
+                reference[wrist][0] - reference[elbow][0],
+                reference[wrist][1] - reference[elbow][1],
+            ];
+            let len = fore[0].hypot(fore[1]);
+            let tip = &k[block + 12];
+            let along =
+                (tip[0] - reference[wrist][0]) * fore[0] + (tip[1] - reference[wrist][1]) * fore[1];
+            let near = dist(&k[block], [reference[wrist][0], reference[wrist][1]]);
+            let mut d: Vec<f64> = (block..block + 21)
+                .map(|j| dist(&k[j], [reference[j][0], reference[j][1]]))
+                .collect();
+            d.sort_by(f64::total_cmp);
+            eprintln!(
+                "hand at {block}: wrist {near:.1} px from the body's, points median {:.1} px, worst {:.1} px from MediaPipe's",
+                d[10], d[20]
+            );
+            assert!(near < 0.5 * len && along > 0.0, "{near} px, {along}");
+            assert!(d[10] < 12.0 && d[20] < 20.0, "{d:?}");
+        }
+    }
+}
+
 /// Errors a user meets, each naming what is wrong.
 fn clear_errors() {
     let (dir, take) = photo_take(&["cam01"]);
@@ -884,6 +1016,11 @@ fn main() {
             "detect_a_person_detector_seeds_the_search",
             &ort,
             a_person_detector_seeds_the_search,
+        ),
+        common::trial(
+            "detect_a_body_without_hand_points_gets_hands_from_palms",
+            &video,
+            a_body_without_hand_points_gets_hands_from_palms,
         ),
         common::trial(
             "detect_heatmap_and_simcc_models_decode_to_sub_pixel_accuracy",

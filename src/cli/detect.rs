@@ -124,7 +124,7 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         r.out.display()
     );
     println!(
-        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15}  source",
+        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15} {:>11}  source",
         "view",
         "frames",
         "detected",
@@ -132,11 +132,12 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         "restarts",
         "head seeds",
         "view seeds",
-        "detector seeds"
+        "detector seeds",
+        "palm seeds"
     );
     for v in &r.views {
         println!(
-            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15}  {}",
+            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15} {:>11}  {}",
             v.name,
             v.frames,
             v.detected,
@@ -145,13 +146,14 @@ pub fn run(a: &DetectArgs) -> Result<()> {
             v.head_seeds,
             v.view_seeds,
             v.detector_seeds,
+            v.palm_seeds,
             v.source
         );
     }
     let view_frames: usize = r.views.iter().map(|v| v.frames).sum();
     let t = &r.times;
     println!(
-        "frames/s per stage ({view_frames} view-frames, {} body and {} hand crops in {} runs): decode {:.1}, crop {:.1}, inference {:.1}, outputs {:.1}",
+        "frames/s per stage ({view_frames} view-frames, {} body and {} hand crops (palm searches included) in {} runs): decode {:.1}, crop {:.1}, inference {:.1}, outputs {:.1}",
         r.crops[0],
         r.crops[1],
         r.runs,

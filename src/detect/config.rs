@@ -34,6 +34,24 @@
 //! pixels, a score, optionally a class; shape (N,) M x 5 or 6): a view's search for the person
 //! starts from its best box, or, with an Aria head track, from the box that agrees with the
 //! wearer's proposal (score above 0.7, IoU above 0.3).
+//!
+//! A palm detector is an optional `[palm]` model beside a `[hand]` model (MediaPipe's
+//! `palm_detection_full.onnx`: NHWC 192 x 192, RGB in 0..1):
+//!
+//! ```toml
+//! [palm]
+//! file = "mediapipe/palm_detection_full.onnx"
+//! input = "input_1"
+//! layout = "nhwc"
+//! size = [192, 192]
+//! crop = { rule = "palm" }
+//! output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1", min_score = 0.5 }
+//! ```
+//!
+//! It searches an upright square about each wrist (from the body's elbow and wrist, for any body
+//! model: BlazePose, COCO-17 or WholeBody), and the palm nearest the wrist places the hand
+//! model's first crop where the body gives none (a COCO or WholeBody body, unsure BlazePose
+//! hand points) or where the hand model saw no hand in the body's crop ([`crate::detect`]).
 
 use std::path::{Path, PathBuf};
 
@@ -73,6 +91,10 @@ pub enum CropRule {
     Hand,
     /// The whole frame, padded to the input's aspect (a person detector).
     Whole,
+    /// A palm detector's search square about each wrist, from the body's elbow and wrist:
+    /// centred [`crate::detect::track::PALM_SEARCH_SHIFT`] forearms beyond the wrist, side
+    /// [`crate::detect::track::PALM_SEARCH_SCALE`] forearms, upright.
+    Palm,
     /// The person's box scaled by `box_scale`, padded to the input's aspect, not rotated.
     Box {
         /// Scale of the box about its centre.
@@ -131,6 +153,23 @@ pub enum OutputKind {
         #[serde(default)]
         class: Option<u32>,
     },
+    /// MediaPipe's palm detector (an SSD over fixed anchors): per anchor a box (centre offset,
+    /// width, height) and 7 palm keypoints (wrist centre first, middle-finger knuckle third),
+    /// in input pixels relative to the anchor's centre, and a score logit.
+    MediapipePalm {
+        /// The regressions output (N, anchors, 4 + 2 x 7).
+        boxes: String,
+        /// The scores output (N, anchors, 1), logits.
+        scores: String,
+        /// Palms scoring below this (after the sigmoid) are dropped.
+        #[serde(default = "default_min_score")]
+        min_score: f64,
+        /// The anchor layers' strides (input pixels per cell): consecutive equal strides share
+        /// a grid with two anchors per layer at each cell (MediaPipe's SSD anchors with a fixed
+        /// anchor size; palm_detection_full: 8, 16, 16, 16, 2,016 anchors at 192 x 192).
+        #[serde(default = "default_palm_strides")]
+        strides: Vec<u32>,
+    },
     /// SimCC coordinate classification.
     Simcc {
         /// The x output (N, K, split W).
@@ -153,6 +192,10 @@ fn default_min_score() -> f64 {
     0.5
 }
 
+fn default_palm_strides() -> Vec<u32> {
+    vec![8, 16, 16, 16]
+}
+
 impl OutputKind {
     /// The output names a run must return, in the order the decoders take them.
     pub fn names(&self) -> Vec<&str> {
@@ -167,6 +210,7 @@ impl OutputKind {
             } => vec![landmarks, presence],
             OutputKind::Heatmap { output, .. } | OutputKind::Boxes { output, .. } => vec![output],
             OutputKind::Simcc { x, y, .. } => vec![x, y],
+            OutputKind::MediapipePalm { boxes, scores, .. } => vec![boxes, scores],
         }
     }
 }
@@ -225,6 +269,10 @@ pub struct Config {
     /// or the one that agrees with the Aria head's proposal).
     #[serde(default)]
     pub detector: Option<ModelConfig>,
+    /// A palm detector, if any (with a hand model): each hand's first crop from the palm it
+    /// finds near the body's wrist, for any body model with elbows and wrists.
+    #[serde(default)]
+    pub palm: Option<ModelConfig>,
 }
 
 /// The built-in config: the MediaPipe pose and hand landmark models of `../shared/models`
@@ -257,26 +305,48 @@ impl Config {
     pub fn parse(text: &str, file: &str) -> Result<Config> {
         let c: Config = toml::from_str(text)
             .map_err(|e| Error::invalid(file, "model config", e.to_string()))?;
-        for (name, m) in
-            std::iter::once(("pose", &c.pose)).chain(c.hand.iter().map(|h| ("hand", h)))
-        {
+        let models = std::iter::once(("pose", &c.pose))
+            .chain(c.hand.iter().map(|h| ("hand", h)))
+            .chain(c.detector.iter().map(|d| ("detector", d)))
+            .chain(c.palm.iter().map(|p| ("palm", p)));
+        for (name, m) in models {
             m.validate(file, name)?;
         }
-        if matches!(c.pose.output, OutputKind::MediapipeHand { .. }) {
+        if !matches!(
+            c.pose.output,
+            OutputKind::MediapipePose { .. }
+                | OutputKind::Heatmap { .. }
+                | OutputKind::Simcc { .. }
+        ) {
             return Err(Error::invalid(
                 file,
                 "pose.output",
-                "a body output kind, found mediapipe_hand",
+                "a body output kind (mediapipe_pose, heatmap or simcc)",
             ));
         }
-        if let Some(h) = &c.hand {
-            if !matches!(h.output, OutputKind::MediapipeHand { .. }) {
-                return Err(Error::invalid(
-                    file,
-                    "hand.output",
-                    "kind = \"mediapipe_hand\"",
-                ));
-            }
+        let kind_is =
+            |m: &Option<ModelConfig>, field: &str, want: &str, ok: fn(&OutputKind) -> bool| match m
+            {
+                Some(m) if !ok(&m.output) => {
+                    Err(Error::invalid(file, field, format!("kind = \"{want}\"")))
+                }
+                _ => Ok(()),
+            };
+        kind_is(&c.hand, "hand.output", "mediapipe_hand", |k| {
+            matches!(k, OutputKind::MediapipeHand { .. })
+        })?;
+        kind_is(&c.detector, "detector.output", "boxes", |k| {
+            matches!(k, OutputKind::Boxes { .. })
+        })?;
+        kind_is(&c.palm, "palm.output", "mediapipe_palm", |k| {
+            matches!(k, OutputKind::MediapipePalm { .. })
+        })?;
+        if c.palm.is_some() && c.hand.is_none() {
+            return Err(Error::invalid(
+                file,
+                "palm",
+                "a [hand] model beside it (the palms place the hand model's crops)",
+            ));
         }
         Ok(c)
     }
@@ -320,6 +390,24 @@ impl ModelConfig {
                 return bad("output.min_score", "a number in 0..=1");
             }
         }
+        if let OutputKind::MediapipePalm {
+            min_score, strides, ..
+        } = &self.output
+        {
+            if !(0.0..=1.0).contains(min_score) {
+                return bad("output.min_score", "a number in 0..=1");
+            }
+            if strides.is_empty()
+                || strides
+                    .iter()
+                    .any(|&s| s == 0 || s > self.size[0].min(self.size[1]))
+            {
+                return bad(
+                    "output.strides",
+                    "one or more strides, each 1..=the input size",
+                );
+            }
+        }
         if let OutputKind::Simcc { split, .. } = self.output {
             if !(split.is_finite() && (0.1..=64.0).contains(&split)) {
                 return bad("output.split", "a number in 0.1..=64");
@@ -334,11 +422,12 @@ impl ModelConfig {
                     CropRule::Box { .. }
                 )
                 | (OutputKind::Boxes { .. }, CropRule::Whole)
+                | (OutputKind::MediapipePalm { .. }, CropRule::Palm)
         );
         if !rule_fits {
             return bad(
                 "crop",
-                "the rule of the output kind: mediapipe for mediapipe_pose, hand for mediapipe_hand, box for heatmap and simcc, whole for boxes",
+                "the rule of the output kind: mediapipe for mediapipe_pose, hand for mediapipe_hand, box for heatmap and simcc, whole for boxes, palm for mediapipe_palm",
             );
         }
         Ok(())
@@ -363,6 +452,56 @@ mod tests {
         let c = Config::read(None).unwrap();
         assert_eq!(c.pose.size, [256, 256]);
         assert_eq!(c.hand.as_ref().unwrap().layout, TensorLayout::Nchw);
+    }
+
+    #[test]
+    fn each_model_has_its_kind_and_a_palm_detector_needs_a_hand_model() {
+        let palm = r#"
+[palm]
+file = "mediapipe/palm_detection_full.onnx"
+layout = "nhwc"
+size = [192, 192]
+crop = { rule = "palm" }
+output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1" }
+"#;
+        let c = Config::parse(&format!("{DEFAULT_CONFIG}{palm}"), "m.toml").unwrap();
+        assert!(matches!(
+            &c.palm.unwrap().output,
+            OutputKind::MediapipePalm { strides, min_score, .. } if strides == &[8, 16, 16, 16] && *min_score == 0.5
+        ));
+        let pose_only = &DEFAULT_CONFIG[..DEFAULT_CONFIG.find("[hand]").unwrap()];
+        let fails = |text: String, field: &str| {
+            let e = Config::parse(&text, "m.toml").unwrap_err().to_string();
+            assert!(e.contains("m.toml") && e.contains(field), "{field}: {e}");
+        };
+        fails(format!("{pose_only}{palm}"), "palm");
+        fails(
+            format!(
+                "{DEFAULT_CONFIG}{}",
+                palm.replace("rule = \"palm\"", "rule = \"hand\"")
+            ),
+            "palm.crop",
+        );
+        fails(
+            format!(
+                "{DEFAULT_CONFIG}{}",
+                palm.replace("Identity_1\" }", "Identity_1\", strides = [] }")
+            ),
+            "palm.output.strides",
+        );
+        // A detector must give boxes, a body model a body.
+        fails(
+            format!("{DEFAULT_CONFIG}{}", palm.replace("[palm]", "[detector]")),
+            "detector.output",
+        );
+        let boxes = DEFAULT_CONFIG
+            .replacen("rule = \"mediapipe\"", "rule = \"whole\"", 1)
+            .replacen(
+                "{ kind = \"mediapipe_pose\", landmarks = \"Identity\", presence = \"Identity_1\" }",
+                "{ kind = \"boxes\", output = \"Identity\" }",
+                1,
+            );
+        fails(boxes, "pose.output");
     }
 
     #[test]

@@ -17,6 +17,8 @@ pub struct Decoded {
     pub presence: f64,
     /// A detector's boxes: x1, y1, x2, y2 (input pixels), score; best first.
     pub boxes: Vec<[f64; 5]>,
+    /// A palm detector's palms, best first.
+    pub palms: Vec<super::palm::Palm>,
 }
 
 /// Landmarks of MediaPipe's pose model (33 BlazePose points and 6 auxiliary ones).
@@ -81,6 +83,7 @@ pub fn decode(
                 points,
                 presence,
                 boxes: vec![],
+                palms: vec![],
             })
         }
         OutputKind::MediapipeHand { .. } => {
@@ -94,6 +97,7 @@ pub fn decode(
                 points,
                 presence,
                 boxes: vec![],
+                palms: vec![],
             })
         }
         OutputKind::Heatmap { order, .. } => {
@@ -121,6 +125,7 @@ pub fn decode(
                 points,
                 presence: 1.0,
                 boxes: vec![],
+                palms: vec![],
             })
         }
         OutputKind::Boxes {
@@ -164,6 +169,38 @@ pub fn decode(
                 points: vec![],
                 presence: boxes.first().map_or(0.0, |b| b[4]),
                 boxes,
+                palms: vec![],
+            })
+        }
+        OutputKind::MediapipePalm {
+            min_score, strides, ..
+        } => {
+            let anchors = super::palm::anchors(iw, ih, strides);
+            let per = 4 + 2 * super::palm::PALM_POINTS;
+            let (reg, sc) = (&outputs[0], &outputs[1]);
+            if reg.shape.len() != 3 || reg.shape[1] != anchors.len() || reg.shape[2] != per {
+                return Err(Error::invalid(
+                    model,
+                    "palm regressions",
+                    format!(
+                        "(N, {}, {per}) for a {iw} x {ih} input with strides {strides:?}, found {:?}",
+                        anchors.len(),
+                        reg.shape
+                    ),
+                ));
+            }
+            let palms = super::palm::decode(
+                item(reg, b, anchors.len() * per, "palm regressions", model)?,
+                item(sc, b, anchors.len(), "palm scores", model)?,
+                &anchors,
+                *min_score,
+                model,
+            )?;
+            Ok(Decoded {
+                points: vec![],
+                presence: palms.first().map_or(0.0, |p| p.score),
+                boxes: vec![],
+                palms,
             })
         }
         OutputKind::Simcc { split, order, .. } => {
@@ -208,6 +245,7 @@ pub fn decode(
                 points,
                 presence: 1.0,
                 boxes: vec![],
+                palms: vec![],
             })
         }
     }

@@ -19,6 +19,7 @@
 pub mod config;
 pub mod crop;
 pub mod decode;
+pub mod palm;
 pub mod runtime;
 pub mod track;
 pub mod wearer;
@@ -40,6 +41,7 @@ use crate::take::{view_key, KeypointSpace};
 use config::{Config, CropRule, ModelConfig, OutputKind};
 use crop::{PixelSpace, Roi};
 use runtime::{Ep, Session};
+use track::iou;
 
 /// Frames of head track looked up when the take's frame count is not known before decoding.
 const HEAD_FRAMES: usize = 1 << 17;
@@ -124,6 +126,8 @@ pub struct ViewReport {
     pub detector_seeds: usize,
     /// People found besides the one followed (from the detector's other boxes), over all frames.
     pub other_people: usize,
+    /// Hands whose first crop came from the palm detector.
+    pub palm_seeds: usize,
 }
 
 /// What [`detect_take`] did.
@@ -133,7 +137,8 @@ pub struct DetectReport {
     pub views: Vec<ViewReport>,
     /// Frames of the take.
     pub frames: usize,
-    /// Crops run through the body model and the hand model.
+    /// Crops run through the body model and through the hand models (the palm detector's
+    /// searches and the hand model's crops).
     pub crops: [usize; 2],
     /// Inference runs (batches).
     pub runs: usize,
@@ -425,6 +430,7 @@ pub fn detect_take(
                 view_seeds: 0,
                 detector_seeds: 0,
                 other_people: 0,
+                palm_seeds: 0,
             },
             name,
             source,
@@ -447,6 +453,10 @@ pub fn detect_take(
     };
     let mut hand = match &opts.config.hand {
         Some(h) => Some(Model::open(h, opts, &mut notices)?),
+        None => None,
+    };
+    let mut palm = match &opts.config.palm {
+        Some(p) => Some(Model::open(p, opts, &mut notices)?),
         None => None,
     };
     for s in &states {
@@ -567,8 +577,10 @@ pub fn detect_take(
                             OutputKind::Heatmap { order, .. } | OutputKind::Simcc { order, .. } => {
                                 decode::order_to_67(order, &points)
                             }
-                            OutputKind::MediapipeHand { .. } | OutputKind::Boxes { .. } => {
-                                unreachable!("validated config")
+                            OutputKind::MediapipeHand { .. }
+                            | OutputKind::Boxes { .. }
+                            | OutputKind::MediapipePalm { .. } => {
+                                unreachable!("validated config: a body output kind")
                             }
                         }
                     })
@@ -576,10 +588,12 @@ pub fn detect_take(
             })
             .collect();
         times.outputs += tt.elapsed().as_secs_f64();
-        // Hands from the body's wrist and hand points (BlazePose bodies).
-        if let (Some(h), OutputKind::MediapipePose { .. }) = (hand.as_mut(), &pose.cfg.output) {
-            hands_frame(
+        // Hands: from the palms near the body's wrists, or a BlazePose body's hand points.
+        if let Some(h) = hand.as_mut() {
+            let seeds = hands_frame(
                 h,
+                palm.as_mut(),
+                &pose.cfg.output,
                 &states,
                 &imgs,
                 &bodies,
@@ -587,8 +601,11 @@ pub fn detect_take(
                 opts,
                 &mut times,
                 &mut runs,
-                &mut crops[1],
+                &mut crops,
             )?;
+            for (s, n) in states.iter_mut().zip(seeds) {
+                s.report.palm_seeds += n;
+            }
         }
         // Frame pixels -> the declared keypoint space; write.
         let tw = Instant::now();
@@ -924,19 +941,6 @@ fn roi_from_box(b: &[f64; 4], cfg: &ModelConfig) -> Option<Roi> {
     r.is_valid().then_some(r)
 }
 
-/// Intersection over union of two boxes.
-fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
-}
-
 /// A detector box must score above this to refine the wearer's proposal.
 pub const DETECTOR_WEARER_SCORE: f64 = 0.7;
 /// ... and overlap the proposal by more than this IoU.
@@ -1068,11 +1072,27 @@ fn seed_lost_views(states: &[ViewState], imgs: &[Option<RgbImage>]) -> Vec<Optio
     seeds
 }
 
+/// The elbow and wrist of the person's left and right arm in a body model's keypoint order
+/// (`None`: a body output without arms).
+fn arm_points(kind: &OutputKind) -> Option<[(usize, usize); 2]> {
+    match kind {
+        OutputKind::MediapipePose { .. } => Some([(13, 15), (14, 16)]),
+        OutputKind::Heatmap { .. } | OutputKind::Simcc { .. } => Some([(7, 9), (8, 10)]),
+        _ => None,
+    }
+}
+
 /// The hand model on both hands of every view with a body this frame; fills the 67-point
-/// hand blocks (frame pixels).
+/// hand blocks (frame pixels). Each hand's first crop comes from a BlazePose body's wrist and
+/// hand points; where there is none (other body models, unsure hand points) or the hand model
+/// does not see a hand there, from the palm the palm detector (when configured) finds in a
+/// square about the wrist, nearest the body's wrist; then the hand model runs once more on the
+/// crop its own landmarks give. Returns per view the hands found from a palm.
 #[allow(clippy::too_many_arguments)]
 fn hands_frame(
     model: &mut Model,
+    palm: Option<&mut Model>,
+    body_kind: &OutputKind,
     states: &[ViewState],
     imgs: &[Option<RgbImage>],
     bodies: &[Vec<Vec<[f64; 3]>>],
@@ -1080,71 +1100,145 @@ fn hands_frame(
     opts: &DetectOptions,
     times: &mut StageTimes,
     runs: &mut usize,
-    crops: &mut usize,
-) -> Result<()> {
-    let [iw, ih] = model.cfg.size;
-    // ((view, person), left hand, crop) from the bodies' BlazePose landmarks (the caller runs
-    // this for BlazePose bodies only).
-    let mut jobs: Vec<((usize, usize), bool, Roi)> = vec![];
+    crops: &mut [usize; 2],
+) -> Result<Vec<usize>> {
+    let mut palm_seeds = vec![0usize; states.len()];
+    let Some(arms) = arm_points(body_kind) else {
+        return Ok(palm_seeds);
+    };
+    let blazepose = matches!(body_kind, OutputKind::MediapipePose { .. });
+    // ((view, person), left hand, first crop from the body, palm search crop).
+    type Hand = ((usize, usize), bool, Option<Roi>, Option<Roi>);
+    let mut hands: Vec<Hand> = vec![];
     for (v, list) in bodies.iter().enumerate() {
         if imgs[v].is_none() {
             continue;
         }
         for (p, body) in list.iter().enumerate() {
-            for left in [true, false] {
-                let (w, pk, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
-                if body[w][2].min(body[pk][2]).min(body[i][2]) < 0.3 {
-                    continue;
-                }
-                if let Some(r) = track::hand_roi_from_body(body, left) {
-                    jobs.push(((v, p), left, r));
+            for (left, (elbow, wrist)) in [(true, arms[0]), (false, arms[1])] {
+                let from_body = if blazepose {
+                    let (w, pk, i) = if left { (15, 17, 19) } else { (16, 18, 20) };
+                    (body[w][2].min(body[pk][2]).min(body[i][2]) >= 0.3)
+                        .then(|| track::hand_roi_from_body(body, left))
+                        .flatten()
+                } else {
+                    None
+                };
+                let search = (palm.is_some() && body[elbow][2].min(body[wrist][2]) >= 0.3)
+                    .then(|| track::palm_search_roi(&body[elbow], &body[wrist]))
+                    .flatten();
+                if from_body.is_some() || search.is_some() {
+                    hands.push(((v, p), left, from_body, search));
                 }
             }
         }
     }
-    // Two passes: from the body, then from the hand's own landmarks.
-    for pass in 0..2 {
-        if jobs.is_empty() {
-            break;
-        }
-        let batch: Vec<(&RgbImage, PixelSpace, Roi)> = jobs
-            .iter()
-            .map(|&((v, _), _, r)| {
-                (
-                    imgs[v].as_ref().expect("views with bodies have frames"),
-                    states[v].space,
-                    r,
-                )
-            })
+    let crop_of = |i: usize, r: Roi| {
+        let v = hands[i].0 .0;
+        (
+            imgs[v].as_ref().expect("views with bodies have frames"),
+            states[v].space,
+            r,
+        )
+    };
+    // The crop each found hand is tracked to (from its landmarks).
+    let mut next: Vec<Option<Roi>> = vec![None; hands.len()];
+    let mut seeded = vec![false; hands.len()];
+    let from_body: Vec<(usize, Roi)> = (0..hands.len())
+        .filter_map(|i| hands[i].2.map(|r| (i, r)))
+        .collect();
+    for (i, r) in hand_pass(model, &from_body, &crop_of, opts, times, runs, crops)? {
+        next[i] = r.and_then(|(work, _)| track::hand_roi_from_landmarks(&work));
+    }
+    if let Some(pm) = palm {
+        let [pw, ph] = pm.cfg.size;
+        let searched: Vec<(usize, Roi)> = (0..hands.len())
+            .filter(|&i| next[i].is_none())
+            .filter_map(|i| hands[i].3.map(|r| (i, r)))
             .collect();
-        *crops += batch.len();
-        let decoded = model.run(&batch, opts, times, runs)?;
+        let batch: Vec<(&RgbImage, PixelSpace, Roi)> =
+            searched.iter().map(|&(i, r)| crop_of(i, r)).collect();
+        crops[1] += batch.len();
+        let decoded = pm.run(&batch, opts, times, runs)?;
         let tt = Instant::now();
-        let mut next = vec![];
-        for (&((v, p), left, r), d) in jobs.iter().zip(decoded) {
-            if d.presence < opts.min_presence {
-                continue;
-            }
-            let work = r.points_to_work(&d.points, iw, ih);
-            if pass == 0 {
-                if let Some(r2) = track::hand_roi_from_landmarks(&work) {
-                    next.push(((v, p), left, r2));
-                }
-                continue;
-            }
-            let first = if left { kp::LEFT_HAND } else { kp::RIGHT_HAND };
-            let person = &mut people[v][p];
-            for (j, q) in to_frame_points(&states[v].space, &work)
-                .into_iter()
-                .enumerate()
-            {
-                person[first + j] = q;
+        let mut from_palm: Vec<(usize, Roi)> = vec![];
+        for (&(i, search), d) in searched.iter().zip(decoded) {
+            let ((v, p), left, _, _) = hands[i];
+            let (elbow, wrist) = arms[usize::from(!left)];
+            let body = &bodies[v][p];
+            let w = Vector2::new(body[wrist][0], body[wrist][1]);
+            let forearm = (w - Vector2::new(body[elbow][0], body[elbow][1])).norm();
+            // The palm whose wrist is nearest the body's wrist, within reach of it.
+            let nearest = d
+                .palms
+                .iter()
+                .map(|q| palm::WorkPalm::new(q, &search, pw, ph))
+                .filter(|q| (q.wrist - w).norm() < track::PALM_WRIST_REACH * forearm)
+                .min_by(|a, b| (a.wrist - w).norm().total_cmp(&(b.wrist - w).norm()));
+            if let Some(r) = nearest.and_then(|q| q.hand_roi(track::HAND_MIN_SIDE * forearm)) {
+                from_palm.push((i, r));
             }
         }
         times.outputs += tt.elapsed().as_secs_f64();
-        jobs = next;
+        for (i, r) in hand_pass(model, &from_palm, &crop_of, opts, times, runs, crops)? {
+            next[i] = r.and_then(|(work, _)| track::hand_roi_from_landmarks(&work));
+            seeded[i] = true;
+        }
     }
-    Ok(())
+    // The last pass, from the landmarks: the hand's keypoints.
+    let tracked: Vec<(usize, Roi)> = (0..hands.len())
+        .filter_map(|i| next[i].map(|r| (i, r)))
+        .collect();
+    for (i, r) in hand_pass(model, &tracked, &crop_of, opts, times, runs, crops)? {
+        let Some((work, _)) = r else { continue };
+        let ((v, p), left, _, _) = hands[i];
+        palm_seeds[v] += usize::from(seeded[i]);
+        let first = if left { kp::LEFT_HAND } else { kp::RIGHT_HAND };
+        let person = &mut people[v][p];
+        for (j, q) in to_frame_points(&states[v].space, &work)
+            .into_iter()
+            .enumerate()
+        {
+            person[first + j] = q;
+        }
+    }
+    Ok(palm_seeds)
+}
+
+/// One run of the hand model over the crops `jobs` (hand index, crop): per job its landmarks
+/// (working space) and presence where it sees a hand (presence at least `--min-presence`).
+#[allow(clippy::type_complexity)]
+fn hand_pass<'a>(
+    model: &mut Model,
+    jobs: &[(usize, Roi)],
+    crop_of: &dyn Fn(usize, Roi) -> (&'a RgbImage, PixelSpace, Roi),
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut [usize; 2],
+) -> Result<Vec<(usize, Option<(Vec<[f64; 3]>, f64)>)>> {
+    if jobs.is_empty() {
+        return Ok(vec![]);
+    }
+    let [iw, ih] = model.cfg.size;
+    let batch: Vec<(&RgbImage, PixelSpace, Roi)> =
+        jobs.iter().map(|&(i, r)| crop_of(i, r)).collect();
+    crops[1] += batch.len();
+    let decoded = model.run(&batch, opts, times, runs)?;
+    let tt = Instant::now();
+    let out = jobs
+        .iter()
+        .zip(decoded)
+        .map(|(&(i, r), d)| {
+            let seen = d.presence >= opts.min_presence;
+            (
+                i,
+                seen.then(|| (r.points_to_work(&d.points, iw, ih), d.presence)),
+            )
+        })
+        .collect();
+    times.outputs += tt.elapsed().as_secs_f64();
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -18,6 +18,19 @@ pub const HAND_FROM_LANDMARKS_SCALE: f64 = 2.0;
 /// Hand ROI centre shift towards the fingers, over the side.
 pub const HAND_FROM_LANDMARKS_SHIFT: f64 = 0.1;
 
+/// The palm detector's search square: its centre this many forearms (elbow to wrist) beyond
+/// the wrist ...
+pub const PALM_SEARCH_SHIFT: f64 = 0.35;
+/// ... and its side this many forearms (the hand, about 0.75 forearms from wrist to fingertip,
+/// in any direction from the wrist, fills about a third of it, as the palm detector's training
+/// images hold hands).
+pub const PALM_SEARCH_SCALE: f64 = 2.2;
+/// A hand crop from a palm is at least this many forearms wide (a hand is about 0.75 forearms
+/// from wrist to fingertip).
+pub const HAND_MIN_SIDE: f64 = 0.9;
+/// A palm belongs to the arm when its wrist lies within this many forearms of the body's wrist.
+pub const PALM_WRIST_REACH: f64 = 0.75;
+
 fn v(p: &[f64; 3]) -> Vector2<f64> {
     Vector2::new(p[0], p[1])
 }
@@ -41,6 +54,18 @@ pub fn hand_roi_from_body(l: &[[f64; 3]], left: bool) -> Option<Roi> {
         d,
     );
     (r.is_valid() && d.norm() > 0.5).then_some(r)
+}
+
+/// The palm detector's upright search square about a wrist (working space) from the arm's
+/// elbow and wrist.
+pub fn palm_search_roi(elbow: &[f64; 3], wrist: &[f64; 3]) -> Option<Roi> {
+    let f = v(wrist) - v(elbow);
+    let r = Roi::square_up(
+        v(wrist) + f * PALM_SEARCH_SHIFT,
+        PALM_SEARCH_SCALE * f.norm(),
+        Vector2::new(0.0, -1.0),
+    );
+    (r.is_valid() && f.norm() > 2.0).then_some(r)
 }
 
 /// The ROI of a hand from its 21 landmarks (working space): rotated so that the wrist (0) to
@@ -93,6 +118,19 @@ pub fn keypoint_box(points: &[[f64; 3]], min_conf: f64) -> Option<[f64; 4]> {
         ];
     }
     (b.iter().all(|x| x.is_finite()) && b[2] > b[0] && b[3] > b[1]).then_some(b)
+}
+
+/// Intersection over union of two boxes `[x0, y0, x1, y1]`.
+pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
