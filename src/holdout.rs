@@ -37,6 +37,14 @@ pub struct HoldoutStats {
     pub tri_coverage: f64,
     /// With a DLT point.
     pub dlt_coverage: f64,
+    /// Samples where all three have a point: the like-for-like comparison.
+    pub common_samples: usize,
+    /// The fit's median over those.
+    pub fit_px_common: Option<f64>,
+    /// The triangulation's.
+    pub tri_px_common: Option<f64>,
+    /// The DLT's.
+    pub dlt_px_common: Option<f64>,
 }
 
 /// The leave-one-out report of a take.
@@ -61,12 +69,17 @@ impl HoldoutReport {
             self.take, self.min_conf
         );
         s.push_str(&format!(
-            "  {:<10} {:>8} {:>16} {:>16} {:>16}\n",
-            "view", "samples", "fit", "triangulation", "plain DLT"
+            "  {:<10} {:>8} {:>16} {:>16} {:>16}   {:>26}\n",
+            "view",
+            "samples",
+            "fit",
+            "triangulation",
+            "plain DLT",
+            "where all three: fit / tri / DLT"
         ));
         for r in self.views.iter().chain(std::iter::once(&self.overall)) {
             s.push_str(&format!(
-                "  {:<10} {:>8} {:>8} ({:>4.0}%) {:>8} ({:>4.0}%) {:>8} ({:>4.0}%)\n",
+                "  {:<10} {:>8} {:>8} ({:>4.0}%) {:>8} ({:>4.0}%) {:>8} ({:>4.0}%)   {:>6} {:>6} / {:>5} / {:>5}\n",
                 r.view,
                 r.samples,
                 f(r.fit_px),
@@ -74,7 +87,11 @@ impl HoldoutReport {
                 f(r.tri_px),
                 100.0 * r.tri_coverage,
                 f(r.dlt_px),
-                100.0 * r.dlt_coverage
+                100.0 * r.dlt_coverage,
+                r.common_samples,
+                f(r.fit_px_common),
+                f(r.tri_px_common),
+                f(r.dlt_px_common)
             ));
         }
         s
@@ -118,6 +135,12 @@ fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
     };
     let ((fit_px, fit_coverage), (tri_px, tri_coverage), (dlt_px, dlt_coverage)) =
         (col(0), col(1), col(2));
+    let common: Vec<[f64; 3]> = d
+        .iter()
+        .filter_map(|x| Some([x[0]?, x[1]?, x[2]?]))
+        .collect();
+    let common_median =
+        |i: usize| crate::eval::median(&common.iter().map(|c| c[i]).collect::<Vec<f64>>());
     HoldoutStats {
         view: view.to_string(),
         samples: d.len(),
@@ -127,6 +150,10 @@ fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
         fit_coverage,
         tri_coverage,
         dlt_coverage,
+        common_samples: common.len(),
+        fit_px_common: common_median(0),
+        tri_px_common: common_median(1),
+        dlt_px_common: common_median(2),
     }
 }
 
@@ -212,4 +239,33 @@ pub fn leave_one_out(
         views,
         overall: stats("overall", &all),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn medians_per_method_and_where_all_three_exist() {
+        let d = [
+            [Some(1.0), Some(2.0), Some(3.0)],
+            [Some(10.0), None, Some(5.0)],
+            [Some(4.0), Some(1.0), Some(1.0)],
+            [None, None, Some(7.0)],
+        ];
+        let s = stats("cam01", &d);
+        assert_eq!((s.samples, s.common_samples), (4, 2));
+        assert_eq!(
+            (s.fit_px, s.tri_px, s.dlt_px),
+            (Some(4.0), Some(1.5), Some(4.0))
+        );
+        assert_eq!(
+            (s.fit_coverage, s.tri_coverage, s.dlt_coverage),
+            (0.75, 0.5, 1.0)
+        );
+        assert_eq!(
+            (s.fit_px_common, s.tri_px_common, s.dlt_px_common),
+            (Some(2.5), Some(1.5), Some(2.0))
+        );
+    }
 }

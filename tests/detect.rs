@@ -419,6 +419,20 @@ fn a_body_without_hand_points_gets_hands_from_palms() {
     let built_in = ehm_gpu::detect::config::DEFAULT_CONFIG;
     let hand = &built_in[built_in.find("[hand]").unwrap()..];
     let out = dir.path().join("kp");
+    // Anchors that are not the model's: an error naming the model and the anchor count.
+    let wrong = PALM_CONFIG.replace("min_score = 0.5 }", "min_score = 0.5, strides = [16] }");
+    let opts = DetectOptions {
+        config: Config::parse(&format!("{body}\n{hand}\n{wrong}"), "models.toml").unwrap(),
+        ..options()
+    };
+    let e = detect::detect_take(&take, Some(&out), &opts, &Progress::hidden())
+        .unwrap_err()
+        .to_string();
+    eprintln!("{e}");
+    assert!(
+        e.contains("palm_detection_full.onnx") && e.contains("288"),
+        "{e}"
+    );
     for with_palm in [false, true] {
         let text = format!(
             "{body}\n{hand}\n{}",

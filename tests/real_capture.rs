@@ -245,6 +245,13 @@ fn leave_one_out_on_the_real_capture() {
     }
     let (fit, dlt) = (r.overall.fit_px.unwrap(), r.overall.dlt_px.unwrap());
     assert!(fit <= dlt, "fit {fit} px, DLT {dlt} px");
+    // Like for like: over the detections all three cover (here nearly all of them).
+    let o = &r.overall;
+    assert!(o.common_samples as f64 >= 0.95 * o.samples as f64, "{o:?}");
+    assert!(
+        o.fit_px_common.unwrap() <= o.dlt_px_common.unwrap(),
+        "{o:?}"
+    );
 }
 
 fn main() {
