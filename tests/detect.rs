@@ -973,6 +973,36 @@ fn crop_warp_samples_where_the_crop_maps(b: &dyn ehm_gpu::backend::Backend) {
             "{worst} {worst_cpu}"
         );
     }
+    // Calls of other sizes one after another (the GPU keeps its buffers between calls, growing
+    // them when a call needs more): a larger frame with more and larger crops, then the first
+    // call again; each as the CPU warps it.
+    let big = image::RgbImage::from_fn(512, 384, |x, y| {
+        image::Rgb([(x / 2) as u8, (y / 2) as u8, (x + y) as u8])
+    });
+    let more: Vec<CropJob> = jobs.iter().chain(&jobs).copied().collect();
+    let larger = ehm_gpu::detect::config::ModelConfig {
+        size: [96, 80],
+        ..base.clone()
+    };
+    let small = ehm_gpu::detect::config::ModelConfig {
+        size: [64, 48],
+        ..base
+    };
+    for (img, js, cfg) in [
+        (&frame, &jobs[..], &small),
+        (&big, &more[..], &larger),
+        (&frame, &jobs[..], &small),
+    ] {
+        let got = b.crop(img, js, cfg).unwrap();
+        let cpu = ehm_gpu::detect::crop::warp_jobs(img, js, cfg);
+        assert_eq!(got.len(), cpu.len());
+        let worst = got
+            .iter()
+            .zip(&cpu)
+            .map(|(a, c)| (a - c).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 2e-3, "{} {:?}: {worst}", b.name(), cfg.size);
+    }
 }
 
 fn main() {

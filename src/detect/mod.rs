@@ -8,7 +8,9 @@
 //! where it can be by the other views (the person's keypoints triangulated from the views that
 //! still track it, projected into this one). With a heatmap or SimCC model the crop is the
 //! previous frame's keypoint box, else the whole frame. Hands: a square from the body's wrist
-//! and hand points, refined once from the hand model's own landmarks. Crops of every view of a
+//! and hand points (BlazePose), else, or where the hand model sees no hand there, from the palm
+//! a palm detector finds about the wrist (when configured, for any body with elbows and
+//! wrists); refined once from the hand model's own landmarks. Crops of every view of a
 //! frame run as one batch (in runs of at most the batch size the model takes). Fisheye and
 //! radial-tangential frames are undistorted inside the crop warp ([`crop`]); keypoints are
 //! written in the take's declared keypoint space (take.json `keypoint_space`, default raw).

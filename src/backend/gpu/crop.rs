@@ -1,6 +1,8 @@
 //! GPU crop warp of stage 1 (twin of [`crate::detect::crop::warp`]): per frame one dispatch over
 //! (crop, input pixel), the frame uploaded once as packed RGB words, every crop of it read back
-//! in one copy.
+//! in one copy, in one submission and one wait. The buffers (frame, crops, jobs, parameters,
+//! read-back) are kept between frames ([`CropBuffers`]) and grown only when a frame or a crop
+//! batch needs more.
 
 use super::camera::GpuCamera;
 use super::context::GpuContext;
@@ -92,9 +94,47 @@ fn pack_job(job: &CropJob) -> CropJobGpu {
     }
 }
 
-/// The crops `jobs` of `frame` as `model`'s inputs, one after another.
+/// The crop warp's device buffers, kept between calls.
+pub struct CropBuffers {
+    frame: wgpu::Buffer,
+    jobs: wgpu::Buffer,
+    out: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    params: wgpu::Buffer,
+}
+
+impl CropBuffers {
+    fn new(ctx: &GpuContext, frame_bytes: u64, jobs: usize, out_bytes: u64) -> CropBuffers {
+        CropBuffers {
+            frame: ctx.storage("frame", frame_bytes),
+            jobs: ctx.storage(
+                "crop jobs",
+                (jobs * std::mem::size_of::<CropJobGpu>()) as u64,
+            ),
+            out: ctx.storage("crops", out_bytes),
+            staging: ctx.buffer(
+                "crops readback",
+                out_bytes,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            ),
+            params: ctx.uniform("crop params", &CropParams::default()),
+        }
+    }
+
+    /// Whether these buffers hold a frame of `frame_bytes`, `jobs` crops and `out_bytes` of
+    /// output.
+    fn fits(&self, frame_bytes: u64, jobs: usize, out_bytes: u64) -> bool {
+        self.frame.size() >= frame_bytes
+            && self.jobs.size() >= (jobs * std::mem::size_of::<CropJobGpu>()) as u64
+            && self.out.size() >= out_bytes
+    }
+}
+
+/// The crops `jobs` of `frame` as `model`'s inputs, one after another, in `buffers` (created or
+/// grown as needed).
 pub fn run(
     ctx: &GpuContext,
+    buffers: &mut Option<CropBuffers>,
     frame: &RgbImage,
     jobs: &[CropJob],
     model: &ModelConfig,
@@ -118,18 +158,38 @@ pub fn run(
         .map(|p| p.0[0] as u32 | (p.0[1] as u32) << 8 | (p.0[2] as u32) << 16)
         .collect();
     let kernel = ctx.kernel("detect/crop.wgsl", "main")?;
-    let frame_buf = ctx.upload("frame", &packed);
     let chunk = ((ctx.max_binding() / (per as u64 * 4)) as usize).clamp(1, jobs.len());
-    let out_buf = ctx.storage("crops", (chunk * per * 4) as u64);
+    let out_bytes = (chunk * per * 4) as u64;
+    if !buffers
+        .as_ref()
+        .is_some_and(|b| b.fits(frame_bytes, chunk, out_bytes))
+    {
+        // Grow to what this call needs and at least what the old buffers held.
+        let (f, j, o) = buffers.as_ref().map_or((0, 0, 0), |b| {
+            (
+                b.frame.size(),
+                b.jobs.size() as usize / std::mem::size_of::<CropJobGpu>(),
+                b.out.size(),
+            )
+        });
+        *buffers = Some(CropBuffers::new(
+            ctx,
+            frame_bytes.max(f),
+            chunk.max(j),
+            out_bytes.max(o),
+        ));
+    }
+    let b = buffers.as_ref().expect("buffers made above");
+    ctx.write(&b.frame, &packed);
     let mut out = Vec::with_capacity(jobs.len() * per);
     for part in jobs.chunks(chunk) {
         let packed_jobs: Vec<CropJobGpu> = part.iter().map(pack_job).collect();
-        let job_buf = ctx.upload("crop jobs", &packed_jobs);
+        ctx.write(&b.jobs, &packed_jobs);
         let m = &model.mean;
         let s = &model.std;
-        let params = ctx.uniform(
-            "crop params",
-            &CropParams {
+        ctx.write(
+            &b.params,
+            std::slice::from_ref(&CropParams {
                 frame_w: frame.width(),
                 frame_h: frame.height(),
                 in_w: iw,
@@ -140,17 +200,19 @@ pub fn run(
                 mean: Vec4([m[0], m[1], m[2], model.scale]),
                 sdev: Vec4([s[0], s[1], s[2], 1.0]),
                 ..Default::default()
-            },
+            }),
         );
+        let bytes = (part.len() * per * 4) as u64;
         let mut enc = ctx.encoder();
         ctx.dispatch(
             &mut enc,
             &kernel,
-            &[&params, &frame_buf, &job_buf, &out_buf],
+            &[&b.params, &b.frame, &b.jobs, &b.out],
             (part.len() * (iw * ih) as usize).div_ceil(64) as u32,
         );
-        ctx.submit_wait(enc)?;
-        out.extend(ctx.read::<f32>(&out_buf, 0, (part.len() * per) as u64)?);
+        enc.copy_buffer_to_buffer(&b.out, 0, &b.staging, 0, bytes);
+        ctx.submit(enc);
+        out.extend(ctx.map_read::<f32>(&b.staging, bytes)?);
     }
     Ok(out)
 }

@@ -26,6 +26,7 @@ pub struct GpuBackend {
     pub ctx: Arc<GpuContext>,
     model: Mutex<Option<Arc<skin::GpuModel>>>,
     budget: std::sync::atomic::AtomicU64,
+    crop_buffers: Mutex<Option<crop::CropBuffers>>,
 }
 
 impl GpuBackend {
@@ -35,6 +36,7 @@ impl GpuBackend {
             ctx: Arc::new(GpuContext::new(req)?),
             model: Mutex::new(None),
             budget: std::sync::atomic::AtomicU64::new(fit::DEFAULT_BUDGET),
+            crop_buffers: Mutex::new(None),
         })
     }
 
@@ -109,7 +111,11 @@ impl Backend for GpuBackend {
         model: &crate::detect::config::ModelConfig,
     ) -> Result<Vec<f32>> {
         self.ctx.alive()?;
-        crop::run(&self.ctx, frame, jobs, model)
+        let mut buffers = self
+            .crop_buffers
+            .lock()
+            .map_err(|_| crate::error::Error::gpu("the crop warp's buffers were poisoned"))?;
+        crop::run(&self.ctx, &mut buffers, frame, jobs, model)
     }
 
     fn set_memory_budget(&self, bytes: u64) {
