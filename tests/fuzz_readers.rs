@@ -223,7 +223,23 @@ fn readers_survive_mutated_inputs() {
         out.add("hands_meanr", &m).unwrap();
         out.finish().unwrap();
     }
+    // The detect stage's models config, every section filled.
+    let models = root.join("models.toml");
+    std::fs::write(
+        &models,
+        format!(
+            "{}\n[detector]\nfile = \"det.onnx\"\nlayout = \"nchw\"\nsize = [320, 320]\ncrop = {{ rule = \"whole\" }}\noutput = {{ kind = \"boxes\", output = \"dets\", min_score = 0.5, class = 0 }}\n\n[palm]\nfile = \"palm.onnx\"\nlayout = \"nhwc\"\nsize = [192, 192]\ncrop = {{ rule = \"palm\" }}\noutput = {{ kind = \"mediapipe_palm\", boxes = \"Identity\", scores = \"Identity_1\", min_score = 0.5, strides = [8, 16, 16, 16] }}\n",
+            ehm_gpu::detect::config::DEFAULT_CONFIG
+        ),
+    )
+    .unwrap();
+    assert!(ehm_gpu::detect::config::Config::read(Some(&models)).is_ok());
     let readers: Vec<(&str, PathBuf, Reader)> = vec![
+        (
+            "models_toml",
+            models,
+            Box::new(|p| ehm_gpu::detect::config::Config::read(Some(p)).is_ok()),
+        ),
         (
             "pose2sim_calib",
             toml,

@@ -175,20 +175,21 @@ pub fn decode(
         OutputKind::MediapipePalm {
             min_score, strides, ..
         } => {
-            let anchors = super::palm::anchors(iw, ih, strides);
+            let count = super::palm::anchor_count(iw, ih, strides);
             let per = 4 + 2 * super::palm::PALM_POINTS;
             let (reg, sc) = (&outputs[0], &outputs[1]);
-            if reg.shape.len() != 3 || reg.shape[1] != anchors.len() || reg.shape[2] != per {
+            if reg.shape.len() != 3 || reg.shape[1] as u64 != count || reg.shape[2] != per {
                 return Err(Error::invalid(
                     model,
                     "palm regressions",
                     format!(
-                        "(N, {}, {per}) for a {iw} x {ih} input with strides {strides:?}, found {:?}",
-                        anchors.len(),
+                        "(N, {count}, {per}) for a {iw} x {ih} input with strides {strides:?}, found {:?}",
                         reg.shape
                     ),
                 ));
             }
+            // Only now made: as many as the model's output holds.
+            let anchors = super::palm::anchors(iw, ih, strides);
             let palms = super::palm::decode(
                 item(reg, b, anchors.len() * per, "palm regressions", model)?,
                 item(sc, b, anchors.len(), "palm scores", model)?,

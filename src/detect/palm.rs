@@ -39,6 +39,15 @@ pub struct Palm {
     pub points: [[f64; 2]; PALM_POINTS],
 }
 
+/// The number of anchors of a `iw` x `ih` input with layer strides `strides` (computed without
+/// making them, to check a model's output against it first).
+pub fn anchor_count(iw: u32, ih: u32, strides: &[u32]) -> u64 {
+    strides
+        .iter()
+        .map(|&s| 2 * iw.div_ceil(s) as u64 * ih.div_ceil(s) as u64)
+        .sum()
+}
+
 /// The anchor centres (input pixels) of a `iw` x `ih` input with layer strides `strides`.
 pub fn anchors(iw: u32, ih: u32, strides: &[u32]) -> Vec<[f64; 2]> {
     let mut out = vec![];
@@ -198,6 +207,9 @@ mod tests {
     fn palm_detection_full_has_2016_anchors() {
         let a = anchors(192, 192, &[8, 16, 16, 16]);
         assert_eq!(a.len(), 2016);
+        assert_eq!(anchor_count(192, 192, &[8, 16, 16, 16]), 2016);
+        assert_eq!(anchor_count(100, 60, &[16, 32]), 2 * (7 * 4 + 4 * 2));
+        assert_eq!(anchors(100, 60, &[16, 32]).len(), 2 * (7 * 4 + 4 * 2));
         // The first two share the first 8-pixel cell; the stride-16 grid starts at 1152, with
         // six anchors per cell.
         assert_eq!(a[0], [4.0, 4.0]);
