@@ -481,6 +481,84 @@ fn a_body_without_hand_points_gets_hands_from_palms() {
     }
 }
 
+/// A second real capture: Pose2Sim's walking demo (100 frames, the same 4 cameras as the static
+/// trial, from the pose2sim wheel), with the static trial's calibration: `detect` finds the
+/// person in every view-frame, the detections triangulate through the calibration (nearly every
+/// body point, a few pixels of reprojection), the person walks (the hips move), and leave one
+/// camera out the fit covers every held-out detection at an error no worse than the plain
+/// DLT's.
+fn detects_and_evaluates_the_walking_demo() {
+    let src = PathBuf::from(std::env::var_os("EHM_POSE2SIM_WALK").unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("walk");
+    std::fs::create_dir_all(take.join("videos")).unwrap();
+    for c in 1..=4 {
+        let f = format!("cam0{c}.mp4");
+        std::fs::copy(src.join(&f), take.join("videos").join(&f)).unwrap();
+    }
+    std::fs::copy(
+        common::shared_path(DATA).join("Calib_qualisys.toml"),
+        take.join("Calib_qualisys.toml"),
+    )
+    .unwrap();
+    let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
+    for v in &r.views {
+        assert_eq!((v.frames, v.detected), (100, 100), "{v:?}");
+    }
+    let tk = ehm_gpu::pipeline::open_take_inputs(&take).unwrap();
+    let tri = triangulate(&tk);
+    let valid = tri.valid();
+    let body = [0usize, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14];
+    let mut err = vec![];
+    for f in 0..tk.frames {
+        for &k in &body {
+            if valid[[f, k]] == 1 {
+                err.push(tri.reproj_px[[f, k]] as f64);
+            }
+        }
+    }
+    err.sort_by(f64::total_cmp);
+    let n = tk.frames * body.len();
+    let median = err[err.len() / 2];
+    let hip = |f: usize| {
+        let x = tri.points.slice(ndarray::s![f, kp::MID_HIP, ..]);
+        nalgebra::Vector3::new(x[0] as f64, x[1] as f64, x[2] as f64)
+    };
+    let moved = (hip(tk.frames - 1) - hip(0)).norm();
+    eprintln!(
+        "walking demo: body points {} of {n}, median reprojection {median:.2} px; the hips move {moved:.2} m",
+        err.len()
+    );
+    assert!(
+        err.len() as f64 >= 0.95 * n as f64 && median < 5.0,
+        "{} {median}",
+        err.len()
+    );
+    assert!(moved > 0.4, "{moved} m");
+    let model = ehm_gpu::model::synth::model(0);
+    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), &tk);
+    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
+    let rep = ehm_gpu::holdout::leave_one_out(
+        &CpuBackend::new(),
+        &model,
+        &tk,
+        &tri_opts,
+        &opts,
+        None,
+        tri_opts.min_conf,
+        &Progress::hidden(),
+    )
+    .unwrap();
+    eprintln!("{}", rep.text());
+    let o = &rep.overall;
+    assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 1.0, "{o:?}");
+    assert!(o.fit_px.unwrap() <= o.dlt_px.unwrap(), "{o:?}");
+    assert!(
+        o.fit_px_common.unwrap() <= 1.05 * o.dlt_px_common.unwrap(),
+        "{o:?}"
+    );
+}
+
 /// Errors a user meets, each naming what is wrong.
 fn clear_errors() {
     let (dir, take) = photo_take(&["cam01"]);
@@ -1065,6 +1143,17 @@ fn main() {
             "detect_a_body_without_hand_points_gets_hands_from_palms",
             &video,
             a_body_without_hand_points_gets_hands_from_palms,
+        ),
+        common::trial(
+            "detect_detects_and_evaluates_the_walking_demo",
+            &[
+                Need::Ort,
+                Need::Shared(MODELS),
+                Need::Shared(DATA),
+                Need::Ffmpeg,
+                Need::Pose2simWalk,
+            ],
+            detects_and_evaluates_the_walking_demo,
         ),
         common::trial(
             "detect_heatmap_and_simcc_models_decode_to_sub_pixel_accuracy",

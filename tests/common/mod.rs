@@ -62,6 +62,9 @@ pub enum Need {
     Blender,
     /// The ONNX Runtime library at `ORT_DYLIB_PATH` (CI downloads the onnxruntime wheel's).
     Ort,
+    /// Pose2Sim's walking demo videos (`cam01.mp4` .. `cam04.mp4`) in the folder
+    /// `EHM_POSE2SIM_WALK` (CI unpacks them from the pose2sim wheel on PyPI).
+    Pose2simWalk,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -107,6 +110,20 @@ fn missing(needs: &[Need]) -> Option<String> {
                     return Some(format!(
                         "no Blender with numpy ({b}; .ci/run installs Debian's blender and python3-numpy)"
                     ));
+                }
+            }
+            Need::Pose2simWalk => {
+                let ok = std::env::var_os("EHM_POSE2SIM_WALK").is_some_and(|p| {
+                    (1..=4).all(|c| {
+                        std::path::Path::new(&p)
+                            .join(format!("cam0{c}.mp4"))
+                            .is_file()
+                    })
+                });
+                if !ok {
+                    return Some(
+                        "EHM_POSE2SIM_WALK does not name a folder with cam01.mp4 .. cam04.mp4 (.ci/run unpacks Pose2Sim's walking demo from the pose2sim wheel)".into(),
+                    );
                 }
             }
             Need::Ort => {
