@@ -335,18 +335,7 @@ fn a_view_that_loses_the_person_is_seeded_by_the_others() {
     assert!(after + 3 >= before, "{before} -> {after}");
 }
 
-/// The `[palm]` config for the real palm detector of ../shared/models.
-const PALM_CONFIG: &str = r#"
-[palm]
-file = "mediapipe/palm_detection_full.onnx"
-input = "input_1"
-layout = "nhwc"
-size = [192, 192]
-colour = "rgb"
-scale = 255.0
-crop = { rule = "palm" }
-output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1", min_score = 0.5 }
-"#;
+use ehm_gpu::detect::config::PALM_CONFIG;
 
 /// A body model without hand points (COCO-17 heatmaps) gets its hands from the real palm
 /// detector: on a real frame of the capture (cam04, frame 0, both hands visible), a tiny model
@@ -355,7 +344,6 @@ output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1", m
 /// from palms, within a few pixels of the hands MediaPipe finds from its own hand points (the
 /// built-in config), and without the palm detector that body has no hands.
 fn a_body_without_hand_points_gets_hands_from_palms() {
-    use common::onnx::{initializer, model, node, Node};
     let src = common::shared_path(DATA);
     let dir = tempfile::tempdir().unwrap();
     let take = dir.path().join("one");
@@ -392,23 +380,10 @@ fn a_body_without_hand_points_gets_hands_from_palms() {
         let y = ((q[1] - 960.0) / 1920.0 * ih as f64 + ih as f64 / 2.0).floor() as usize;
         hm[(coco * ih + y) * iw + x] = 1.0;
     }
-    let nodes = vec![
-        Node {
-            ints: vec![("axes", vec![1, 2, 3])],
-            int: vec![("keepdims", 0)],
-            ..node("ReduceMean", &["image"], "m")
-        },
-        node("Mul", &["m", "zero"], "z"),
-        node("Add", &["fixed", "z"], "heatmaps"),
-    ];
-    let onnx = model(
+    let onnx = common::onnx::fixed_output(
         ("image", &[1, 3, ih as i64, iw as i64]),
-        &[("heatmaps", &[1, 17, ih as i64, iw as i64])],
-        &nodes,
-        &[
-            initializer("zero", &[1], &[0.0]),
-            initializer("fixed", &[1, 17, ih as i64, iw as i64], &hm),
-        ],
+        ("heatmaps", &[1, 17, ih as i64, iw as i64]),
+        &hm,
     );
     let file = dir.path().join("coco.onnx");
     std::fs::write(&file, onnx).unwrap();
@@ -895,7 +870,6 @@ fn the_head_track_picks_the_wearer_among_two_people() {
 /// that agrees with the wearer's proposal (the left person), though it scores lower. Its other
 /// box gives the second person, listed after the one followed.
 fn a_person_detector_seeds_the_search() {
-    use common::onnx::{initializer, model, node, Node};
     // The whole 1024 x 512 frame padded into 320 x 320: 3.2 frame pixels per input pixel, input
     // y = (frame y + 256) / 3.2. Boxes (frame): right [560, 20, 1000, 512], left [150, 60, 300,
     // 420] (overlapping the wearer's proposal, about [172, 78, 272, 378], by IoU 0.56).
@@ -914,24 +888,8 @@ fn a_person_detector_seeds_the_search() {
     let fixed = [
         r[0], r[1], r[2], r[3], 0.9, 0.0, l[0], l[1], l[2], l[3], 0.8, 0.0,
     ];
-    let nodes = vec![
-        Node {
-            ints: vec![("axes", vec![1, 2, 3])],
-            int: vec![("keepdims", 0)],
-            ..node("ReduceMean", &["images"], "m")
-        },
-        node("Mul", &["m", "zero"], "z"),
-        node("Add", &["fixed", "z"], "boxes"),
-    ];
-    let onnx = model(
-        ("images", &[1, 3, 320, 320]),
-        &[("boxes", &[1, 2, 6])],
-        &nodes,
-        &[
-            initializer("zero", &[1], &[0.0]),
-            initializer("fixed", &[1, 2, 6], &fixed),
-        ],
-    );
+    let onnx =
+        common::onnx::fixed_output(("images", &[1, 3, 320, 320]), ("boxes", &[1, 2, 6]), &fixed);
     for (head, face_x) in [(None, 734.0), (Some([-1.74, 3.0, 0.768]), 222.0)] {
         let (dir, take) = two_people_take(head);
         let file = dir.path().join("detector.onnx");

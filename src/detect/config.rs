@@ -300,6 +300,21 @@ crop = { rule = "hand" }
 output = { kind = "mediapipe_hand", landmarks = "Identity", presence = "Identity_1" }
 "#;
 
+/// The `[palm]` section for MediaPipe's palm detector of `../shared/models`
+/// (`mediapipe/palm_detection_full.onnx`), to append to a config that has a `[hand]` model
+/// (such as [`DEFAULT_CONFIG`]); not in the built-in config (README: measured).
+pub const PALM_CONFIG: &str = r#"
+[palm]
+file = "mediapipe/palm_detection_full.onnx"
+input = "input_1"
+layout = "nhwc"
+size = [192, 192]
+colour = "rgb"
+scale = 255.0
+crop = { rule = "palm" }
+output = { kind = "mediapipe_palm", boxes = "Identity", scores = "Identity_1", min_score = 0.5 }
+"#;
+
 impl Config {
     /// Parses a config; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Config> {

@@ -24,7 +24,8 @@ pub struct Decoded {
 /// Landmarks of MediaPipe's pose model (33 BlazePose points and 6 auxiliary ones).
 pub const MEDIAPIPE_POSE_POINTS: usize = 39;
 
-fn sigmoid(x: f64) -> f64 {
+/// The logistic function.
+pub(super) fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 

@@ -1150,7 +1150,7 @@ fn hands_frame(
         .filter_map(|i| hands[i].2.map(|r| (i, r)))
         .collect();
     for (i, r) in hand_pass(model, &from_body, &crop_of, opts, times, runs, crops)? {
-        next[i] = r.and_then(|(work, _)| track::hand_roi_from_landmarks(&work));
+        next[i] = r.and_then(|work| track::hand_roi_from_landmarks(&work));
     }
     if let Some(pm) = palm {
         let [pw, ph] = pm.cfg.size;
@@ -1158,10 +1158,7 @@ fn hands_frame(
             .filter(|&i| next[i].is_none())
             .filter_map(|i| hands[i].3.map(|r| (i, r)))
             .collect();
-        let batch: Vec<(&RgbImage, PixelSpace, Roi)> =
-            searched.iter().map(|&(i, r)| crop_of(i, r)).collect();
-        crops[1] += batch.len();
-        let decoded = pm.run(&batch, opts, times, runs)?;
+        let decoded = run_hand_crops(pm, &searched, &crop_of, opts, times, runs, crops)?;
         let tt = Instant::now();
         let mut from_palm: Vec<(usize, Roi)> = vec![];
         for (&(i, search), d) in searched.iter().zip(decoded) {
@@ -1183,7 +1180,7 @@ fn hands_frame(
         }
         times.outputs += tt.elapsed().as_secs_f64();
         for (i, r) in hand_pass(model, &from_palm, &crop_of, opts, times, runs, crops)? {
-            next[i] = r.and_then(|(work, _)| track::hand_roi_from_landmarks(&work));
+            next[i] = r.and_then(|work| track::hand_roi_from_landmarks(&work));
             seeded[i] = true;
         }
     }
@@ -1192,7 +1189,7 @@ fn hands_frame(
         .filter_map(|i| next[i].map(|r| (i, r)))
         .collect();
     for (i, r) in hand_pass(model, &tracked, &crop_of, opts, times, runs, crops)? {
-        let Some((work, _)) = r else { continue };
+        let Some(work) = r else { continue };
         let ((v, p), left, _, _) = hands[i];
         palm_seeds[v] += usize::from(seeded[i]);
         let first = if left { kp::LEFT_HAND } else { kp::RIGHT_HAND };
@@ -1207,9 +1204,29 @@ fn hands_frame(
     Ok(palm_seeds)
 }
 
+/// `model` (the hand model or the palm detector) on the crops `jobs` (hand index, crop), counted
+/// as hand crops.
+#[allow(clippy::too_many_arguments)]
+fn run_hand_crops<'a>(
+    model: &mut Model,
+    jobs: &[(usize, Roi)],
+    crop_of: &dyn Fn(usize, Roi) -> (&'a RgbImage, PixelSpace, Roi),
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut [usize; 2],
+) -> Result<Vec<decode::Decoded>> {
+    let batch: Vec<(&RgbImage, PixelSpace, Roi)> =
+        jobs.iter().map(|&(i, r)| crop_of(i, r)).collect();
+    crops[1] += batch.len();
+    model.run(&batch, opts, times, runs)
+}
+
+/// A hand's 21 landmarks (working space, confidence).
+type Landmarks = Vec<[f64; 3]>;
+
 /// One run of the hand model over the crops `jobs` (hand index, crop): per job its landmarks
-/// (working space) and presence where it sees a hand (presence at least `--min-presence`).
-#[allow(clippy::type_complexity)]
+/// (working space) where it sees a hand (presence at least `--min-presence`).
 fn hand_pass<'a>(
     model: &mut Model,
     jobs: &[(usize, Roi)],
@@ -1218,25 +1235,19 @@ fn hand_pass<'a>(
     times: &mut StageTimes,
     runs: &mut usize,
     crops: &mut [usize; 2],
-) -> Result<Vec<(usize, Option<(Vec<[f64; 3]>, f64)>)>> {
+) -> Result<Vec<(usize, Option<Landmarks>)>> {
     if jobs.is_empty() {
         return Ok(vec![]);
     }
     let [iw, ih] = model.cfg.size;
-    let batch: Vec<(&RgbImage, PixelSpace, Roi)> =
-        jobs.iter().map(|&(i, r)| crop_of(i, r)).collect();
-    crops[1] += batch.len();
-    let decoded = model.run(&batch, opts, times, runs)?;
+    let decoded = run_hand_crops(model, jobs, crop_of, opts, times, runs, crops)?;
     let tt = Instant::now();
     let out = jobs
         .iter()
         .zip(decoded)
         .map(|(&(i, r), d)| {
             let seen = d.presence >= opts.min_presence;
-            (
-                i,
-                seen.then(|| (r.points_to_work(&d.points, iw, ih), d.presence)),
-            )
+            (i, seen.then(|| r.points_to_work(&d.points, iw, ih)))
         })
         .collect();
     times.outputs += tt.elapsed().as_secs_f64();

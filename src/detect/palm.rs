@@ -12,6 +12,7 @@
 use nalgebra::Vector2;
 
 use super::crop::Roi;
+use super::decode::sigmoid;
 use super::track::iou;
 use crate::error::{Error, Result};
 
@@ -68,10 +69,6 @@ pub fn anchors(iw: u32, ih: u32, strides: &[u32]) -> Vec<[f64; 2]> {
         i += run;
     }
     out
-}
-
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x.clamp(-100.0, 100.0)).exp())
 }
 
 /// The palms of one crop: `reg` the regressions (anchors x (4 + 2 x 7)), `scores` the logits

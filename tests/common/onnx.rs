@@ -138,3 +138,27 @@ pub fn model(
     bytes_field(8, &opset, &mut m);
     m
 }
+
+/// A model whose one output is the constant `values` of shape `output_shape` whatever its NCHW
+/// image input (the input enters as 0 x its mean, so that the input is used): a stand-in for a
+/// model whose outputs a test fixes.
+pub fn fixed_output(input: (&str, &[i64]), output: (&str, &[i64]), values: &[f32]) -> Vec<u8> {
+    let nodes = vec![
+        Node {
+            ints: vec![("axes", vec![1, 2, 3])],
+            int: vec![("keepdims", 0)],
+            ..node("ReduceMean", &[input.0], "m")
+        },
+        node("Mul", &["m", "zero"], "z"),
+        node("Add", &["fixed", "z"], output.0),
+    ];
+    model(
+        input,
+        &[output],
+        &nodes,
+        &[
+            initializer("zero", &[1], &[0.0]),
+            initializer("fixed", output.1, values),
+        ],
+    )
+}
