@@ -169,6 +169,34 @@ pub fn model_keypoints(
     ))
 }
 
+/// The keypoints `points` (T, 67, 3) of `motion` moved by the calibration's `offsets` (67, each
+/// in the frame of the joint its keypoint hangs from, [`points::attach_joints`]).
+pub fn with_offsets(
+    model: &SmplhModel,
+    motion: &Motion,
+    points: &Array3<f64>,
+    offsets: &[[f64; 3]],
+) -> Array3<f64> {
+    let mut out = points.clone();
+    if offsets.iter().all(|o| *o == [0.0; 3]) {
+        return out;
+    }
+    let attach = points::attach_joints(&crate::fit::kinematics::FitModel::new(model));
+    for t in 0..motion.frames().min(points.shape()[0]) {
+        let pose = crate::model::lbs::FramePose::new(
+            &model.rest_joints(&motion.betas_at(t)),
+            &motion.full_pose(t),
+        );
+        for (k, o) in offsets.iter().enumerate() {
+            let d = pose.global_r[attach[k]] * nalgebra::Vector3::from(*o);
+            for c in 0..3 {
+                out[[t, k, c]] += d[c];
+            }
+        }
+    }
+    out
+}
+
 /// The fit's view of `take` and its triangulation.
 pub fn fit_data<'a>(take: &'a Take, cams: &'a CameraTable, tri: &'a TriOutput) -> FitData<'a> {
     FitData {
@@ -181,10 +209,14 @@ pub fn fit_data<'a>(take: &'a Take, cams: &'a CameraTable, tri: &'a TriOutput) -
 }
 
 /// The fit options for `take`: keypoints whose hips sit where COCO's do (BODY_25B files) get the
-/// hip adjustment; returns the options and a notice when they changed.
+/// hip adjustment unless the keypoint calibration runs (its hip offsets replace it); returns the
+/// options and a notice when they changed.
 pub fn options_for_take(opts: &FitOptions, take: &Take) -> (FitOptions, Option<String>) {
     let mut o = opts.clone();
-    if take.body_layout == crate::io::openpose::BodyLayout::Body25b && !o.hip_adjust {
+    if take.body_layout == crate::io::openpose::BodyLayout::Body25b
+        && !o.hip_adjust
+        && !o.calibrates(take.frames)
+    {
         o.hip_adjust = true;
         return (
             o,
@@ -218,32 +250,24 @@ pub fn fit_take(
         prior,
         progress,
     )?;
-    finish_fit(
-        backend,
-        model,
-        take,
-        cams,
-        tri,
-        opts.hip_adjust,
-        quality_opts,
-        res,
-    )
+    finish_fit(backend, model, take, cams, tri, quality_opts, res)
 }
 
-/// A fitted take's outputs: the motion, its keypoints, the quality filter and the valid frames.
-#[allow(clippy::too_many_arguments)]
+/// A fitted take's outputs: the motion, its keypoints (with the calibration's offsets), the model's
+/// own keypoints, the quality filter and the valid frames.
 pub fn finish_fit(
     backend: &dyn Backend,
     model: &SmplhModel,
     take: &Take,
     cams: &CameraTable,
     tri: &TriOutput,
-    hip_adjust: bool,
     quality_opts: &QualityOptions,
     res: FitOutcome,
 ) -> Result<FitRun> {
     let motion = res.state.to_motion();
-    let keypoints = model_keypoints(backend, model, &motion, hip_adjust)?;
+    let keypoints_model = model_keypoints(backend, model, &motion, res.hip_adjusted)?;
+    let offsets = res.keypoint_offsets();
+    let keypoints = with_offsets(model, &motion, &keypoints_model, &offsets);
     let quality = quality::check_quality(
         keypoints.view(),
         take.keypoints.view(),
@@ -261,6 +285,8 @@ pub fn finish_fit(
         .collect();
     Ok(FitRun {
         motion,
+        keypoints_model,
+        keypoint_offsets: offsets,
         stages: res.stages,
         lm: res.lm,
         noise_scales: res.noise_scales,

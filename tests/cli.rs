@@ -57,6 +57,11 @@ fn main() {
         &[],
         sixty_and_thirty_fps_agree,
     ));
+    trials.push(common::trial(
+        "keypoint_calibration_recovers_detector_offsets",
+        &[],
+        keypoint_calibration_recovers_detector_offsets,
+    ));
     // The main commands with each backend, as a user runs them.
     for backend in ["cpu", "gpu"] {
         let needs: &[Need] = if backend == "gpu" { &[Need::Gpu] } else { &[] };
@@ -448,4 +453,130 @@ fn sixty_and_thirty_fps_agree() {
             "{what}: the fits are {gap:.2} mm apart, their errors {e:?} mm"
         );
     }
+}
+
+/// Body MPJPE (mm) of `fit` against `take`'s ground truth.
+fn body_mpjpe(fit: &Path, take: &Path, dir: &Path) -> f64 {
+    let ev = dir.join("eval.json");
+    ok(&["eval", "--fit", s(fit), "--take", s(take), "--json", s(&ev)]);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    r["body"]["mpjpe"]["mean_mm"].as_f64().unwrap()
+}
+
+/// Detections with COCO-like keypoint offsets (hips 6 cm off): the keypoint calibration brings
+/// the body MPJPE to within 1 mm of the same take without offsets, finds the hip offsets, writes
+/// `joints3d_model` and `keypoint_offsets`, and its offsets preset a later fit through
+/// `--keypoint-offsets`; a file without them is an error naming the file and the key.
+fn keypoint_calibration_recovers_detector_offsets() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut takes = Vec::new();
+    for profile in ["none", "coco"] {
+        let take = d.join(profile);
+        ok(&[
+            "synth",
+            "--out",
+            s(&take),
+            "--frames",
+            "120",
+            "--views",
+            "4",
+            "--seed",
+            "2",
+            "--keypoint-offsets",
+            profile,
+        ]);
+        takes.push(take);
+    }
+    let fit = |take: &Path, name: &str, extra: &[&str]| {
+        let out = d.join(format!("{name}.npz"));
+        let mut args = vec![
+            "fit",
+            "--take",
+            s(take),
+            "--out",
+            s(&out),
+            "--backend",
+            "cpu",
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let e = body_mpjpe(&out, take, d);
+        (out, e)
+    };
+    let off = ["--keypoint-calibration", "off"];
+    let (_, plain) = fit(&takes[0], "plain", &off);
+    let (_, uncalibrated) = fit(&takes[1], "coco-off", &off);
+    let (calibrated_fit, calibrated) = fit(&takes[1], "coco-on", &[]);
+    eprintln!(
+        "body MPJPE: no offsets {plain:.2} mm; COCO offsets uncalibrated {uncalibrated:.2}, calibrated {calibrated:.2}"
+    );
+    assert!(
+        uncalibrated > plain + 1.0,
+        "the offsets should cost accuracy uncalibrated"
+    );
+    assert!(
+        calibrated < plain + 1.0,
+        "calibrated {calibrated:.2} mm against {plain:.2} mm without offsets"
+    );
+    let mut npz = ehm_gpu::io::npz::NpzIn::open(&calibrated_fit).unwrap();
+    let o = npz.float("keypoint_offsets", &[Some(67), Some(3)]).unwrap();
+    // synth's COCO hips: (+-3, 5, 0.5) cm in the pelvis frame, where the fit's hips hang too.
+    // Their widening is theirs alone; how much of their height the shape takes instead (the
+    // betas move the rest hips) the data cannot tell, and joints3d does not depend on it.
+    use ehm_gpu::model::kp;
+    for (k, x) in [(kp::L_HIP, 0.03), (kp::R_HIP, -0.03)] {
+        let row = [o[[k, 0]], o[[k, 1]], o[[k, 2]]];
+        eprintln!("hip {k}: offset {row:?} m");
+        assert!(
+            (row[0] - x).abs() < 0.01,
+            "hip {k}: offset {row:?} m, widening {x} m"
+        );
+    }
+    let with = npz.float_any("joints3d").unwrap();
+    let model = npz.float_any("joints3d_model").unwrap();
+    let gap = (0..3)
+        .map(|c| (with[[0, 10, kp::L_HIP, c]] - model[[0, 10, kp::L_HIP, c]]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let len = (0..3)
+        .map(|c| o[[kp::L_HIP, c]].powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        (gap - len).abs() < 1e-4,
+        "joints3d - joints3d_model {gap} vs offset {len}"
+    );
+    // Preset from the calibrated fit, without calibrating again.
+    let (_, preset) = fit(
+        &takes[1],
+        "coco-preset",
+        &[
+            "--keypoint-offsets",
+            s(&calibrated_fit),
+            "--keypoint-calibration",
+            "off",
+        ],
+    );
+    eprintln!("preset offsets, no calibration: {preset:.2} mm");
+    assert!(preset < uncalibrated - 0.5, "preset {preset:.2} mm");
+    let bad = d.join("bad.npz");
+    let mut out = ehm_gpu::io::npz::NpzOut::create(&bad).unwrap();
+    out.add("other", &ndarray::Array2::<f32>::zeros((67, 3)))
+        .unwrap();
+    out.finish().unwrap();
+    let err = fails(&[
+        "fit",
+        "--take",
+        s(&takes[1]),
+        "--out",
+        s(&d.join("x.npz")),
+        "--keypoint-offsets",
+        s(&bad),
+    ]);
+    assert!(
+        err.contains("bad.npz") && err.contains("keypoint_offsets"),
+        "{err}"
+    );
 }

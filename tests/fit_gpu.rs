@@ -1,4 +1,5 @@
-//! The GPU fitting engine against the CPU reference: the normal equations of one linearisation,
+//! The GPU fitting engine against the CPU reference (keypoint offsets included): the normal
+//! equations of one linearisation,
 //! the exact solve's candidate, the dense kernels, the rule's twin on the device, batches that give
 //! the same fits as single takes bit for bit, and the engine's counters.
 
@@ -48,7 +49,15 @@ fn problem(frames: usize, views: usize, seed: u64, opts: &FitOptions) -> (FitPro
         head: Some(&head),
         fps: 30.0,
     };
-    let p = FitProblem::new(&model, &data, opts, None).unwrap();
+    let mut p = FitProblem::new(&model, &data, opts, None).unwrap();
+    // Keypoint calibration offsets of a few centimetres (millimetres on the hands), so every
+    // comparison covers them.
+    for k in 0..67 {
+        let a = if k < 25 { 0.03 } else { 0.008 };
+        let f = k as f64;
+        p.offsets[k] =
+            nalgebra::Vector3::new((1.3 * f).sin(), (0.7 * f + 1.0).cos(), (2.1 * f).sin()) * a;
+    }
     let mut s = FitState::from_motion(&st.motion);
     for t in 0..frames {
         for i in 0..159 {

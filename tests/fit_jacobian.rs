@@ -1,6 +1,7 @@
 //! The fit's analytic derivatives against finite differences (CPU, f64): every model joint's
-//! Jacobian for every parameter group, and the gradient of the whole cost (2D, 3D, head,
-//! smoothness, priors, joint limits, shape prior) for every unknown.
+//! Jacobian for every parameter group, the gradient of the whole cost (2D, 3D, head, smoothness,
+//! priors, joint limits, shape prior; with keypoint offsets) for every unknown, and the keypoint
+//! calibration's offsets recovered from exact observations.
 
 mod common;
 
@@ -91,7 +92,14 @@ fn cost_gradient_matches_finite_differences() {
         fps: 30.0,
     };
     let opts = FitOptions::default();
-    let problem = FitProblem::new(&model, &data, &opts, None).unwrap();
+    let mut problem = FitProblem::new(&model, &data, &opts, None).unwrap();
+    // Keypoint offsets, so the derivatives of the offsets' turn with every joint above them are
+    // covered.
+    for k in 0..67 {
+        let f = k as f64;
+        problem.offsets[k] =
+            nalgebra::Vector3::new((1.3 * f).sin(), (0.7 * f).cos(), (2.1 * f + 1.0).sin()) * 0.03;
+    }
     // Evaluate away from the truth so priors, limits and smoothness all act.
     let mut state = FitState::from_motion(&truth);
     for t in 0..3 {
@@ -227,4 +235,63 @@ fn block_solve_matches_a_dense_solve() {
             );
         }
     }
+}
+
+/// Observations made from the model's points plus known offsets (each in the frame of its joint)
+/// give those offsets back from zero, with the pose and shape at the truth, and the estimate
+/// lowers the cost.
+#[test]
+fn keypoint_offsets_are_recovered_from_exact_observations() {
+    let model = synth::model(4);
+    let (t_n, v_n) = (12, 4);
+    let truth = common::limited_motion(t_n, 5);
+    let cams = CameraTable::fixed(common::ring_cameras(v_n), t_n);
+    let out = ehm_gpu::model::lbs::skin(&model, &truth, false);
+    let plain = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
+    let offsets: Vec<[f64; 3]> = (0..67)
+        .map(|k| {
+            let (f, a) = (k as f64, if k < 25 { 0.04 } else { 0.006 });
+            [
+                (1.7 * f).sin() * a,
+                (0.9 * f).cos() * a,
+                (2.3 * f + 0.5).sin() * a,
+            ]
+        })
+        .collect();
+    let pts = ehm_gpu::pipeline::with_offsets(&model, &truth, &plain, &offsets);
+    let mut kp = ndarray::Array4::<f32>::zeros((v_n, t_n, 67, 3));
+    for v in 0..v_n {
+        for t in 0..t_n {
+            for k in 0..67 {
+                let x = nalgebra::Vector3::new(pts[[t, k, 0]], pts[[t, k, 1]], pts[[t, k, 2]]);
+                if let Some(uv) = cams.get(v, t).project(&x) {
+                    kp[[v, t, k, 0]] = uv.x as f32;
+                    kp[[v, t, k, 1]] = uv.y as f32;
+                    kp[[v, t, k, 2]] = 0.9;
+                }
+            }
+        }
+    }
+    let tri = common::exact_triangulation(&pts, v_n);
+    let problem = common::fit_problem(&model, &cams, &kp, &tri, None);
+    let state = FitState::from_motion(&truth);
+    let terms = ehm_gpu::fit::Terms::full();
+    let est = ehm_gpu::fit::calibrate::estimate(&problem, &state, terms);
+    let mut worst: f64 = 0.0;
+    for k in 0..67 {
+        let err = (est[k] - nalgebra::Vector3::from(offsets[k])).norm();
+        worst = worst.max(err);
+        assert!(
+            err < 5e-4,
+            "keypoint {k}: estimate {:?}, truth {:?}",
+            est[k],
+            offsets[k]
+        );
+    }
+    println!("worst offset error {:.3} mm", worst * 1e3);
+    let mut calibrated = problem.clone();
+    calibrated.offsets = est;
+    let before = system::cost(&problem, &state, terms);
+    let after = system::cost(&calibrated, &state, terms);
+    assert!(after < 0.01 * before, "cost {before} -> {after}");
 }

@@ -37,7 +37,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     kinematics(k, t, f, lid, false);
     var cost = 0.0;
     for (var kp = lid; kp < NUM_POINTS; kp += WG) {
-        cost += point_info(k, t, kp, point_pos(kp), st.w, robust).cost;
+        cost += point_info(k, t, kp, point_pos(k, kp), st.w, robust).cost;
     }
     for (var b = lid; b < BLOCKS; b += WG) {
         cost += block_cost(k, t, b);

@@ -235,7 +235,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     kinematics(k, t, f, lid, betas);
     var cost = 0.0;
     for (var kp = lid; kp < NUM_POINTS; kp += WG) {
-        let info = point_info(k, t, kp, point_pos(kp), st.w, robust);
+        let info = point_info(k, t, kp, point_pos(k, kp), st.w, robust);
         wg_md[kp] = info.diag;
         wg_mo[kp] = info.offd;
         wg_bk[kp] = info.b;
@@ -250,7 +250,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         let kp = entry_point_of(e);
         let b = entry_block(e);
         if (b < blocks && has_info(kp)) {
-            store_jac(f, e, jac_block(kp, b));
+            store_jac(f, e, jac_block(k, kp, b));
         }
     }
     if (betas) {

@@ -140,7 +140,7 @@ fn histogram(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
             continue;
         }
         let c = cam_of(k, v, t);
-        let p = cam_project(c, point_pos(kp));
+        let p = cam_project(c, point_pos(k, kp));
         if (!p.ok) {
             continue;
         }

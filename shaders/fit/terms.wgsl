@@ -26,10 +26,22 @@ fn combo_coef(k: u32, i: u32) -> f32 {
     return model[MF_COMBO_COEF + 3u * k + i];
 }
 
-fn point_pos(k: u32) -> vec3<f32> {
-    var x = vec3<f32>(0.0);
-    for (var i = 0u; i < combo_count(k); i++) {
-        x += wg_x[combo_joint(k, i)] * combo_coef(k, i);
+// The joint fit point kp hangs from (fit/points.rs attach_joints).
+fn attach_joint(kp: u32) -> u32 {
+    return tables[TU_ATTACH + kp];
+}
+
+// Fit point kp's calibration offset in its joint's frame, for take k.
+fn point_offset(k: u32, kp: u32) -> vec3<f32> {
+    let o = takes[k].offsets0 + 3u * kp;
+    return vec3<f32>(obs[o], obs[o + 1u], obs[o + 2u]);
+}
+
+// Fit point kp of take k: its combination of model joints plus its offset turned by its joint.
+fn point_pos(k: u32, kp: u32) -> vec3<f32> {
+    var x = wg_g[attach_joint(kp)] * point_offset(k, kp);
+    for (var i = 0u; i < combo_count(kp); i++) {
+        x += wg_x[combo_joint(kp, i)] * combo_coef(kp, i);
     }
     return x;
 }
@@ -80,16 +92,21 @@ fn jac_model(m: u32, j: u32) -> mat3x3<f32> {
     return out;
 }
 
-// d (fit point k) / d (block b).
-fn jac_block(k: u32, b: u32) -> mat3x3<f32> {
+// d (fit point kp of take k) / d (block b); the offset u = G_a o turns with the rotations of its
+// joint a and a's ancestors j: d u / d (rotation of j) = -[u]x G_j.
+fn jac_block(k: u32, kp: u32, b: u32) -> mat3x3<f32> {
     var out = Z3;
-    for (var i = 0u; i < combo_count(k); i++) {
-        let c = combo_coef(k, i);
+    for (var i = 0u; i < combo_count(kp); i++) {
+        let c = combo_coef(kp, i);
         if (b == 0u) {
             out += I3 * c;
         } else {
-            out += jac_model(combo_joint(k, i), b - 1u) * c;
+            out += jac_model(combo_joint(kp, i), b - 1u) * c;
         }
+    }
+    let a = attach_joint(kp);
+    if (b > 0u && joint_dep(a, b - 1u)) {
+        out -= skew(wg_g[a] * point_offset(k, kp)) * wg_g[b - 1u];
     }
     return out;
 }

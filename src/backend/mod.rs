@@ -52,7 +52,8 @@ pub trait Backend: Send + Sync {
         opts: &TriOptions,
         progress: &Progress,
     ) -> Result<TriOutput>;
-    /// Fits every job (stage 3), as one batch where the backend can. A take that fails carries
+    /// Fits every job (stage 3), as one batch where the backend can, with the keypoint
+    /// calibration's rounds ([`crate::fit::calibrate`]) for problems that calibrate. A take that fails carries
     /// its own error in the result; an error of the whole batch (the device lost) is returned.
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch>;
     /// The crop warp of stage 1: the crops `jobs` of `frame` as `model`'s inputs, one after

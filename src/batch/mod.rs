@@ -516,7 +516,6 @@ impl Runner<'_> {
             &g.data,
             &g.cams,
             &g.tri,
-            g.problem.opts.hip_adjust,
             &g.quality,
             outcome,
         )?;

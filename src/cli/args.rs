@@ -192,9 +192,20 @@ pub struct FitArgs {
     /// Sigma of the shape prior (smaller keeps the betas nearer zero).
     #[arg(long)]
     pub sigma_betas: Option<f64>,
-    /// SLAHMR's hip adjustment (for COCO / ViTPose-style hips).
+    /// SLAHMR's hip adjustment (for COCO / ViTPose-style hips); the keypoint calibration, when
+    /// it runs, replaces it.
     #[arg(long)]
     pub hip_adjust: bool,
+    /// Keypoint calibration: per-take offsets of every keypoint in its joint's frame, estimated
+    /// with the body (auto: for takes of at least 50 frames, fit option
+    /// `calibration_min_frames`).
+    #[arg(long, value_enum)]
+    pub keypoint_calibration: Option<ehm_gpu::fit::Calibration>,
+    /// Preset keypoint offsets: an npz with `keypoint_offsets` (67, 3), such as an earlier
+    /// fit.npz of the same detector; the fit starts from them and the calibration draws them
+    /// toward them.
+    #[arg(long)]
+    pub keypoint_offsets: Option<PathBuf>,
     /// Keep every view's 2D sigma as given instead of estimating a noise scale per view and
     /// keypoint group from the residuals (fit option `noise_scales`).
     #[arg(long)]
@@ -236,6 +247,12 @@ impl FitArgs {
             o.sigma_betas = s;
         }
         o.hip_adjust |= self.hip_adjust;
+        if let Some(c) = self.keypoint_calibration {
+            o.keypoint_calibration = c;
+        }
+        if let Some(p) = &self.keypoint_offsets {
+            o.preset_offsets = Some(ehm_gpu::fit::calibrate::read_offsets(p)?);
+        }
         o.noise_scales &= !self.no_noise_scales;
         o.validate()?;
         Ok(o)

@@ -177,7 +177,9 @@ fn fit_options(
 ) -> Result<ehm_gpu::fit::FitOptions> {
     let mut opts = a.fit.options_with(th)?;
     if a.take.keypoints_from.is_some() && !opts.hip_adjust {
-        eprintln!("notice: --keypoints-from: COCO-17 hips, so the fit's hip adjustment is on");
+        eprintln!(
+            "notice: --keypoints-from: COCO-17 hips, so the fit's hip adjustment is on where the keypoint calibration does not run (which replaces it)"
+        );
         opts.hip_adjust = true;
     }
     Ok(opts)

@@ -43,6 +43,21 @@ pub struct FitOutcome {
     /// The views' noise scales of the last stage (views x 2: body, hands; see
     /// [`super::noise`]).
     pub noise_scales: Vec<f64>,
+    /// The fit points' offsets in their joints' frames ([`super::calibrate`]; zero unless
+    /// calibrated or preset).
+    pub offsets: Vec<nalgebra::Vector3<f64>>,
+    /// Whether the points were hip-adjusted.
+    pub hip_adjusted: bool,
+}
+
+impl FitOutcome {
+    /// The 67 keypoints' offsets as rows (fit.npz `keypoint_offsets`).
+    pub fn keypoint_offsets(&self) -> Vec<[f64; 3]> {
+        self.offsets[..crate::model::NUM_KEYPOINTS]
+            .iter()
+            .map(|o| [o.x, o.y, o.z])
+            .collect()
+    }
 }
 
 /// What a batch of fits cost, counted by the engine. Counts that do not apply to a backend are 0.
@@ -177,6 +192,8 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
         state,
         lm,
         noise_scales: scales,
+        offsets: problem.offsets.clone(),
+        hip_adjusted: problem.hip_adjusted(),
     }
 }
 

@@ -310,6 +310,24 @@ impl Lm {
     pub fn history_text(&self) -> String {
         self.history.iter().map(|d| d.symbol()).collect()
     }
+
+    /// Appends the record of a later run of the rule (further stages from this one's result):
+    /// its stages, decisions and counts after these.
+    pub fn append(&mut self, later: Lm) {
+        self.stage += later.stage;
+        self.iteration = later.iteration;
+        self.proposals = later.proposals;
+        self.flags = later.flags;
+        self.lambda = later.lambda;
+        self.cost = later.cost;
+        self.linearizations += later.linearizations;
+        self.solves += later.solves;
+        self.stages.extend(later.stages);
+        let room = HISTORY_LEN.saturating_sub(self.history.len());
+        self.history.extend(later.history.into_iter().take(room));
+        self.margins.extend(later.margins.into_iter().take(room));
+        self.costs.extend(later.costs.into_iter().take(room));
+    }
 }
 
 impl Default for Lm {

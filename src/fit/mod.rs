@@ -10,6 +10,7 @@
 //! holds the sparsity of a frame's block); [`solve`] solves them exactly, [`lm`] is the
 //! Levenberg-Marquardt rule and [`engine`] the CPU engine that applies it.
 
+pub mod calibrate;
 pub mod engine;
 pub mod init;
 pub mod kinematics;
@@ -24,7 +25,7 @@ pub mod solve;
 pub mod system;
 
 pub use engine::{Counters, FitBatch, FitJob, FitOutcome, StageLog};
-pub use options::{FitOptions, PointSet, Stage, StageScope, Terms};
+pub use options::{Calibration, FitOptions, PointSet, Stage, StageScope, Terms};
 pub use problem::{FitData, FitProblem, FitState, PosePrior};
 
 use crate::model::Motion;
@@ -42,8 +43,14 @@ pub struct FitRun {
     pub lm: lm::Lm,
     /// The views' noise scales of the last stage (views x 2: body, hands).
     pub noise_scales: Vec<f64>,
-    /// The model's 67 keypoints (T, 67, 3).
+    /// The fitted 67 keypoints (T, 67, 3): the model's with the calibration's offsets, where a
+    /// detector and its annotators put them.
     pub keypoints: Array3<f64>,
+    /// The model's own 67 keypoints (T, 67, 3).
+    pub keypoints_model: Array3<f64>,
+    /// The calibration's keypoint offsets (67, each in its joint's frame; zero when not
+    /// calibrated).
+    pub keypoint_offsets: Vec<[f64; 3]>,
     /// The paper's quality filter.
     pub quality: QualityReport,
     /// Per frame: whether enough of it was triangulated (10 or more keypoints).

@@ -61,6 +61,29 @@ impl PointSet {
     }
 }
 
+/// Whether a take's fit calibrates its keypoints ([`super::calibrate`]).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Calibration {
+    /// On for takes of at least `calibration_min_frames` frames.
+    #[default]
+    Auto,
+    /// Always.
+    On,
+    /// Never (preset offsets, if any, are used as they are).
+    Off,
+}
+
 /// What the data terms of a stage use: the robust scale multiplier, the points and the views'
 /// noise scales.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -184,6 +207,23 @@ pub struct FitOptions {
     pub sigma_limits: f64,
     /// Sigma of the shape prior.
     pub sigma_betas: f64,
+    /// Keypoint calibration: per-take offsets of the fit points in their joints' frames.
+    pub keypoint_calibration: Calibration,
+    /// `auto` calibrates takes of at least this many frames.
+    pub calibration_min_frames: usize,
+    /// Offset estimates, each followed by a run of the last stage.
+    pub calibration_rounds: usize,
+    /// Iterations of the last stage after the second and later estimates (the first runs it in
+    /// full).
+    pub calibration_iters: usize,
+    /// Prior sigma of a body keypoint's offset, metres.
+    pub sigma_offset_body: f64,
+    /// Prior sigma of a hand keypoint's offset, metres.
+    pub sigma_offset_hand: f64,
+    /// Preset keypoint offsets (67 rows, metres, each in its joint's frame; `--keypoint-offsets`):
+    /// the start and the prior mean of the calibration, or the offsets used as they are when it
+    /// does not run.
+    pub preset_offsets: Option<Vec<[f64; 3]>>,
     /// The stages.
     pub stages: Vec<Stage>,
 }
@@ -213,6 +253,13 @@ impl Default for FitOptions {
             sigma_pose_hand: 1.0,
             sigma_limits: 0.1,
             sigma_betas: 1.0,
+            keypoint_calibration: Calibration::Auto,
+            calibration_min_frames: 50,
+            calibration_rounds: 3,
+            calibration_iters: 10,
+            sigma_offset_body: 0.03,
+            sigma_offset_hand: 0.01,
+            preset_offsets: None,
             stages: vec![
                 Stage {
                     scope: StageScope::Root,
@@ -282,6 +329,8 @@ impl FitOptions {
             ("sigma_pose_hand", self.sigma_pose_hand),
             ("sigma_limits", self.sigma_limits),
             ("sigma_betas", self.sigma_betas),
+            ("sigma_offset_body", self.sigma_offset_body),
+            ("sigma_offset_hand", self.sigma_offset_hand),
         ];
         for (n, v) in scales {
             if !(v > 0.0 && v.is_finite()) {
@@ -299,6 +348,18 @@ impl FitOptions {
                     "fit option {n} must lie in [0, 1], got {v}"
                 )));
             }
+        }
+        if self.calibration_rounds == 0
+            || self.calibration_rounds > 20
+            || self.calibration_iters == 0
+            || self.calibration_iters > 10_000
+        {
+            return Err(Error::usage(
+                "fit options: calibration_rounds must lie in 1..=20 and calibration_iters in 1..=10000",
+            ));
+        }
+        if let Some(o) = &self.preset_offsets {
+            super::calibrate::check_offsets(o, "fit option preset_offsets")?;
         }
         if self.stages.len() > super::lm::MAX_STAGES {
             return Err(Error::usage(format!(
@@ -329,6 +390,17 @@ impl FitOptions {
             ));
         }
         Ok(())
+    }
+}
+
+impl FitOptions {
+    /// Whether a take of `frames` frames calibrates its keypoints.
+    pub fn calibrates(&self, frames: usize) -> bool {
+        match self.keypoint_calibration {
+            Calibration::On => true,
+            Calibration::Off => false,
+            Calibration::Auto => frames >= self.calibration_min_frames,
+        }
     }
 }
 

@@ -5,12 +5,13 @@ use super::kinematics::FitModel;
 use super::layout::{joint_block, BETA_DIM, FRAME_DIM};
 use super::options::FitOptions;
 use super::pattern::Pattern;
-use super::points;
+use super::points::{self, NUM_POINTS};
 use crate::error::{Error, Result};
 use crate::geometry::camera::CameraTable;
 use crate::geometry::rotation::{exp_so3_slice, log_so3};
 use crate::model::{is_hand_keypoint, Motion, SmplhModel, NUM_BETAS, NUM_JOINTS, NUM_KEYPOINTS};
 use crate::triangulate::TriOutput;
+use nalgebra::Vector3;
 use ndarray::{Array2, Array3, Array4, ArrayView4};
 
 /// What a take gives the fit.
@@ -40,6 +41,7 @@ pub struct PosePrior {
 }
 
 /// The problem, ready for a backend.
+#[derive(Clone)]
 pub struct FitProblem {
     /// Frames.
     pub frames: usize,
@@ -59,6 +61,15 @@ pub struct FitProblem {
     pub fps: f64,
     /// Fit points as combinations of model joints.
     pub combos: Vec<Vec<(usize, f64)>>,
+    /// The joint each fit point hangs from ([`points::attach_joints`]).
+    pub attach: [usize; NUM_POINTS],
+    /// Each fit point's offset in its joint's frame (metres; zero unless calibrated or preset),
+    /// constant within one engine run ([`super::calibrate`] updates it between runs).
+    pub offsets: Vec<Vector3<f64>>,
+    /// The offsets' prior means (the preset offsets, or zero).
+    pub offset_prior: Vec<Vector3<f64>>,
+    /// Whether the keypoint calibration runs on this take ([`FitOptions::calibrates`]).
+    pub calibrate: bool,
     /// The model's fit view.
     pub model: FitModel,
     /// The id of the model it came from ([`SmplhModel::id`]).
@@ -151,13 +162,16 @@ impl FitProblem {
             }
         }
         let fit_model = FitModel::new(model);
-        let combos = points::combinations(opts.hip_adjust);
+        let calibrate = opts.calibrates(t_n);
+        // The calibration's hip offsets replace the hip adjustment (no double correction).
+        let combos = points::combinations(opts.hip_adjust && !calibrate);
+        let attach = points::attach_joints(&fit_model);
         let pattern = std::sync::Arc::new(Pattern::new(
             &fit_model,
             &combos,
             prior.as_ref().map_or(0, |p| p.dim),
         ));
-        Ok(FitProblem {
+        let mut problem = FitProblem {
             frames: t_n,
             views: v_n,
             cameras: data.cameras.clone(),
@@ -169,12 +183,41 @@ impl FitProblem {
             head,
             fps: data.fps,
             combos,
+            attach,
+            offsets: vec![Vector3::zeros(); NUM_POINTS],
+            offset_prior: vec![Vector3::zeros(); NUM_POINTS],
+            calibrate,
             model: fit_model,
             model_id: model.id,
             pattern,
             opts: opts.clone(),
             prior,
-        })
+        };
+        if let Some(o) = &opts.preset_offsets {
+            problem.preset_offsets(o)?;
+        }
+        Ok(problem)
+    }
+
+    /// Presets the keypoint offsets (67 rows, metres, each in its joint's frame): the fit starts
+    /// from them and, when it calibrates, draws them toward them instead of toward zero.
+    pub fn preset_offsets(&mut self, offsets: &[[f64; 3]]) -> Result<()> {
+        if offsets.len() != NUM_KEYPOINTS {
+            return Err(Error::usage(format!(
+                "keypoint offsets: expected {NUM_KEYPOINTS} rows, got {}",
+                offsets.len()
+            )));
+        }
+        for (k, o) in offsets.iter().enumerate() {
+            self.offsets[k] = Vector3::from(*o);
+            self.offset_prior[k] = Vector3::from(*o);
+        }
+        Ok(())
+    }
+
+    /// Whether the points are hip-adjusted (the option, unless the calibration replaces it).
+    pub fn hip_adjusted(&self) -> bool {
+        self.opts.hip_adjust && !self.calibrate
     }
 
     /// Per-frame smoothness sigmas scaled to the take's frame rate: (rotation, translation).

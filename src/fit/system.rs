@@ -13,7 +13,7 @@ use super::options::{geman_mcclure, Terms};
 use super::pattern::Pattern;
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
-use crate::geometry::rotation::{exp_so3_slice, log_so3, right_jacobian_inv};
+use crate::geometry::rotation::{exp_so3_slice, log_so3, right_jacobian_inv, skew};
 use crate::model::limits;
 use crate::model::{is_hand_keypoint, NUM_JOINTS, NUM_KEYPOINTS};
 use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector3};
@@ -224,9 +224,14 @@ pub struct PointInfo {
     pub cost: f64,
 }
 
-/// Position of fit point `k` from the model joints.
+/// Position of fit point `k`: its combination of model joints, plus its offset turned by the
+/// world rotation of the joint it hangs from.
 pub fn point_position(p: &FitProblem, kin: &FrameKin, k: usize) -> Vector3<f64> {
-    p.combos[k].iter().map(|&(m, c)| kin.x[m] * c).sum()
+    p.combos[k]
+        .iter()
+        .map(|&(m, c)| kin.x[m] * c)
+        .sum::<Vector3<f64>>()
+        + kin.g[p.attach[k]] * p.offsets[k]
 }
 
 /// The data terms (2D, 3D, head) acting on fit point `k` of frame `t` at `x`.
@@ -310,12 +315,18 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
 }
 
 /// d (fit point k) / d (block b): 3 x 3 (the combination's coefficient sum times the identity for
-/// the translation).
+/// the translation). The offset u = G_a o (a the point's joint) turns with every rotation above
+/// it: d u / d (rotation of joint j) = -[u]x G_j for j = a or an ancestor of a.
 pub fn point_block(p: &FitProblem, kin: &FrameKin, k: usize, b: usize) -> Matrix3<f64> {
-    p.combos[k]
+    let mut out: Matrix3<f64> = p.combos[k]
         .iter()
         .map(|&(m, c)| kin.jac_block(&p.model, m, b) * c)
-        .sum()
+        .sum();
+    let a = p.attach[k];
+    if b > 0 && p.model.depends[a] & (1 << (b - 1)) != 0 && p.offsets[k] != Vector3::zeros() {
+        out -= skew(&(kin.g[a] * p.offsets[k])) * kin.g[b - 1];
+    }
+    out
 }
 
 /// d (fit point k) / d betas: 3 x 16.

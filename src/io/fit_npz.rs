@@ -7,8 +7,10 @@
 //! behind the camera), `valid` (1,T) int8. Added: `pose_hand` (1,T,90) full axis-angle (flat mean),
 //! `betas` (16,), `cam_model` (V,) int8 (0 pinhole, 1 OpenCV fisheye KB4 with k1..k4 in
 //! `cam_dist[..4]`, 2 OpenCV radial-tangential k1, k2, p1, p2, k3), `tri_points3d` (T,67,3) and
-//! `tri_valid` (T,67), and the quality filter: `quality_reproj_share`, `quality_coverage`,
-//! `quality_passed` (0-d).
+//! `tri_valid` (T,67), the quality filter: `quality_reproj_share`, `quality_coverage`,
+//! `quality_passed` (0-d), and the keypoint calibration: `joints3d` carries the offsets,
+//! `joints3d_model` (1,T,67,3) is the model's own points and `keypoint_offsets` (67,3) the
+//! offsets in their joints' frames (fit::calibrate).
 
 use crate::error::Result;
 use crate::fit::FitRun;
@@ -86,6 +88,16 @@ pub fn write(
     out.add(
         "joints3d",
         &run.keypoints.mapv(|x| x as f32).insert_axis(Axis(0)),
+    )?;
+    out.add(
+        "joints3d_model",
+        &run.keypoints_model.mapv(|x| x as f32).insert_axis(Axis(0)),
+    )?;
+    out.add(
+        "keypoint_offsets",
+        &Array2::from_shape_fn((run.keypoint_offsets.len(), 3), |(k, c)| {
+            run.keypoint_offsets[k][c] as f32
+        }),
     )?;
     out.add("joints2d", &j2d)?;
     out.add(

@@ -72,6 +72,8 @@ impl Backend for CpuBackend {
     }
 
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
-        Ok(crate::fit::engine::fit_batch_cpu(jobs, progress))
+        crate::fit::calibrate::fit_batch(jobs, &mut |j| {
+            Ok(crate::fit::engine::fit_batch_cpu(j, progress))
+        })
     }
 }

@@ -101,7 +101,10 @@ impl Backend for GpuBackend {
 
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
         self.ctx.alive()?;
-        fit::fit_batch(&self.ctx, jobs, self.memory_budget(), progress)
+        let budget = self.memory_budget();
+        crate::fit::calibrate::fit_batch(jobs, &mut |j| {
+            fit::fit_batch(&self.ctx, j, budget, progress)
+        })
     }
 
     fn crop(

@@ -143,7 +143,7 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
     let refs: Vec<&FitProblem> = problems.iter().collect();
     let gts: Vec<_> = takes.iter().map(gt_keypoints).collect();
     println!(
-        "fit: {} synthetic take(s) of {frames} frames x {} views in one batch, all stages from the triangulated start",
+        "fit: {} synthetic take(s) of {frames} frames x {} views in one batch, all stages from the triangulated start (the keypoint calibration's rounds included where it runs)",
         a.takes, a.views
     );
     let mut runs = Vec::new();
@@ -178,7 +178,9 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
                 }
                 eprintln!("  take {i} decisions {}", fit.lm.history_text());
             }
-            let kp = pipeline::model_keypoints(&cpu, &model, &fit.state.to_motion(), false)?;
+            let motion = fit.state.to_motion();
+            let kp = pipeline::model_keypoints(&cpu, &model, &motion, fit.hip_adjusted)?;
+            let kp = pipeline::with_offsets(&model, &motion, &kp, &fit.keypoint_offsets());
             let r = ehm_gpu::eval::evaluate_keypoints(kp.view(), gts[i].view())?;
             body += r.body.and_then(|p| p.mpjpe.mean_mm).unwrap_or(f64::NAN);
             hands += r.hands.and_then(|p| p.mpjpe.mean_mm).unwrap_or(f64::NAN);

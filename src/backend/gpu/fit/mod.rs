@@ -23,7 +23,8 @@
 //! - `state`, `cand`: F * 159 + K * 16: frame f's parameters at f * 159 (take-local translation,
 //!   52 axis-angles), take k's betas at F * 159 + 16 k;
 //! - `obs`: per take, per frame [`pack::obs_stride`] floats (observations, triangulated points,
-//!   head; take-local); `cams`: per take its cameras ([`GpuCamera`], take-local);
+//!   head; take-local), then its fit points' offsets ([`pack::pack_offsets`]); `cams`: per take
+//!   its cameras ([`GpuCamera`], take-local);
 //! - `model`, `tables` (u32): [`pack::pack_model`], [`pack::pack_tables`];
 //! - per frame: `jac` (Jacobian scratch, [`pack::jac_layout`]), `hsp` (H_tt, the pattern's pairs,
 //!   9 each), `hb` (H_tb, 159 x 16), `grad` (159), `off` (H_{t,t+1}, 53 x 9), `partial`
@@ -102,7 +103,12 @@ fn take_bytes(p: &FitProblem) -> u64 {
         p.views * std::mem::size_of::<GpuCamera>()
     };
     (cams
-        + 4 * (BETA_DIM * 2 + TAKESUM_STRIDE + FAIL_SLOTS + 4 * NUM_LISTS + 2 * PACKED_DIM)
+        + 4 * (BETA_DIM * 2
+            + 3 * crate::fit::points::NUM_POINTS
+            + TAKESUM_STRIDE
+            + FAIL_SLOTS
+            + 4 * NUM_LISTS
+            + 2 * PACKED_DIM)
         + 4 * p.views * noise::GROUPS * (1 + noise::BINS)
         + std::mem::size_of::<LmState>()
         + std::mem::size_of::<TakeInfo>()) as u64
@@ -356,6 +362,8 @@ impl<'a> Engine<'a> {
             });
             n_noise += p.views * noise::GROUPS;
             pack::pack_obs(p, &origins[i], &mut obs);
+            takes[i].offsets0 = obs.len() as u32;
+            pack::pack_offsets(p, &mut obs);
             cams.extend(pack::pack_cams(p, &origins[i]));
             if obs.len() > u32::MAX as usize {
                 return Err(Error::gpu(
@@ -1059,6 +1067,8 @@ impl<'a> Engine<'a> {
                     .iter()
                     .map(|&v| v as f64)
                     .collect(),
+                offsets: p.offsets.clone(),
+                hip_adjusted: p.hip_adjusted(),
             });
         }
         let total = end - self.start;

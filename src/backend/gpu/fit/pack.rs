@@ -178,8 +178,9 @@ crate::shared_struct! {
         /// Offset of its noise scales in `noise` (views x NOISE_GROUPS; its histograms at
         /// NOISE_BINS times that in `hist`).
         pub noise0: u32,
-        /// Padding.
-        pub _pad: u32,
+        /// Offset of its fit points' calibration offsets in `obs` (NUM_POINTS x 3, each in its
+        /// joint's frame; [`pack_offsets`]).
+        pub offsets0: u32,
     }
 }
 
@@ -357,6 +358,7 @@ pub fn table_layout() -> Vec<(&'static str, usize, usize)> {
         ("TU_COMBO_COUNT", NUM_POINTS),
         ("TU_JOINT_DEPS", NUM_MODEL_JOINTS * 2),
         ("TU_VERT_POSE_JOINTS", 21 * 2),
+        ("TU_ATTACH", NUM_POINTS),
     ];
     let mut off = 0;
     sizes
@@ -611,6 +613,10 @@ pub fn pack_tables(p: &FitProblem) -> Result<(Vec<u32>, PatternOffsets)> {
         }
         u[cn + k] = combo.len() as u32;
     }
+    let ta = at(&tl, "TU_ATTACH");
+    for (k, &a) in p.attach.iter().enumerate() {
+        u[ta + k] = a as u32;
+    }
     let jd = at(&tl, "TU_JOINT_DEPS");
     for (m, d) in fm.depends.iter().enumerate() {
         u[jd + 2 * m] = *d as u32;
@@ -689,6 +695,11 @@ pub fn pack_obs(p: &FitProblem, origin: &Vector3<f64>, out: &mut Vec<f32>) {
             }
         }
     }
+}
+
+/// A take's fit point offsets (NUM_POINTS x 3; rotations only, so the same in its local frame).
+pub fn pack_offsets(p: &FitProblem, out: &mut Vec<f32>) {
+    out.extend(p.offsets.iter().flat_map(|o| o.iter().map(|&v| v as f32)));
 }
 
 /// A take's cameras in its local frame.
