@@ -23,6 +23,11 @@ fn main() {
         &[],
         a_noisier_view_gets_a_larger_noise_scale,
     ));
+    trials.extend(common::on_backends(
+        "keypoint_calibration_corrects_detector_offsets",
+        &[],
+        keypoint_calibration_corrects_detector_offsets,
+    ));
     trials.push(common::trial(
         "gpu_fit_agrees_with_the_cpu",
         &[Need::Gpu],
@@ -241,4 +246,61 @@ fn a_noisier_view_gets_a_larger_noise_scale(b: &dyn Backend) {
         }
     }
     assert!(body < 8.0 && hands < 8.0, "{body} / {hands}");
+}
+
+/// The calibrated and the uncalibrated fit of a take with COCO-like keypoint offsets on `b`:
+/// (calibrated run, its body MPJPE, the uncalibrated body MPJPE).
+fn calibrated_and_not(b: &dyn Backend) -> (FitRun, f64, f64) {
+    let so = ehm_gpu::synth::SynthOptions {
+        frames: 24,
+        views: 4,
+        seed: 3,
+        keypoint_offsets: ehm_gpu::synth::offsets::OffsetProfile::Coco,
+        ..Default::default()
+    };
+    let with = |c| FitOptions {
+        keypoint_calibration: c,
+        ..FitOptions::default()
+    };
+    let (run, on, _) = fit_synth(b, &so, &with(ehm_gpu::fit::Calibration::On));
+    let (_, off, _) = fit_synth(b, &so, &with(ehm_gpu::fit::Calibration::Off));
+    (run, on, off)
+}
+
+/// On either backend (the rounds through the same public path, the offsets in the GPU's points
+/// and Jacobians), the calibration lowers the body MPJPE of a take whose detections carry COCO-like
+/// offsets; on the GPU its offsets and MPJPE match the CPU's.
+fn keypoint_calibration_corrects_detector_offsets(b: &dyn Backend) {
+    let (run, on, off) = calibrated_and_not(b);
+    println!(
+        "{}: body MPJPE calibrated {on:.2} mm, not {off:.2} mm",
+        b.name()
+    );
+    assert!(
+        on < off - 0.5,
+        "{}: calibrated {on} mm, not {off} mm",
+        b.name()
+    );
+    assert!(run.keypoint_offsets.iter().any(|o| o != &[0.0; 3]));
+    assert_eq!(
+        run.stages.len(),
+        6,
+        "4 stages and 2 more calibration rounds"
+    );
+    if b.is_gpu() {
+        let (cpu, cpu_on, _) = calibrated_and_not(&ehm_gpu::backend::CpuBackend::new());
+        let gap = run
+            .keypoint_offsets
+            .iter()
+            .zip(&cpu.keypoint_offsets)
+            .map(|(g, c)| (0..3).map(|i| (g[i] - c[i]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        println!(
+            "GPU against CPU: offsets {:.2} mm apart at most, MPJPE {on:.2} / {cpu_on:.2}",
+            gap * 1e3
+        );
+        // f32 against f64: the offsets within 2 mm, the MPJPE within 0.1 mm.
+        assert!(gap < 0.002, "offsets {gap} m apart");
+        assert!((on - cpu_on).abs() < 0.1, "GPU {on} mm, CPU {cpu_on} mm");
+    }
 }

@@ -6,7 +6,7 @@
 //! |o - o_0|^2 / sigma^2 on each offset (o_0 zero or preset; sigma `sigma_offset_body`,
 //! `sigma_offset_hand`). It is minimised by alternating exact block minimisations: the engine
 //! (either backend) runs the stages with the offsets fixed; then, with the pose and shape fixed,
-//! each offset couples only to its own point's residuals, so the offsets are 66 independent
+//! each offset couples only to its own point's residuals, so the offsets are 67 independent
 //! 3-unknown problems, solved here by damped Gauss-Newton on the point's data terms
 //! ([`super::system::point_info`]: the same residuals, robust weights and noise scales as the
 //! stage that ran); then the last stage runs again from where it stopped. The first estimate
@@ -158,14 +158,6 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f
         .collect()
 }
 
-/// The offsets' prior cost at the problem's offsets (the part of the joint cost the engine's
-/// stage costs leave out).
-pub fn prior_cost(p: &FitProblem) -> f64 {
-    (0..HEAD)
-        .map(|k| (p.offsets[k] - p.offset_prior[k]).norm_squared() / sigma(p, k).powi(2))
-        .sum()
-}
-
 /// A copy of `p` that runs only `stages` of its stages, the last with at most `iters` iterations.
 fn with_stages(p: &FitProblem, stages: std::ops::Range<usize>, iters: Option<usize>) -> FitProblem {
     let mut q = p.clone();
@@ -240,22 +232,36 @@ pub fn fit_batch(
                 slot.push((i, None));
             }
         }
-        let b = engine(&first)?;
-        counters += b.counters;
-        for ((i, c), f) in slot.into_iter().zip(b.fits) {
+        let fitted = if first.is_empty() {
+            Vec::new()
+        } else {
+            let b = engine(&first)?;
+            counters += b.counters;
+            b.fits
+        };
+        for ((i, c), f) in slot.into_iter().zip(fitted) {
             match (c, f) {
                 (Some(c), Ok(o)) => done[c] = Some(o),
                 (_, f) => fits[i] = Some(f),
             }
         }
     }
-    let rounds = jobs[calibrating[0]].problem.opts.calibration_rounds;
+    let rounds = calibrating
+        .iter()
+        .map(|&i| jobs[i].problem.opts.calibration_rounds)
+        .max()
+        .unwrap_or(0);
     for round in 0..rounds {
         let mut next = Vec::new();
         let mut idx = Vec::new();
         for (c, &i) in calibrating.iter().enumerate() {
-            let Some(prev) = &done[c] else { continue };
             let p = jobs[i].problem;
+            let Some(prev) = done[c]
+                .as_ref()
+                .filter(|_| round < p.opts.calibration_rounds)
+            else {
+                continue;
+            };
             let n = p.opts.stages.len();
             // The terms of the stage that ran last.
             let stage = current[c]
