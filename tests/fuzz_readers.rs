@@ -223,6 +223,14 @@ fn readers_survive_mutated_inputs() {
         out.add("hands_meanr", &m).unwrap();
         out.finish().unwrap();
     }
+    let offsets = root.join("offsets.npz");
+    {
+        let mut out = io::npz::NpzOut::create(&offsets).unwrap();
+        let o = ndarray::Array2::<f32>::from_shape_fn((67, 3), |(k, c)| 0.001 * (k + c) as f32);
+        out.add("keypoint_offsets", &o).unwrap();
+        out.finish().unwrap();
+    }
+    assert!(ehm_gpu::fit::calibrate::read_offsets(&offsets).is_ok());
     // The detect stage's models config, every section filled.
     let models = root.join("models.toml");
     std::fs::write(
@@ -244,6 +252,11 @@ fn readers_survive_mutated_inputs() {
             "pose2sim_calib",
             toml,
             Box::new(|p| io::pose2sim_calib::read_pose2sim_calib(p).is_ok()),
+        ),
+        (
+            "keypoint_offsets",
+            offsets,
+            Box::new(|p| ehm_gpu::fit::calibrate::read_offsets(p).is_ok()),
         ),
         (
             "hand_pca",
