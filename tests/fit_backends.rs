@@ -282,11 +282,9 @@ fn keypoint_calibration_corrects_detector_offsets(b: &dyn Backend) {
         b.name()
     );
     assert!(run.keypoint_offsets.iter().any(|o| o != &[0.0; 3]));
-    assert_eq!(
-        run.stages.len(),
-        6,
-        "4 stages and 2 more calibration rounds"
-    );
+    // The 4 stages, then 3 re-runs of the last with the shape held.
+    assert_eq!(run.stages.len(), 7);
+    assert!(run.stages[4..].iter().all(|s| s.scope == "pose"));
     if b.is_gpu() {
         let (cpu, cpu_on, _) = calibrated_and_not(&ehm_gpu::backend::CpuBackend::new());
         let gap = run

@@ -5,19 +5,21 @@
 //! The unknowns are the fit's and 3 per keypoint; the cost is the fit's plus a Gaussian prior
 //! |o - o_0|^2 / sigma^2 on each offset (o_0 zero or preset; sigma `sigma_offset_body`,
 //! `sigma_offset_hand`). It is minimised by alternating exact block minimisations: the engine
-//! (either backend) runs the stages with the offsets fixed; then, with the pose and shape fixed,
-//! each offset couples only to its own point's residuals, so the offsets are 67 independent
-//! 3-unknown problems, solved here by damped Gauss-Newton on the point's data terms
+//! (either backend) runs every stage with the offsets at o_0, which fits the shape; then, with the
+//! pose and shape fixed, each offset couples only to its own point's residuals, so the offsets are
+//! 67 independent 3-unknown problems, solved here by damped Gauss-Newton on the point's data terms
 //! ([`super::system::point_info`]: the same residuals, robust weights and noise scales as the
-//! stage that ran); then the last stage runs again from where it stopped. The first estimate
-//! follows the second-to-last stage, so the full last stage already fits with it; each later
-//! round re-runs the last stage for at most `calibration_iters` iterations. Every block step
-//! lowers the joint cost, so the rounds descend it.
+//! stage that ran); then the last stage runs again from where it stopped, for at most
+//! `calibration_iters` iterations and with the shape held, and so on for `calibration_rounds`
+//! estimates. The shape is held because an offset along a bone is indistinguishable from a change
+//! of the bone's length: with the betas free the priors trade shape into offsets (on a noise-free
+//! synthetic take, offsets of up to 17 mm where the truth has none, and a worse fit). Every block
+//! step lowers the cost, so the rounds descend it.
 
-use super::engine::{stage_logs, FitBatch, FitJob, FitOutcome};
+use super::engine::{FitBatch, FitJob, FitOutcome};
 use super::kinematics::FrameKin;
 use super::noise;
-use super::options::Terms;
+use super::options::{StageScope, Terms};
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
 use super::system::point_info;
@@ -158,13 +160,16 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f
         .collect()
 }
 
-/// A copy of `p` that runs only `stages` of its stages, the last with at most `iters` iterations.
-fn with_stages(p: &FitProblem, stages: std::ops::Range<usize>, iters: Option<usize>) -> FitProblem {
+/// A copy of `p` that runs its last stage again for at most `calibration_iters` iterations, with
+/// the shape held.
+fn rerun_of_last_stage(p: &FitProblem) -> FitProblem {
     let mut q = p.clone();
-    q.opts.stages = p.opts.stages[stages].to_vec();
-    if let (Some(n), Some(last)) = (iters, q.opts.stages.last_mut()) {
-        last.max_iters = last.max_iters.min(n);
+    let mut last = p.opts.stages[p.opts.stages.len() - 1].clone();
+    last.max_iters = last.max_iters.min(p.opts.calibration_iters);
+    if last.scope == StageScope::All {
+        last.scope = StageScope::Pose;
     }
+    q.opts.stages = vec![last];
     q
 }
 
@@ -184,103 +189,45 @@ fn chain(a: FitOutcome, b: FitOutcome) -> FitOutcome {
     }
 }
 
-/// Fits every job with `engine` (a backend's batch engine), with the calibration rounds for the
-/// problems that calibrate ([`FitProblem::calibrate`]); the others are fitted as they are, in the
-/// same first batch. The counters of every engine run are summed.
+/// Fits every job with `engine` (a backend's batch engine): every stage as given, then the
+/// calibration rounds for the problems that calibrate ([`FitProblem::calibrate`]), those of all
+/// takes in one engine batch per round. The counters of every engine run are summed.
 pub fn fit_batch(
     jobs: &[FitJob],
     engine: &mut dyn FnMut(&[FitJob]) -> Result<FitBatch>,
 ) -> Result<FitBatch> {
-    let calibrating: Vec<usize> = (0..jobs.len())
-        .filter(|&i| jobs[i].problem.calibrate)
-        .collect();
-    if calibrating.is_empty() {
-        return engine(jobs);
-    }
-    // The first run: every stage but the last for the calibrating problems.
-    let mut current: Vec<FitProblem> = calibrating
+    let first = engine(jobs)?;
+    let mut counters = first.counters;
+    let mut fits: Vec<Result<FitOutcome>> = first.fits;
+    let rounds = jobs
         .iter()
-        .map(|&i| {
-            let p = jobs[i].problem;
-            with_stages(p, 0..p.opts.stages.len() - 1, None)
-        })
-        .collect();
-    let mut fits: Vec<Option<Result<FitOutcome>>> = (0..jobs.len()).map(|_| None).collect();
-    let mut done: Vec<Option<FitOutcome>> = (0..calibrating.len()).map(|_| None).collect();
-    let mut counters = super::Counters::default();
-    {
-        let mut first: Vec<FitJob> = Vec::with_capacity(jobs.len());
-        let mut slot = Vec::with_capacity(jobs.len());
-        let mut c = 0;
-        for (i, j) in jobs.iter().enumerate() {
-            if c < calibrating.len() && calibrating[c] == i {
-                if !current[c].opts.stages.is_empty() {
-                    first.push(FitJob {
-                        problem: &current[c],
-                        start: j.start.clone(),
-                    });
-                    slot.push((i, Some(c)));
-                } else {
-                    done[c] = Some(unfitted(&current[c], j.start.clone()));
-                }
-                c += 1;
-            } else {
-                first.push(FitJob {
-                    problem: j.problem,
-                    start: j.start.clone(),
-                });
-                slot.push((i, None));
-            }
-        }
-        let fitted = if first.is_empty() {
-            Vec::new()
-        } else {
-            let b = engine(&first)?;
-            counters += b.counters;
-            b.fits
-        };
-        for ((i, c), f) in slot.into_iter().zip(fitted) {
-            match (c, f) {
-                (Some(c), Ok(o)) => done[c] = Some(o),
-                (_, f) => fits[i] = Some(f),
-            }
-        }
-    }
-    let rounds = calibrating
-        .iter()
-        .map(|&i| jobs[i].problem.opts.calibration_rounds)
+        .filter(|j| j.problem.calibrate)
+        .map(|j| j.problem.opts.calibration_rounds)
         .max()
         .unwrap_or(0);
     for round in 0..rounds {
         let mut next = Vec::new();
         let mut idx = Vec::new();
-        for (c, &i) in calibrating.iter().enumerate() {
-            let p = jobs[i].problem;
-            let Some(prev) = done[c]
-                .as_ref()
-                .filter(|_| round < p.opts.calibration_rounds)
-            else {
+        for (i, j) in jobs.iter().enumerate() {
+            let p = j.problem;
+            let Ok(prev) = &fits[i] else { continue };
+            if !p.calibrate || round >= p.opts.calibration_rounds {
                 continue;
-            };
-            let n = p.opts.stages.len();
-            // The terms of the stage that ran last.
-            let stage = current[c]
-                .opts
-                .stages
-                .last()
-                .or(p.opts.stages.last())
-                .expect("options have a stage");
+            }
+            // The terms of the last stage (its re-runs differ only in what they free).
+            let stage = p.opts.stages.last().expect("options have a stage");
             let scales = if prev.noise_scales.is_empty() {
                 vec![1.0; p.views * noise::GROUPS]
             } else {
                 prev.noise_scales.clone()
             };
             let terms = stage.terms().with_noise(&scales);
-            let offsets = estimate(&current[c], &prev.state, terms);
-            let mut q = with_stages(p, n - 1..n, (round > 0).then_some(p.opts.calibration_iters));
-            q.offsets = offsets;
+            let mut with = p.clone();
+            with.offsets = prev.offsets.clone();
+            let mut q = rerun_of_last_stage(p);
+            q.offsets = estimate(&with, &prev.state, terms);
             next.push(q);
-            idx.push(c);
+            idx.push(i);
         }
         if next.is_empty() {
             break;
@@ -288,48 +235,22 @@ pub fn fit_batch(
         let run: Vec<FitJob> = next
             .iter()
             .zip(&idx)
-            .map(|(q, &c)| FitJob {
+            .map(|(q, &i)| FitJob {
                 problem: q,
-                start: done[c].as_ref().expect("fitted").state.clone(),
+                start: fits[i].as_ref().expect("fitted").state.clone(),
             })
             .collect();
         let b = engine(&run)?;
         counters += b.counters;
         drop(run);
-        for ((q, c), f) in next.into_iter().zip(idx).zip(b.fits) {
-            let prev = done[c].take().expect("fitted");
-            match f {
-                Ok(o) => done[c] = Some(chain(prev, o)),
-                Err(e) => fits[calibrating[c]] = Some(Err(e)),
-            }
-            current[c] = q;
+        for (i, f) in idx.into_iter().zip(b.fits) {
+            let prev = std::mem::replace(
+                &mut fits[i],
+                Err(crate::Error::Numerical("fit: take not fitted".into())),
+            )
+            .expect("fitted");
+            fits[i] = f.map(|o| chain(prev, o));
         }
     }
-    for (c, &i) in calibrating.iter().enumerate() {
-        if let Some(o) = done[c].take() {
-            fits[i] = Some(Ok(o));
-        }
-    }
-    Ok(FitBatch {
-        fits: fits
-            .into_iter()
-            .map(|f| {
-                f.unwrap_or_else(|| Err(crate::Error::Numerical("fit: take not fitted".into())))
-            })
-            .collect(),
-        counters,
-    })
-}
-
-/// The outcome of running no stage: the start state.
-fn unfitted(p: &FitProblem, start: FitState) -> FitOutcome {
-    let lm = super::lm::Lm::new();
-    FitOutcome {
-        stages: stage_logs(p, &lm),
-        state: start,
-        lm,
-        noise_scales: Vec::new(),
-        offsets: p.offsets.clone(),
-        hip_adjusted: p.hip_adjusted(),
-    }
+    Ok(FitBatch { fits, counters })
 }
