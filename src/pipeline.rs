@@ -182,18 +182,12 @@ pub fn with_offsets(
         return out;
     }
     let attach = points::attach_joints(&crate::fit::kinematics::FitModel::new(model));
-    for t in 0..motion.frames().min(points.shape()[0]) {
-        let pose = crate::model::lbs::FramePose::new(
-            &model.rest_joints(&motion.betas_at(t)),
-            &motion.full_pose(t),
-        );
-        for (k, o) in offsets.iter().enumerate() {
-            let d = pose.global_r[attach[k]] * nalgebra::Vector3::from(*o);
-            for c in 0..3 {
-                out[[t, k, c]] += d[c];
-            }
-        }
-    }
+    let entries: Vec<(usize, usize, [f64; 3])> = offsets
+        .iter()
+        .enumerate()
+        .map(|(k, &o)| (k, attach[k], o))
+        .collect();
+    crate::model::lbs::add_joint_offsets(model, motion, &mut out, &entries);
     out
 }
 

@@ -76,8 +76,8 @@ fn sigma(p: &FitProblem, k: usize) -> f64 {
 }
 
 /// One offset's share of the cost: its point's data terms over the take's frames at offset `o`,
-/// and its prior. Also H = sum G^T M G + I / sigma^2 and g = sum G^T b + (o - o_0) / sigma^2
-/// (half the cost's Hessian and gradient in `o`) when `lin`.
+/// and its prior; with H = sum G^T M G + I / sigma^2 and g = sum G^T b + (o - o_0) / sigma^2
+/// (half the cost's Hessian and gradient in `o`).
 fn offset_cost(
     p: &FitProblem,
     kins: &[FrameKin],
@@ -85,7 +85,6 @@ fn offset_cost(
     k: usize,
     o: &Vector3<f64>,
     terms: Terms,
-    lin: bool,
 ) -> (f64, Matrix3<f64>, Vector3<f64>) {
     let s2 = sigma(p, k).powi(2);
     let d = o - p.offset_prior[k];
@@ -98,10 +97,8 @@ fn offset_cost(
         let x = base[t][k] + ga * o;
         let info = point_info(p, t, k, &x, terms);
         cost += info.cost;
-        if lin {
-            h += ga.transpose() * info.m * ga;
-            g += ga.transpose() * info.b;
-        }
+        h += ga.transpose() * info.m * ga;
+        g += ga.transpose() * info.b;
     }
     (cost, h, g)
 }
@@ -130,7 +127,7 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f
             if k == HEAD || !terms.points.includes(k) {
                 return o;
             }
-            let (mut cost, mut h, mut g) = offset_cost(p, &kins, &base, k, &o, terms, true);
+            let (mut cost, mut h, mut g) = offset_cost(p, &kins, &base, k, &o, terms);
             let mut lambda = 1e-4;
             for _ in 0..MAX_STEPS {
                 let mut hd = h;
@@ -141,7 +138,7 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f
                     break;
                 };
                 let cand = o + step;
-                let (c, hc, gc) = offset_cost(p, &kins, &base, k, &cand, terms, true);
+                let (c, hc, gc) = offset_cost(p, &kins, &base, k, &cand, terms);
                 if c < cost {
                     (o, cost, h, g) = (cand, c, hc, gc);
                     lambda = (lambda * 0.1).max(1e-9);
@@ -190,7 +187,7 @@ fn chain(a: FitOutcome, b: FitOutcome) -> FitOutcome {
 }
 
 /// Fits every job with `engine` (a backend's batch engine): every stage as given, then the
-/// calibration rounds for the problems that calibrate ([`FitProblem::calibrate`]), those of all
+/// calibration rounds for the problems that calibrate ([`FitProblem::calibrates`]), those of all
 /// takes in one engine batch per round. The counters of every engine run are summed.
 pub fn fit_batch(
     jobs: &[FitJob],
@@ -201,7 +198,7 @@ pub fn fit_batch(
     let mut fits: Vec<Result<FitOutcome>> = first.fits;
     let rounds = jobs
         .iter()
-        .filter(|j| j.problem.calibrate)
+        .filter(|j| j.problem.calibrates())
         .map(|j| j.problem.opts.calibration_rounds)
         .max()
         .unwrap_or(0);
@@ -211,7 +208,7 @@ pub fn fit_batch(
         for (i, j) in jobs.iter().enumerate() {
             let p = j.problem;
             let Ok(prev) = &fits[i] else { continue };
-            if !p.calibrate || round >= p.opts.calibration_rounds {
+            if !p.calibrates() || round >= p.opts.calibration_rounds {
                 continue;
             }
             // The terms of the last stage (its re-runs differ only in what they free).
@@ -222,10 +219,10 @@ pub fn fit_batch(
                 prev.noise_scales.clone()
             };
             let terms = stage.terms().with_noise(&scales);
-            let mut with = p.clone();
-            with.offsets = prev.offsets.clone();
+            // The re-run's problem holds the current offsets, from which they are estimated.
             let mut q = rerun_of_last_stage(p);
-            q.offsets = estimate(&with, &prev.state, terms);
+            q.offsets.clone_from(&prev.offsets);
+            q.offsets = estimate(&q, &prev.state, terms);
             next.push(q);
             idx.push(i);
         }

@@ -68,8 +68,6 @@ pub struct FitProblem {
     pub offsets: Vec<Vector3<f64>>,
     /// The offsets' prior means (the preset offsets, or zero).
     pub offset_prior: Vec<Vector3<f64>>,
-    /// Whether the keypoint calibration runs on this take ([`FitOptions::calibrates`]).
-    pub calibrate: bool,
     /// The model's fit view.
     pub model: FitModel,
     /// The id of the model it came from ([`SmplhModel::id`]).
@@ -162,9 +160,8 @@ impl FitProblem {
             }
         }
         let fit_model = FitModel::new(model);
-        let calibrate = opts.calibrates(t_n);
         // The calibration's hip offsets replace the hip adjustment (no double correction).
-        let combos = points::combinations(opts.hip_adjust && !calibrate);
+        let combos = points::combinations(opts.hip_adjust && !opts.calibrates(t_n));
         let attach = points::attach_joints(&fit_model);
         let pattern = std::sync::Arc::new(Pattern::new(
             &fit_model,
@@ -186,7 +183,6 @@ impl FitProblem {
             attach,
             offsets: vec![Vector3::zeros(); NUM_POINTS],
             offset_prior: vec![Vector3::zeros(); NUM_POINTS],
-            calibrate,
             model: fit_model,
             model_id: model.id,
             pattern,
@@ -215,9 +211,14 @@ impl FitProblem {
         Ok(())
     }
 
+    /// Whether the keypoint calibration runs on this take ([`FitOptions::calibrates`]).
+    pub fn calibrates(&self) -> bool {
+        self.opts.calibrates(self.frames)
+    }
+
     /// Whether the points are hip-adjusted (the option, unless the calibration replaces it).
     pub fn hip_adjusted(&self) -> bool {
-        self.opts.hip_adjust && !self.calibrate
+        self.opts.hip_adjust && !self.calibrates()
     }
 
     /// Per-frame smoothness sigmas scaled to the take's frame rate: (rotation, translation).

@@ -102,6 +102,31 @@ pub struct SkinnedF64 {
 /// Frames per matrix product: bounds the temporary (frames x V*3) blend buffer.
 pub const CHUNK_FRAMES: usize = 128;
 
+/// Adds to the points `points` (T, K, 3) of `motion` the offsets `offsets` (keypoint, joint,
+/// offset in that joint's frame): each turned by the joint's world rotation in every frame.
+pub fn add_joint_offsets(
+    model: &SmplhModel,
+    motion: &Motion,
+    points: &mut Array3<f64>,
+    offsets: &[(usize, usize, [f64; 3])],
+) {
+    if offsets.iter().all(|o| o.2 == [0.0; 3]) {
+        return;
+    }
+    for t in 0..motion.frames().min(points.shape()[0]) {
+        let pose = FramePose::new(
+            &model.rest_joints(&motion.betas_at(t)),
+            &motion.full_pose(t),
+        );
+        for &(k, j, o) in offsets {
+            let d = pose.global_r[j] * Vector3::from(o);
+            for c in 0..3 {
+                points[[t, k, c]] += d[c];
+            }
+        }
+    }
+}
+
 /// Skins `motion`; vertices are computed only when `with_vertices` is set (the joints, including
 /// the vertex keypoints, always are).
 pub fn skin(model: &SmplhModel, motion: &Motion, with_vertices: bool) -> SkinnedF64 {

@@ -6,10 +6,8 @@
 //! annotators share a detector's conventions. The magnitudes (2-5 cm) are illustrative of the
 //! published differences between OpenPose, COCO annotations and SMPL joints, not measured.
 
-use crate::model::lbs::FramePose;
 use crate::model::skeleton::{joint, kp};
 use crate::model::{Motion, SmplhModel};
-use nalgebra::Vector3;
 use ndarray::Array3;
 
 /// Which detector's conventions to imitate.
@@ -69,27 +67,13 @@ pub fn apply(
     points: &mut Array3<f64>,
     profile: OffsetProfile,
 ) {
-    let entries = profile.entries();
-    if entries.is_empty() {
-        return;
-    }
-    for t in 0..motion.frames().min(points.shape()[0]) {
-        let pose = FramePose::new(
-            &model.rest_joints(&motion.betas_at(t)),
-            &motion.full_pose(t),
-        );
-        for &(k, j, o) in &entries {
-            let d = pose.global_r[j] * Vector3::from(o);
-            for c in 0..3 {
-                points[[t, k, c]] += d[c];
-            }
-        }
-    }
+    crate::model::lbs::add_joint_offsets(model, motion, points, &profile.entries());
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     /// The offsets are their stated length, move with the joint's frame, and leave the other
     /// keypoints alone.
