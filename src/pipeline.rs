@@ -269,6 +269,13 @@ pub fn finish_fit(
         tri.coverage(),
         quality_opts,
     )?;
+    let triangulation_quality = quality::check_quality(
+        tri.points.mapv(f64::from).view(),
+        take.keypoints.view(),
+        cams,
+        tri.coverage(),
+        quality_opts,
+    )?;
     let valid = (0..take.frames)
         .map(|t| {
             (0..NUM_KEYPOINTS)
@@ -286,6 +293,7 @@ pub fn finish_fit(
         noise_scales: res.noise_scales,
         keypoints,
         quality,
+        triangulation_quality,
         valid,
     })
 }
@@ -326,6 +334,7 @@ pub fn write_fit(
         "stages": run.stages,
         "lm": { "linearizations": run.lm.linearizations, "solves": run.lm.solves, "decisions": run.lm.history_text() },
         "quality": run.quality,
+        "triangulation_quality": run.triangulation_quality,
         "noise_scales": noise_scales_json(take, &run.noise_scales),
         "options": rec.opts,
     });

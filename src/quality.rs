@@ -3,7 +3,8 @@
 //! A take fails if either holds:
 //! 1. reprojection self-consistency: the final 3D keypoints (T, 67, 3), reprojected through each
 //!    view's observation camera, are farther than [`QualityOptions::max_error_px`] (at 1920 px
-//!    image width, scaled by each view's width / 1920) from more than
+//!    image long side, scaled by each view's long side / 1920: a portrait view is a landscape one
+//!    turned) from more than
 //!    [`QualityOptions::max_failure_share`] of the confident 2D detections;
 //! 2. triangulation coverage (e.g. [`crate::triangulate::TriOutput::coverage`]) is below
 //!    [`QualityOptions::min_coverage`].
@@ -20,15 +21,16 @@ use nalgebra::{Vector2, Vector3};
 use ndarray::{ArrayView1, ArrayView3, ArrayView4};
 use serde::Serialize;
 
-/// Image width (pixels) at which [`QualityOptions::max_error_px`] applies.
-pub const REFERENCE_WIDTH: u32 = 1920;
+/// Image long side (pixels, [`crate::geometry::camera::Intrinsics::long_side`]) at which
+/// [`QualityOptions::max_error_px`] applies.
+pub const REFERENCE_SIDE: u32 = 1920;
 
 /// Quality-filter settings.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct QualityOptions {
     /// Detections with a confidence above this are checked (default 0.5).
     pub min_conf: f64,
-    /// A sample fails beyond this reprojection error, pixels at 1920 px width (default 50).
+    /// A sample fails beyond this reprojection error, pixels at a 1920 px long side (default 50).
     pub max_error_px: f64,
     /// The take fails when more than this share of the samples fail (default 0.10).
     pub max_failure_share: f64,
@@ -67,9 +69,9 @@ impl QualityOptions {
         Ok(())
     }
 
-    /// The error threshold for an image `width` pixels wide.
-    pub fn threshold_for(&self, width: u32) -> f64 {
-        self.max_error_px * width as f64 / REFERENCE_WIDTH as f64
+    /// The error threshold for an image whose long side is `long_side` pixels.
+    pub fn threshold_for(&self, long_side: u32) -> f64 {
+        self.max_error_px * long_side as f64 / REFERENCE_SIDE as f64
     }
 }
 
@@ -128,13 +130,13 @@ impl QualityReport {
         let o = &self.options;
         let reproj = match self.failure_share {
             Some(s) => format!(
-                "{:.1}% of {} confident detections (conf > {}) are more than {} px (at {} px width) \
+                "{:.1}% of {} confident detections (conf > {}) are more than {} px (at a {} px long side) \
                  from the reprojected keypoints ({} missing 3D, {} behind a camera; limit {:.1}%)",
                 100.0 * s,
                 self.samples,
                 o.min_conf,
                 o.max_error_px,
-                REFERENCE_WIDTH,
+                REFERENCE_SIDE,
                 self.missing_3d,
                 self.behind_camera,
                 100.0 * o.max_failure_share
@@ -201,7 +203,7 @@ pub fn check_quality(
     for (v, view) in r.views.iter_mut().enumerate() {
         for t in 0..cameras.frames {
             let cam = cameras.get(v, t);
-            let threshold = opts.threshold_for(cam.intrinsics.width);
+            let threshold = opts.threshold_for(cam.intrinsics.long_side());
             for k in 0..NUM_KEYPOINTS {
                 let det = detections.slice(ndarray::s![v, t, k, ..]);
                 let Some(uv) = sample(&det, opts.min_conf, &mut r.invalid_detections) else {
@@ -343,11 +345,11 @@ fn reprojection_failure(r: &QualityReport, o: &QualityOptions) -> Option<String>
             o.min_conf
         )),
         Some(s) if s > o.max_failure_share => Some(format!(
-            "{:.1}% of the detections are more than {} px (at {} px width) from the reprojected \
+            "{:.1}% of the detections are more than {} px (at a {} px long side) from the reprojected \
              keypoints, above {:.1}%",
             100.0 * s,
             o.max_error_px,
-            REFERENCE_WIDTH,
+            REFERENCE_SIDE,
             100.0 * o.max_failure_share
         )),
         Some(_) => None,
@@ -374,7 +376,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn thresholds_scale_with_width() {
+    fn thresholds_scale_with_the_long_side() {
         let o = QualityOptions::default();
         assert_eq!(o.threshold_for(1920), 50.0);
         assert_eq!(o.threshold_for(3840), 100.0);

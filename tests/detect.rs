@@ -459,9 +459,10 @@ fn a_body_without_hand_points_gets_hands_from_palms() {
 /// A second real capture: Pose2Sim's walking demo (100 frames, the same 4 cameras as the static
 /// trial, from the pose2sim wheel), with the static trial's calibration: `detect` finds the
 /// person in every view-frame, the detections triangulate through the calibration (nearly every
-/// body point, a few pixels of reprojection), the person walks (the hips move), and leave one
-/// camera out the fit covers every held-out detection at an error no worse than the plain
-/// DLT's.
+/// body point, a few pixels of reprojection), the person walks (the hips move), the fit of all
+/// four views passes the paper's quality filter where the triangulation alone fails it, and
+/// leave one camera out the fit covers every held-out detection at an error no worse than the
+/// plain DLT's.
 fn detects_and_evaluates_the_walking_demo() {
     let src = PathBuf::from(std::env::var_os("EHM_POSE2SIM_WALK").unwrap());
     let dir = tempfile::tempdir().unwrap();
@@ -504,14 +505,39 @@ fn detects_and_evaluates_the_walking_demo() {
         "walking demo: body points {} of {n}, median reprojection {median:.2} px; the hips move {moved:.2} m",
         err.len()
     );
+    // README: every body point, 6.0 px (the mean over each point's inlier views, of which the
+    // 17.5 px threshold of these 1920 px tall views keeps more than 9.9 px did).
     assert!(
-        err.len() as f64 >= 0.95 * n as f64 && median < 5.0,
+        err.len() as f64 >= 0.95 * n as f64 && median < 8.0,
         "{} {median}",
         err.len()
     );
     assert!(moved > 0.4, "{moved} m");
     let model = ehm_gpu::model::synth::model(0);
     let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), &tk);
+    let run = ehm_gpu::pipeline::fit_take(
+        &CpuBackend::new(),
+        &model,
+        &tk,
+        &ehm_gpu::pipeline::camera_table(&tk),
+        &tri,
+        &opts,
+        None,
+        &Default::default(),
+        &Progress::hidden(),
+    )
+    .unwrap();
+    let (q, tq) = (&run.quality, &run.triangulation_quality);
+    eprintln!("fit: {}\ntriangulation alone: {}", q.text(), tq.text());
+    // README: 7.1% of the detections off for the fit, 14.9% for the triangulation (missing
+    // points fail their detections).
+    assert!(q.passed, "{}", q.text());
+    assert!(
+        q.failure_share.unwrap() < tq.failure_share.unwrap(),
+        "fit {}\ntriangulation {}",
+        q.text(),
+        tq.text()
+    );
     let tri_opts = ehm_gpu::triangulate::TriOptions::default();
     let rep = ehm_gpu::holdout::leave_one_out(
         &CpuBackend::new(),
@@ -529,7 +555,7 @@ fn detects_and_evaluates_the_walking_demo() {
     assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 1.0, "{o:?}");
     assert!(o.fit_px.unwrap() <= o.dlt_px.unwrap(), "{o:?}");
     assert!(
-        o.fit_px_common.unwrap() <= 1.05 * o.dlt_px_common.unwrap(),
+        o.fit_px_common.unwrap() <= o.dlt_px_common.unwrap(),
         "{o:?}"
     );
 }

@@ -532,12 +532,13 @@ fn low_coverage_fails() {
     assert!(quality(&pts, &det, &cams, 0.5).passed);
 }
 
-/// One view of width `width`: 67 points at frame 0 and their detections `dx` pixels off.
-fn single_view(width: u32, dx: f64) -> QualityReport {
+/// One view of `width` x `height` pixels: 67 points at frame 0 and their detections `dx` pixels
+/// off.
+fn single_view_sized(width: u32, height: u32, dx: f64) -> QualityReport {
     let (cams, _, pts) = scene();
     let c0 = cams.get(0, 0);
     let cam = Camera {
-        intrinsics: c0.intrinsics.scaled(width, width * 9 / 16),
+        intrinsics: c0.intrinsics.scaled(width, height),
         pose: c0.pose,
     };
     let pts = pts.slice(ndarray::s![0..1, .., ..]).to_owned();
@@ -557,6 +558,11 @@ fn single_view(width: u32, dx: f64) -> QualityReport {
     quality(&pts, &det, &CameraTable::fixed(vec![cam], 1), 0.9)
 }
 
+/// [`single_view_sized`] in landscape 16:9.
+fn single_view(width: u32, dx: f64) -> QualityReport {
+    single_view_sized(width, width * 9 / 16, dx)
+}
+
 #[test]
 fn the_pixel_threshold_scales_with_image_width() {
     assert!(single_view(1920, 30.0).passed);
@@ -565,6 +571,15 @@ fn the_pixel_threshold_scales_with_image_width() {
     assert!(!r.passed);
     assert_eq!(r.failure_share, Some(1.0));
     assert!(!single_view(1920, 60.0).passed);
+}
+
+#[test]
+fn a_portrait_view_has_the_threshold_of_its_long_side() {
+    // 1088 x 1920 (a phone or a GoPro turned on its side) has the pixel scale of 1920 x 1088:
+    // 40 px passes as at 1920 px, where scaling by the width (28 px) would fail it.
+    assert!(single_view_sized(1088, 1920, 40.0).passed);
+    assert!(!single_view_sized(1088, 1920, 60.0).passed);
+    assert!(single_view_sized(2160, 3840, 90.0).passed);
 }
 
 #[test]

@@ -61,6 +61,11 @@ fn main() {
         check_degenerate,
     ));
     trials.extend(common::on_backends(
+        "portrait_views_have_the_threshold_of_their_long_side",
+        &[],
+        portrait_views_have_the_threshold_of_their_long_side,
+    ));
+    trials.extend(common::on_backends(
         "cameras_at_one_place_are_degenerate",
         &[],
         cameras_at_one_place_are_degenerate,
@@ -267,4 +272,62 @@ fn cameras_at_one_place_are_degenerate(b: &dyn Backend) {
     let out = run(b, &cams, &kp, &TriOptions::default());
     assert!(out.status.iter().all(|&s| s != 0), "{}", b.name());
     assert!(out.points.iter().all(|x| x.is_nan()));
+}
+
+/// Four 1080 x 1920 (portrait) views with exact detections but one view's shifted by `dx`
+/// pixels: the share of the points that keep that view as an inlier.
+fn shifted_view_inlier_share(b: &dyn Backend, dx: f32) -> f64 {
+    use ehm_gpu::geometry::camera::{Camera, CameraTable};
+    let (cams, _, gt) = common::tri_scene(4, 4, 0.0, 0.0, 5);
+    let portrait: Vec<Camera> = (0..4)
+        .map(|v| {
+            let c = cams.get(v, 0);
+            Camera {
+                intrinsics: c.intrinsics.scaled(1080, 1920),
+                pose: c.pose,
+            }
+        })
+        .collect();
+    let (frames, views) = (gt.shape()[0], portrait.len());
+    let mut kp = ndarray::Array4::<f32>::zeros((views, frames, 67, 3));
+    for t in 0..frames {
+        for k in 0..67 {
+            let p = nalgebra::Vector3::new(gt[[t, k, 0]], gt[[t, k, 1]], gt[[t, k, 2]]);
+            for (v, cam) in portrait.iter().enumerate() {
+                let Some(uv) = cam.project(&p) else { continue };
+                let shift = if v == 3 { dx } else { 0.0 };
+                kp[[v, t, k, 0]] = uv.x as f32 + shift;
+                kp[[v, t, k, 1]] = uv.y as f32;
+                kp[[v, t, k, 2]] = 0.9;
+            }
+        }
+    }
+    let out = run(
+        b,
+        &CameraTable::fixed(portrait, frames),
+        &kp,
+        &TriOptions::default(),
+    );
+    let valid: Vec<(usize, usize)> = (0..frames)
+        .flat_map(|t| (0..67).map(move |k| (t, k)))
+        .filter(|&(t, k)| out.status[[t, k]] == 0 && kp[[3, t, k, 2]] > 0.0)
+        .collect();
+    assert!(valid.len() > 200, "{} points", valid.len());
+    let kept = valid
+        .iter()
+        .filter(|&&(t, k)| out.inliers[[t, k, 3]] == 1)
+        .count();
+    kept as f64 / valid.len() as f64
+}
+
+/// The inlier threshold (35 px at a 3840 px long side) is 17.5 px for a 1080 x 1920 view, as for
+/// the same camera in landscape, not 9.8 px (its width): a view 14 px off stays an inlier, one
+/// 30 px off does not, on both backends (the GPU's `cam_long_side` twin of
+/// `Intrinsics::long_side`).
+fn portrait_views_have_the_threshold_of_their_long_side(b: &dyn Backend) {
+    let near = shifted_view_inlier_share(b, 14.0);
+    let far = shifted_view_inlier_share(b, 30.0);
+    println!("a view 14 px off is an inlier of {near:.3} of the points, 30 px off of {far:.3}");
+    assert!(near > 0.95, "{near}");
+    assert!(far < 0.05, "{far}");
 }

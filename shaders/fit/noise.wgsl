@@ -145,7 +145,7 @@ fn histogram(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
             continue;
         }
         let r = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
-        let e = length(r) / (params.sigma_2d_px * cam_width(c) / 1920.0);
+        let e = length(r) / (params.sigma_2d_px * cam_long_side(c) / 1920.0);
         var g = 0u;
         if (kp >= HAND_FIRST) {
             g = 1u;

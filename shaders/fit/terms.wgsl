@@ -202,7 +202,7 @@ fn point_info(k: u32, t: u32, kp: u32, x: vec3<f32>, pset: u32, robust_mult: f32
                 continue;
             }
             let r = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
-            let s = cam_width(c) / 1920.0;
+            let s = cam_long_side(c) / 1920.0;
             var scale = params.robust_body_px;
             var g = 0u;
             if (hand) {

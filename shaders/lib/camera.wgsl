@@ -10,8 +10,9 @@ fn cam_model(c: Cam) -> u32 {
     return u32(c.extra.y + 0.5);
 }
 
-fn cam_width(c: Cam) -> f32 {
-    return c.extra.z;
+// The image's long side in pixels (Intrinsics::long_side), the reference of pixel thresholds.
+fn cam_long_side(c: Cam) -> f32 {
+    return max(c.extra.z, c.extra.w);
 }
 
 // A point in the camera frame.

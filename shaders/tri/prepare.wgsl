@@ -55,7 +55,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         obs[o + 6u] = OBS_BAD;
         return;
     }
-    let thr = params.threshold_px * cam_width(c) / 3840.0;
+    let thr = params.threshold_px * cam_long_side(c) / 3840.0;
     obs[o] = x;
     obs[o + 1u] = y;
     obs[o + 2u] = n.x;

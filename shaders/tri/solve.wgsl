@@ -148,7 +148,7 @@ fn refine(t: u32, k: u32, x0: vec3<f32>, mask: vec2<u32>) -> Solved {
             let r = p.uv - vec2<f32>(obs[o], obs[o + 1u]);
             var w = obs[o + 4u];
             if (params.huber_px > 0.0) {
-                let hub = params.huber_px * cam_width(c) / 3840.0;
+                let hub = params.huber_px * cam_long_side(c) / 3840.0;
                 let e = length(r);
                 if (e > hub) {
                     w *= hub / e;

@@ -125,13 +125,13 @@ pub struct TriArgs {
     /// Observations need a confidence above this (default: the detector's, 0.6 for the paper's).
     #[arg(long)]
     pub min_conf: Option<f64>,
-    /// RANSAC inlier threshold, pixels at 3840 px image width (scaled with each view's width).
+    /// RANSAC inlier threshold, pixels at a 3840 px image long side (scaled with each view's long side).
     #[arg(long, default_value_t = 35.0)]
     pub threshold_px: f64,
     /// Keypoints that get RANSAC over views.
     #[arg(long, value_enum, default_value_t = RansacScope::All)]
     pub ransac: RansacScope,
-    /// Huber scale of the refinement, pixels at 3840 px width (default: plain least squares).
+    /// Huber scale of the refinement, pixels at a 3840 px long side (default: plain least squares).
     #[arg(long)]
     pub huber_px: Option<f64>,
     /// Most view pairs RANSAC tries per point: all pairs up to this many, else each view's

@@ -149,6 +149,10 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
     }
     println!("{}", run.quality.text());
     println!(
+        "the triangulation alone: {}",
+        run.triangulation_quality.text()
+    );
+    println!(
         "wrote {} and {}",
         out.display(),
         summary_path(out).display()

@@ -53,6 +53,9 @@ pub struct FitRun {
     pub keypoint_offsets: Vec<[f64; 3]>,
     /// The paper's quality filter.
     pub quality: QualityReport,
+    /// The same filter on the triangulation alone (its points, a missing point failing its
+    /// detections): whether a point-wise reconstruction of the same detections would pass.
+    pub triangulation_quality: QualityReport,
     /// Per frame: whether enough of it was triangulated (10 or more keypoints).
     pub valid: Vec<bool>,
 }

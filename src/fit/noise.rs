@@ -4,7 +4,7 @@
 //! A view whose detections are noisier than the others' (farther away, seen from the back,
 //! blurred) should weigh less instead of pulling the whole body. At each linearisation, for every
 //! view v and group g, the median m_vg of the normalised 2D residuals |r| / (sigma_2d x view
-//! width / 1920) over every observation the fit uses is taken from a histogram of log2 values
+//! long side / 1920) over every observation the fit uses is taken from a histogram of log2 values
 //! ([`BINS`] bins over [`LOG2_MIN`]..[`LOG2_MAX`]; each observation's count split between the two
 //! nearest bin centres in integer units of 1/[`QUANT`], so the median moves continuously with the
 //! state and the GPU's integer atomics give the same counts in any order; linear inside the

@@ -156,19 +156,19 @@ impl Stage {
     }
 }
 
-/// Term weights and scales of the fit. Pixel values are for a 1920 px wide image and scale with
-/// each view's width; residuals are divided by their sigma, so a weight of 1 means "one sigma
-/// costs one".
+/// Term weights and scales of the fit. Pixel values are for an image with a 1920 px long side
+/// and scale with each view's long side; residuals are divided by their sigma, so a weight of 1
+/// means "one sigma costs one".
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FitOptions {
     /// Weight of the 2D reprojection term.
     pub w_2d: f64,
-    /// Pixel noise of the 2D keypoints (at 1920 px width).
+    /// Pixel noise of the 2D keypoints (at a 1920 px long side).
     pub sigma_2d_px: f64,
-    /// Geman-McClure scale of body keypoints (px at 1920 width; SLAHMR: 100).
+    /// Geman-McClure scale of body keypoints (px at a 1920 long side; SLAHMR: 100).
     pub robust_body_px: f64,
-    /// Geman-McClure scale of hand keypoints (px at 1920 width; SLAHMR: 20).
+    /// Geman-McClure scale of hand keypoints (px at a 1920 long side; SLAHMR: 20).
     pub robust_hand_px: f64,
     /// Body observations need at least this confidence (SLAHMR: 0.4).
     pub min_conf_body: f64,

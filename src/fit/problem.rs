@@ -51,7 +51,7 @@ pub struct FitProblem {
     pub cameras: CameraTable,
     /// (V, T, 67, 3): x, y, weight (confidence squared, 0 when unused).
     pub obs: Array4<f32>,
-    /// Per view, its width over 1920 (pixel scales multiply by it).
+    /// Per view, its image long side over 1920 (pixel scales multiply by it).
     pub view_scale: Vec<f64>,
     /// Triangulated points (T, 67, 3), NaN where missing.
     pub tri: Option<Array3<f64>>,
@@ -174,7 +174,7 @@ impl FitProblem {
             cameras: data.cameras.clone(),
             obs,
             view_scale: (0..v_n)
-                .map(|v| data.cameras.get(v, 0).intrinsics.width as f64 / 1920.0)
+                .map(|v| data.cameras.get(v, 0).intrinsics.long_side() as f64 / 1920.0)
                 .collect(),
             tri,
             head,

@@ -191,6 +191,12 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
+    /// The image's long side in pixels, which every pixel threshold and noise scale is relative
+    /// to (a portrait camera is a landscape one turned, with the same pixel scale).
+    pub fn long_side(&self) -> u32 {
+        self.width.max(self.height)
+    }
+
     /// A pinhole camera from a 3x3 matrix `K` (zero skew).
     pub fn pinhole(k: &Matrix3<f64>, width: u32, height: u32) -> Self {
         Intrinsics {

@@ -258,7 +258,7 @@ fn decide(
         return current;
     }
     let cam = &cams[v];
-    let thr = opts.threshold_for(cam.intrinsics.width);
+    let thr = opts.threshold_for(cam.intrinsics.long_side());
     let own;
     let points = match shared {
         Some(s) => s.as_ref(),
@@ -452,7 +452,12 @@ fn same_person(
         };
         tested += 1;
         let r = cpu::point(&[oa, ob], false, &[], opts);
-        let thr = opts.threshold_for(cams[va].intrinsics.width.max(cams[vb].intrinsics.width));
+        let thr = opts.threshold_for(
+            cams[va]
+                .intrinsics
+                .long_side()
+                .max(cams[vb].intrinsics.long_side()),
+        );
         agree += usize::from(r.status == Status::Valid && r.err <= thr);
     }
     tested >= MIN_TESTED && agree as f64 >= AGREE * tested as f64
@@ -658,7 +663,7 @@ mod tests {
             seen(&s.cams[0], &s.wearer, false),
             seen(&s.cams[0], &s.bystander, false),
         );
-        let thr = opts.threshold_for(s.cams[0].intrinsics.width);
+        let thr = opts.threshold_for(s.cams[0].intrinsics.long_side());
         for share in [DISAGREE, AGREE] {
             let (mut kept, mut decided_late) = (0, 0);
             for wrong in 0..=NUM_KEYPOINTS {

@@ -1,7 +1,7 @@
 //! Reference methods for comparison (README numbers): plain weighted DLT over all confident views,
 //! and the released Ego-Exo4D-HM code's method (spec/method.md, stage 2): nonlinear least squares
 //! on squared pixel error started at the world origin, and for the wrists and hands the exhaustive
-//! view subset with the lowest cost kept if 0.5 sum r^2 < 1000 px^2 (at 1920 px width).
+//! view subset with the lowest cost kept if 0.5 sum r^2 < 1000 px^2 (at a 1920 px long side).
 
 use super::cpu::{dlt, prepare, Obs, Prepared};
 use super::{RansacScope, TriInput, TriOptions};
@@ -145,7 +145,7 @@ pub fn released(input: &TriInput, opts: &TriOptions) -> Array3<f32> {
                 }
             }
         }
-        let scale = obs[0].cam.intrinsics.width as f64 / 1920.0;
+        let scale = obs[0].cam.intrinsics.long_side() as f64 / 1920.0;
         match best {
             Some((x, c)) if c < 1000.0 * scale * scale => Some(x),
             _ => lm_from_origin(&all).map(|r| r.0),

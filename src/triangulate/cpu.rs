@@ -51,7 +51,7 @@ pub fn prepare<'a>(view: usize, cam: &'a Camera, xyc: [f32; 3], opts: &TriOption
     }
     match cam.intrinsics.undistort_point(&uv) {
         Some(n) => {
-            let thr = opts.threshold_for(cam.intrinsics.width);
+            let thr = opts.threshold_for(cam.intrinsics.long_side());
             Prepared::Ok(Obs {
                 view,
                 cam,
@@ -172,7 +172,7 @@ fn refine(mut x: Vector3<f64>, obs: &[Obs], mask: u64, opts: &TriOptions) -> Opt
             let r = uv - o.uv;
             let mut w = o.w;
             if let Some(hub) = opts.huber_px {
-                let hub = hub * o.cam.intrinsics.width as f64 / 3840.0;
+                let hub = hub * o.cam.intrinsics.long_side() as f64 / 3840.0;
                 let e = r.norm();
                 if e > hub {
                     w *= hub / e;

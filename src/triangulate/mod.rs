@@ -61,11 +61,12 @@ impl RansacScope {
 pub struct TriOptions {
     /// Observations need a confidence above this (default 0.6).
     pub min_conf: f64,
-    /// Inlier threshold in pixels at 3840 px image width, scaled with each view's width (default 35).
+    /// Inlier threshold in pixels at a 3840 px image long side, scaled with each view's long side
+    /// ([`crate::geometry::camera::Intrinsics::long_side`]; default 35).
     pub threshold_px: f64,
     /// Keypoints that get RANSAC.
     pub ransac: RansacScope,
-    /// Huber scale in pixels (at 3840 px width) for the refinement, or none for plain least squares.
+    /// Huber scale in pixels (at a 3840 px long side) for the refinement, or none for plain least squares.
     pub huber_px: Option<f64>,
     /// Gauss-Newton iterations of the refinement (default 8).
     pub refine_iters: usize,
@@ -114,9 +115,9 @@ impl TriOptions {
         Ok(())
     }
 
-    /// The inlier threshold for an image `width` pixels wide.
-    pub fn threshold_for(&self, width: u32) -> f64 {
-        self.threshold_px * width as f64 / 3840.0
+    /// The inlier threshold for an image whose long side is `long_side` pixels.
+    pub fn threshold_for(&self, long_side: u32) -> f64 {
+        self.threshold_px * long_side as f64 / 3840.0
     }
 }
 

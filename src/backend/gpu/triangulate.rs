@@ -26,11 +26,11 @@ crate::shared_struct! {
         pub min_cos: f32,
         /// Gauss-Newton iterations.
         pub refine_iters: u32,
-        /// Huber scale in pixels at 3840 px width; <= 0 for none.
+        /// Huber scale in pixels at a 3840 px long side; <= 0 for none.
         pub huber_px: f32,
         /// 0: RANSAC for all keypoints, 1: wrists and hands, 2: none.
         pub ransac: u32,
-        /// Inlier threshold in pixels at 3840 px width.
+        /// Inlier threshold in pixels at a 3840 px long side.
         pub threshold_px: f32,
         /// Padding to 48 bytes.
         pub _pad0: u32,

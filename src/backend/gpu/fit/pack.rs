@@ -106,7 +106,7 @@ crate::shared_struct! {
         pub _pad2: u32,
         /// Weight of the 2D term.
         pub w_2d: f32,
-        /// Pixel sigma at 1920 px width.
+        /// Pixel sigma at a 1920 px long side.
         pub sigma_2d_px: f32,
         /// Geman-McClure scale of body keypoints.
         pub robust_body_px: f32,
