@@ -506,7 +506,19 @@ fn keypoint_calibration_recovers_detector_offsets() {
         (out, e)
     };
     let off = ["--keypoint-calibration", "off"];
-    let (_, plain) = fit(&takes[0], "plain", &off);
+    let (plain_fit, plain) = fit(&takes[0], "plain", &off);
+    // Detections on the model's points: the data support no offset, so the calibrating default
+    // keeps the uncalibrated fit exactly (no re-run).
+    let (default_fit, default) = fit(&takes[0], "plain-default", &[]);
+    let joints = |f: &Path| {
+        let mut npz = ehm_gpu::io::npz::NpzIn::open(f).unwrap();
+        let o = npz.float("keypoint_offsets", &[Some(67), Some(3)]).unwrap();
+        (npz.float_any("joints3d").unwrap(), o)
+    };
+    let ((a, _), (b, o)) = (joints(&plain_fit), joints(&default_fit));
+    assert!(o.iter().all(|&x| x == 0.0), "offsets {o:?}");
+    assert_eq!(a, b, "the default fit differs from the uncalibrated one");
+    assert_eq!(default, plain);
     let (_, uncalibrated) = fit(&takes[1], "coco-off", &off);
     let (calibrated_fit, calibrated) = fit(&takes[1], "coco-on", &[]);
     eprintln!(

@@ -237,36 +237,47 @@ fn block_solve_matches_a_dense_solve() {
     }
 }
 
-/// Observations made from the model's points plus known offsets (each in the frame of its joint)
-/// give those offsets back from zero, with the pose and shape at the truth, and the estimate
-/// lowers the cost.
-#[test]
-fn keypoint_offsets_are_recovered_from_exact_observations() {
-    let model = synth::model(4);
-    let (t_n, v_n) = (12, 4);
-    let truth = common::limited_motion(t_n, 5);
-    let cams = CameraTable::fixed(common::ring_cameras(v_n), t_n);
-    let out = ehm_gpu::model::lbs::skin(&model, &truth, false);
-    let plain = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
-    let offsets: Vec<[f64; 3]> = (0..67)
+/// Keypoint offsets of 4 cm (body) and 6 mm (hands) in varied directions, times `scale`.
+fn test_offsets(scale: f64) -> Vec<[f64; 3]> {
+    (0..67)
         .map(|k| {
-            let (f, a) = (k as f64, if k < 25 { 0.04 } else { 0.006 });
+            let (f, a) = (k as f64, scale * if k < 25 { 0.04 } else { 0.006 });
             [
                 (1.7 * f).sin() * a,
                 (0.9 * f).cos() * a,
                 (2.3 * f + 0.5).sin() * a,
             ]
         })
-        .collect();
-    let pts = ehm_gpu::pipeline::with_offsets(&model, &truth, &plain, &offsets);
+        .collect()
+}
+
+/// A 12-frame, 4-view take whose detections are the model's points plus `offsets` (each in the
+/// frame of its joint) plus Gaussian pixel noise of `noise_px`, and the true state.
+fn offset_take(offsets: &[[f64; 3]], noise_px: f64) -> (FitProblem, FitState) {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let model = synth::model(4);
+    let (t_n, v_n) = (12, 4);
+    let truth = common::limited_motion(t_n, 5);
+    let cams = CameraTable::fixed(common::ring_cameras(v_n), t_n);
+    let out = ehm_gpu::model::lbs::skin(&model, &truth, false);
+    let plain = ehm_gpu::model::lbs::openpose_keypoints(&out.joints);
+    let pts = ehm_gpu::pipeline::with_offsets(&model, &truth, &plain, offsets);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let noise = rand_distr::Normal::new(0.0, noise_px.max(1e-12)).unwrap();
     let mut kp = ndarray::Array4::<f32>::zeros((v_n, t_n, 67, 3));
     for v in 0..v_n {
         for t in 0..t_n {
             for k in 0..67 {
                 let x = nalgebra::Vector3::new(pts[[t, k, 0]], pts[[t, k, 1]], pts[[t, k, 2]]);
                 if let Some(uv) = cams.get(v, t).project(&x) {
-                    kp[[v, t, k, 0]] = uv.x as f32;
-                    kp[[v, t, k, 1]] = uv.y as f32;
+                    let (dx, dy) = if noise_px > 0.0 {
+                        (noise.sample(&mut rng), noise.sample(&mut rng))
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    kp[[v, t, k, 0]] = (uv.x + dx) as f32;
+                    kp[[v, t, k, 1]] = (uv.y + dy) as f32;
                     kp[[v, t, k, 2]] = 0.9;
                 }
             }
@@ -274,9 +285,20 @@ fn keypoint_offsets_are_recovered_from_exact_observations() {
     }
     let tri = common::exact_triangulation(&pts, v_n);
     let problem = common::fit_problem(&model, &cams, &kp, &tri, None);
-    let state = FitState::from_motion(&truth);
+    (problem, FitState::from_motion(&truth))
+}
+
+/// Observations made from the model's points plus known offsets (each in the frame of its joint)
+/// give those offsets back from zero, with the pose and shape at the truth, and the estimate
+/// lowers the cost.
+#[test]
+fn keypoint_offsets_are_recovered_from_exact_observations() {
+    let offsets = test_offsets(1.0);
+    let (problem, state) = offset_take(&offsets, 0.0);
     let terms = ehm_gpu::fit::Terms::full();
-    let est = ehm_gpu::fit::calibrate::estimate(&problem, &state, terms);
+    let e = ehm_gpu::fit::calibrate::estimate(&problem, &state, terms);
+    assert_eq!((e.estimated, e.supported), (67, 67));
+    let est = e.offsets;
     let mut worst: f64 = 0.0;
     for k in 0..67 {
         let err = (est[k] - nalgebra::Vector3::from(offsets[k])).norm();
@@ -294,4 +316,35 @@ fn keypoint_offsets_are_recovered_from_exact_observations() {
     let before = system::cost(&problem, &state, terms);
     let after = system::cost(&calibrated, &state, terms);
     assert!(after < 0.01 * before, "cost {before} -> {after}");
+}
+
+/// With pixel noise and no offsets, the offsets that fit the noise are not supported by the data
+/// (the information criterion) and nearly all stay at zero, where without the selection all 67
+/// move; the same noise over real offsets keeps them.
+#[test]
+fn offsets_the_data_do_not_support_stay_at_their_prior() {
+    let terms = ehm_gpu::fit::Terms::full();
+    let (problem, state) = offset_take(&test_offsets(0.0), 4.0);
+    let e = ehm_gpu::fit::calibrate::estimate(&problem, &state, terms);
+    println!(
+        "no offsets, 4 px noise: {} of {} supported",
+        e.supported, e.estimated
+    );
+    assert_eq!(e.estimated, 67);
+    // 2 of 67 pass by chance here (the criterion's false positives on pure noise).
+    assert!(e.supported <= 3, "{} supported", e.supported);
+    let mut unselected = problem.clone();
+    unselected.opts.offset_selection = false;
+    let all = ehm_gpu::fit::calibrate::estimate(&unselected, &state, terms);
+    assert_eq!(
+        all.supported, 67,
+        "without the selection every offset moves"
+    );
+    let (problem, state) = offset_take(&test_offsets(1.0), 4.0);
+    let e = ehm_gpu::fit::calibrate::estimate(&problem, &state, terms);
+    println!(
+        "4 cm / 6 mm offsets, 4 px noise: {} of {} supported",
+        e.supported, e.estimated
+    );
+    assert!(e.supported >= 61, "{} supported", e.supported);
 }

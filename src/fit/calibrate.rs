@@ -75,43 +75,134 @@ fn sigma(p: &FitProblem, k: usize) -> f64 {
     }
 }
 
-/// One offset's share of the cost: its point's data terms over the take's frames at offset `o`,
-/// and its prior; with H = sum G^T M G + I / sigma^2 and g = sum G^T b + (o - o_0) / sigma^2
-/// (half the cost's Hessian and gradient in `o`).
+/// One offset's share of the cost at offset `o`.
+struct OffsetCost {
+    /// Its point's data terms over the take's frames, plus its prior.
+    cost: f64,
+    /// H = sum G^T M G + I / sigma^2 (half the cost's Hessian in `o`).
+    h: Matrix3<f64>,
+    /// g = sum G^T b + (o - o_0) / sigma^2 (half its gradient).
+    g: Vector3<f64>,
+    /// The data terms alone.
+    data: f64,
+    /// The residual components they sum.
+    residuals: f64,
+}
+
+/// The fixed pose and shape the offsets are estimated at: each frame's kinematics and the
+/// model's points without their offsets.
+struct Posed {
+    kins: Vec<FrameKin>,
+    base: Vec<Vec<Vector3<f64>>>,
+}
+
 fn offset_cost(
     p: &FitProblem,
-    kins: &[FrameKin],
-    base: &[Vec<Vector3<f64>>],
+    posed: &Posed,
     k: usize,
     o: &Vector3<f64>,
     terms: Terms,
-) -> (f64, Matrix3<f64>, Vector3<f64>) {
+) -> OffsetCost {
+    let (kins, base) = (&posed.kins, &posed.base);
     let s2 = sigma(p, k).powi(2);
     let d = o - p.offset_prior[k];
-    let mut cost = d.norm_squared() / s2;
-    let mut h = Matrix3::identity() / s2;
-    let mut g = d / s2;
+    let mut c = OffsetCost {
+        cost: d.norm_squared() / s2,
+        h: Matrix3::identity() / s2,
+        g: d / s2,
+        data: 0.0,
+        residuals: 0.0,
+    };
     let a = p.attach[k];
     for (t, kin) in kins.iter().enumerate() {
         let ga = kin.g[a];
         let x = base[t][k] + ga * o;
         let info = point_info(p, t, k, &x, terms);
-        cost += info.cost;
-        h += ga.transpose() * info.m * ga;
-        g += ga.transpose() * info.b;
+        c.data += info.cost;
+        c.residuals += info.residuals;
+        c.h += ga.transpose() * info.m * ga;
+        c.g += ga.transpose() * info.b;
     }
-    (cost, h, g)
+    c.cost += c.data;
+    c
+}
+
+/// Point `k`'s offset minimising its cost (its data terms and its prior), by damped Gauss-Newton
+/// from `start`; with its cost there.
+fn minimise(
+    p: &FitProblem,
+    posed: &Posed,
+    k: usize,
+    start: Vector3<f64>,
+    terms: Terms,
+) -> (Vector3<f64>, OffsetCost) {
+    let mut o = start;
+    let mut at = offset_cost(p, posed, k, &o, terms);
+    let mut lambda = 1e-4;
+    for _ in 0..MAX_STEPS {
+        let mut hd = at.h;
+        for i in 0..3 {
+            hd[(i, i)] *= 1.0 + lambda;
+        }
+        let Some(step) = hd.cholesky().map(|c| c.solve(&-at.g)) else {
+            break;
+        };
+        let cand = o + step;
+        let c = offset_cost(p, posed, k, &cand, terms);
+        if c.cost < at.cost {
+            (o, at) = (cand, c);
+            lambda = (lambda * 0.1).max(1e-9);
+            if step.norm() < STEP_TOL {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e6 {
+                break;
+            }
+        }
+    }
+    (o, at)
+}
+
+/// Whether the data support moving point `k`'s offset from its prior mean `o_0` to `o` (its
+/// estimate, costing `at`), by the Bayesian information criterion: the data cost (a chi-square
+/// in the fit's sigmas) must fall by more than 3 ln n (3 unknowns, n residual components), in
+/// units of the residuals' own variance at `o` (data cost over n - 3), so that the test holds
+/// whatever the detector's true noise is against the fit's `sigma_2d_px`.
+fn supported(p: &FitProblem, posed: &Posed, k: usize, at: &OffsetCost, terms: Terms) -> bool {
+    let n = at.residuals;
+    if n <= 3.0 {
+        return false;
+    }
+    let at_prior = offset_cost(p, posed, k, &p.offset_prior[k], terms);
+    let variance = (at.data / (n - 3.0)).max(f64::MIN_POSITIVE);
+    (at_prior.data - at.data) / variance > 3.0 * n.ln()
+}
+
+/// The offsets of one [`estimate`], with how many the data supported.
+pub struct OffsetEstimate {
+    /// Per fit point, in its joint's frame.
+    pub offsets: Vec<Vector3<f64>>,
+    /// Points whose offset was estimated (the terms' points, not the head).
+    pub estimated: usize,
+    /// Of those, the offsets moved from their prior means: the ones the data support
+    /// ([`FitOptions::offset_selection`]), or all that moved without the selection.
+    ///
+    /// [`FitOptions::offset_selection`]: super::options::FitOptions::offset_selection
+    pub supported: usize,
 }
 
 /// The offsets that minimise the cost with the pose and shape of `state` fixed, under `terms`
 /// (the stage's robust scales, points and noise scales), from the problem's current offsets.
-/// Points outside the terms' point set, and the head, keep theirs.
-pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f64>> {
+/// Points outside the terms' point set, and the head, keep theirs. With
+/// `offset_selection` (the default), an offset the data do not support ([`supported`]) is set
+/// to its prior mean.
+pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> OffsetEstimate {
     let kins: Vec<FrameKin> = (0..p.frames)
         .into_par_iter()
         .map(|t| FrameKin::new(&p.model, state.frame(t), &state.betas))
         .collect();
-    // The model's points without their offsets.
     let base: Vec<Vec<Vector3<f64>>> = kins
         .iter()
         .map(|kin| {
@@ -120,41 +211,29 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> Vec<Vector3<f
                 .collect()
         })
         .collect();
-    (0..NUM_POINTS)
+    let posed = Posed { kins, base };
+    let found: Vec<(Vector3<f64>, Option<bool>)> = (0..NUM_POINTS)
         .into_par_iter()
         .map(|k| {
-            let mut o = p.offsets[k];
             if k == HEAD || !terms.points.includes(k) {
-                return o;
+                return (p.offsets[k], None);
             }
-            let (mut cost, mut h, mut g) = offset_cost(p, &kins, &base, k, &o, terms);
-            let mut lambda = 1e-4;
-            for _ in 0..MAX_STEPS {
-                let mut hd = h;
-                for i in 0..3 {
-                    hd[(i, i)] *= 1.0 + lambda;
-                }
-                let Some(step) = hd.cholesky().map(|c| c.solve(&-g)) else {
-                    break;
-                };
-                let cand = o + step;
-                let (c, hc, gc) = offset_cost(p, &kins, &base, k, &cand, terms);
-                if c < cost {
-                    (o, cost, h, g) = (cand, c, hc, gc);
-                    lambda = (lambda * 0.1).max(1e-9);
-                    if step.norm() < STEP_TOL {
-                        break;
-                    }
-                } else {
-                    lambda *= 10.0;
-                    if lambda > 1e6 {
-                        break;
-                    }
-                }
+            let (o, at) = minimise(p, &posed, k, p.offsets[k], terms);
+            let o0 = p.offset_prior[k];
+            if o == o0 {
+                (o, Some(false))
+            } else if !p.opts.offset_selection || supported(p, &posed, k, &at, terms) {
+                (o, Some(true))
+            } else {
+                (o0, Some(false))
             }
-            o
         })
-        .collect()
+        .collect();
+    OffsetEstimate {
+        offsets: found.iter().map(|f| f.0).collect(),
+        estimated: found.iter().filter(|f| f.1.is_some()).count(),
+        supported: found.iter().filter(|f| f.1 == Some(true)).count(),
+    }
 }
 
 /// A copy of `p` that runs its last stage again for at most `calibration_iters` iterations, with
@@ -202,6 +281,7 @@ pub fn fit_batch(
         .map(|j| j.problem.opts.calibration_rounds)
         .max()
         .unwrap_or(0);
+    let trace = std::env::var_os("EHM_FIT_TRACE").is_some();
     for round in 0..rounds {
         let mut next = Vec::new();
         let mut idx = Vec::new();
@@ -222,7 +302,21 @@ pub fn fit_batch(
             // The re-run's problem holds the current offsets, from which they are estimated.
             let mut q = rerun_of_last_stage(p);
             q.offsets.clone_from(&prev.offsets);
-            q.offsets = estimate(&q, &prev.state, terms);
+            let e = estimate(&q, &prev.state, terms);
+            if trace {
+                eprintln!(
+                    "fit trace: calibration round {}: the data support {} of {} offsets",
+                    round + 1,
+                    e.supported,
+                    e.estimated
+                );
+            }
+            // Offsets that stay where they are leave the fit as it is: no re-run (a take whose
+            // detections sit on the model's points keeps its uncalibrated fit exactly).
+            if e.offsets == prev.offsets {
+                continue;
+            }
+            q.offsets = e.offsets;
             next.push(q);
             idx.push(i);
         }

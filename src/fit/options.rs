@@ -216,6 +216,9 @@ pub struct FitOptions {
     /// Iterations of the last stage after the second and later estimates (the first runs it in
     /// full).
     pub calibration_iters: usize,
+    /// Keep only the offsets the data support (the Bayesian information criterion,
+    /// [`super::calibrate`]); the others stay at their prior means.
+    pub offset_selection: bool,
     /// Prior sigma of a body keypoint's offset, metres.
     pub sigma_offset_body: f64,
     /// Prior sigma of a hand keypoint's offset, metres.
@@ -257,6 +260,7 @@ impl Default for FitOptions {
             calibration_min_frames: 50,
             calibration_rounds: 3,
             calibration_iters: 10,
+            offset_selection: true,
             sigma_offset_body: 0.03,
             sigma_offset_hand: 0.01,
             preset_offsets: None,

@@ -222,6 +222,8 @@ pub struct PointInfo {
     pub b: Vector3<f64>,
     /// Cost.
     pub cost: f64,
+    /// Residual components that contributed (2 per 2D observation, 3 per 3D or head term).
+    pub residuals: f64,
 }
 
 /// Position of fit point `k`: its combination of model joints, plus its offset turned by the
@@ -242,6 +244,7 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
         m: Matrix3::zeros(),
         b: Vector3::zeros(),
         cost: 0.0,
+        residuals: 0.0,
     };
     if !terms.points.includes(k) {
         return info;
@@ -250,6 +253,7 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
         let e2 = r.norm_squared() / (sigma * sigma);
         let (rho, irls) = geman_mcclure(e2, scale / sigma);
         info.cost += w * rho;
+        info.residuals += 3.0;
         let ws = w * irls / (sigma * sigma);
         info.m += Matrix3::identity() * ws;
         info.b += r * ws;
@@ -281,6 +285,7 @@ pub fn point_info(p: &FitProblem, t: usize, k: usize, x: &Vector3<f64>, terms: T
             let (rho, irls) = geman_mcclure(e2, scale / sigma);
             let wt = o.w_2d * w;
             info.cost += wt * rho;
+            info.residuals += 2.0;
             let ws = wt * irls / (sigma * sigma);
             info.m += j.transpose() * j * ws;
             info.b += j.transpose() * r * ws;
