@@ -244,8 +244,10 @@ fn detects_triangulates_and_fits_the_real_videos() {
     err.sort_by(f64::total_cmp);
     let median = err[err.len() / 2];
     eprintln!("body points triangulated: {ok} of {n}; median reprojection {median:.2} px");
+    // README: 7.7 px, the mean over each point's inlier views; 17.5 px is RANSAC's threshold for
+    // these 1920 px tall views (1.8 px when it was 9.9 px, scaled by their width, and kept fewer).
     assert!(
-        ok as f64 >= 0.95 * n as f64 && median < 6.0,
+        ok as f64 >= 0.95 * n as f64 && median < 9.0,
         "{ok}/{n}, {median} px"
     );
     // A standing adult (1.72 m) in a T-pose, in the calibration's Z-up world.

@@ -14,7 +14,10 @@
 //! estimates. The shape is held because an offset along a bone is indistinguishable from a change
 //! of the bone's length: with the betas free the priors trade shape into offsets (on a noise-free
 //! synthetic take, offsets of up to 17 mm where the truth has none, and a worse fit). Every block
-//! step lowers the cost, so the rounds descend it.
+//! step lowers the cost, so the rounds descend it. Each estimate keeps only the offsets the data
+//! support (an information criterion, [`supported`]; `offset_selection`); where none moves the
+//! stage does not run again, so a take whose detections sit on the model's points keeps its
+//! uncalibrated fit.
 
 use super::engine::{FitBatch, FitJob, FitOutcome};
 use super::kinematics::FrameKin;
