@@ -517,20 +517,8 @@ fn detects_and_evaluates_the_walking_demo() {
     assert!(moved > 0.4, "{moved} m");
     let model = ehm_gpu::model::synth::model(0);
     let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), &tk);
-    let run = ehm_gpu::pipeline::fit_take(
-        &CpuBackend::new(),
-        &model,
-        &tk,
-        &ehm_gpu::pipeline::camera_table(&tk),
-        &tri,
-        &opts,
-        None,
-        &Default::default(),
-        &Progress::hidden(),
-    )
-    .unwrap();
+    let run = common::fit_real_take(&tk, &tri);
     let (q, tq) = (&run.quality, &run.triangulation_quality);
-    eprintln!("fit: {}\ntriangulation alone: {}", q.text(), tq.text());
     // README: 7.1% of the detections off for the fit, 14.9% for the triangulation (missing
     // points fail their detections).
     assert!(q.passed, "{}", q.text());

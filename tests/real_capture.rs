@@ -272,21 +272,8 @@ fn fit_passes_where_the_triangulation_does() {
         &Progress::hidden(),
     )
     .unwrap();
-    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
-    let run = ehm_gpu::pipeline::fit_take(
-        &backend,
-        &synth::model(0),
-        &take,
-        &cams,
-        &tri,
-        &opts,
-        None,
-        &Default::default(),
-        &Progress::hidden(),
-    )
-    .unwrap();
+    let run = common::fit_real_take(&take, &tri);
     let (q, tq) = (&run.quality, &run.triangulation_quality);
-    eprintln!("fit: {}\ntriangulation alone: {}", q.text(), tq.text());
     assert_eq!(q.samples, tq.samples);
     assert!(tq.passed && q.passed, "{}\n{}", q.text(), tq.text());
     assert!(q.failures <= tq.failures, "{}\n{}", q.text(), tq.text());

@@ -463,3 +463,32 @@ pub fn fit_problem(
     };
     ehm_gpu::fit::FitProblem::new(model, &data, &ehm_gpu::fit::FitOptions::default(), None).unwrap()
 }
+
+/// A real take fitted on the CPU as `fit` does with its defaults (the synthetic model of seed 0,
+/// the take's own options, the default quality filter), from its triangulation `tri`; prints the
+/// filter's verdicts on the fit and on the triangulation alone.
+#[allow(dead_code)]
+pub fn fit_real_take(
+    take: &ehm_gpu::take::Take,
+    tri: &ehm_gpu::triangulate::TriOutput,
+) -> ehm_gpu::fit::FitRun {
+    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), take);
+    let run = ehm_gpu::pipeline::fit_take(
+        &ehm_gpu::backend::CpuBackend::new(),
+        &ehm_gpu::model::synth::model(0),
+        take,
+        &ehm_gpu::pipeline::camera_table(take),
+        tri,
+        &opts,
+        None,
+        &Default::default(),
+        &ehm_gpu::progress::Progress::hidden(),
+    )
+    .unwrap();
+    eprintln!(
+        "fit: {}\ntriangulation alone: {}",
+        run.quality.text(),
+        run.triangulation_quality.text()
+    );
+    run
+}
