@@ -353,6 +353,10 @@ pub fn write_fit(
         "quality": run.quality,
         "triangulation_quality": run.triangulation_quality,
         "noise_scales": noise_scales_json(take, &run.noise_scales),
+        "noise_levels": {
+            "body": crate::fit::noise::level(&run.noise_scales, 0),
+            "hands": crate::fit::noise::level(&run.noise_scales, 1),
+        },
         "time_offsets": crate::sync::offsets_json(take),
         "options": rec.opts,
     });
@@ -364,7 +368,7 @@ pub fn write_fit(
     crate::io::atomic::write_string(out.with_extension("json"), &text)
 }
 
-/// The views' noise scales (fit::noise) as `{ view: { "body": s, "hands": s } }`.
+/// The views' noise scales (fit::noise, levels included) as `{ view: { "body": s, "hands": s } }`.
 fn noise_scales_json(take: &Take, scales: &[f64]) -> serde_json::Value {
     let mut m = serde_json::Map::new();
     for (v, view) in take.views.iter().enumerate() {

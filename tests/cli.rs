@@ -285,6 +285,12 @@ fn synth_triangulate_fit_eval(backend: &str) {
             assert!((0.25..=4.0).contains(&v), "{cam} {g}: {v}");
         }
     }
+    // The groups' noise levels (1..4; this short take's body residuals come out about 1.5 times
+    // what sigma_2d_px says).
+    for g in ["body", "hands"] {
+        let l = summary["noise_levels"][g].as_f64().unwrap();
+        assert!((1.0..=4.0).contains(&l), "{g}: {l}");
+    }
     let ev = dir.path().join("eval.json");
     let text = ok(&[
         "eval",

@@ -24,6 +24,11 @@ fn main() {
         a_noisier_view_gets_a_larger_noise_scale,
     ));
     trials.extend(common::on_backends(
+        "a_noisier_take_gets_a_higher_noise_level",
+        &[],
+        a_noisier_take_gets_a_higher_noise_level,
+    ));
+    trials.extend(common::on_backends(
         "keypoint_calibration_corrects_detector_offsets",
         &[],
         keypoint_calibration_corrects_detector_offsets,
@@ -202,7 +207,29 @@ fn gpu_fit_agrees_with_the_cpu() {
         "noise scales cpu {:?}\n             gpu {:?}",
         c.noise_scales, g.noise_scales
     );
-    assert_eq!(c.noise_scales.len(), 8);
+    assert_eq!(c.noise_scales.len(), 10);
+    assert_same_noise_and_mpjpe(&c, &g, (cb, ch), (gb, gh));
+    let (cc, gc) = (
+        c.stages.last().unwrap().cost_end,
+        g.stages.last().unwrap().cost_end,
+    );
+    assert!((cc - gc).abs() < 2e-3 * cc, "final cost cpu {cc} gpu {gc}");
+    // A take three times as noisy: levels near 2, which scale the smoothness on both alike.
+    let (c, cb, ch) = fit_synth(&CpuBackend::new(), &noise_take(3.0), &FitOptions::default());
+    let (g, gb, gh) = fit_synth(gpu.as_ref(), &noise_take(3.0), &FitOptions::default());
+    let lv = |r: &FitRun| ehm_gpu::fit::noise::level(&r.noise_scales, 0);
+    println!(
+        "3x noise: levels cpu {:?} gpu {:?}; {cb:.3}/{ch:.3} vs {gb:.3}/{gh:.3} mm",
+        &c.noise_scales[8..],
+        &g.noise_scales[8..]
+    );
+    assert!(lv(&c) > 1.5, "{:?}", c.noise_scales);
+    assert_same_noise_and_mpjpe(&c, &g, (cb, ch), (gb, gh));
+}
+
+/// The CPU's and the GPU's noise scales and levels (within 0.2%: each backend takes the medians
+/// of its own residuals, f32 on the GPU) and their body / hand MPJPE (within 0.1 mm).
+fn assert_same_noise_and_mpjpe(c: &FitRun, g: &FitRun, cm: (f64, f64), gm: (f64, f64)) {
     for (a, b) in c.noise_scales.iter().zip(&g.noise_scales) {
         assert!(
             (a / b - 1.0).abs() < 2e-3,
@@ -212,14 +239,69 @@ fn gpu_fit_agrees_with_the_cpu() {
         );
     }
     assert!(
-        (cb - gb).abs() < 0.1 && (ch - gh).abs() < 0.1,
-        "MPJPE cpu {cb}/{ch} gpu {gb}/{gh}"
+        (cm.0 - gm.0).abs() < 0.1 && (cm.1 - gm.1).abs() < 0.1,
+        "MPJPE cpu {cm:?} gpu {gm:?}"
     );
-    let (cc, gc) = (
-        c.stages.last().unwrap().cost_end,
-        g.stages.last().unwrap().cost_end,
+}
+
+/// A 24-frame, 4-view take with every view's detection noise `times` the synthetic default's.
+fn noise_take(times: f64) -> ehm_gpu::synth::SynthOptions {
+    let mut so = ehm_gpu::synth::SynthOptions {
+        frames: 24,
+        views: 4,
+        seed: 7,
+        ..Default::default()
+    };
+    so.detect.body_noise_px *= times;
+    so.detect.hand_noise_px *= times;
+    so
+}
+
+/// Every view's detections three times noisier than the synthetic default (12 px body, 18 px
+/// hands at 4K, where `sigma_2d_px` 2 at 1920 says 4 px): the groups' levels come out well above
+/// the default take's, whose body level is near 1 (its residuals are what sigma says), on every
+/// backend, and the views' relative scales stay near 1; with `noise_level` off every level is 1.
+/// (The levels grow less than the noise: the
+/// synthetic detector gives its worse detections lower confidences, and those under the fit's
+/// threshold are not among the residuals.)
+fn a_noisier_take_gets_a_higher_noise_level(b: &dyn Backend) {
+    use ehm_gpu::fit::noise::level;
+    let (base, noisy) = (noise_take(1.0), noise_take(3.0));
+    let (clean, cb, ch) = fit_synth(b, &base, &FitOptions::default());
+    let (run, body, hands) = fit_synth(b, &noisy, &FitOptions::default());
+    let off = FitOptions {
+        noise_level: false,
+        ..FitOptions::default()
+    };
+    let (flat, fb, fh) = fit_synth(b, &noisy, &off);
+    let l = |r: &FitRun| [level(&r.noise_scales, 0), level(&r.noise_scales, 1)];
+    println!(
+        "{}: levels default take {:?} ({cb:.2} / {ch:.2} mm), 3x noise {:?} ({body:.2} / \
+         {hands:.2} mm), 3x noise without the level {:?} ({fb:.2} / {fh:.2} mm)",
+        b.name(),
+        l(&clean),
+        l(&run),
+        l(&flat)
     );
-    assert!((cc - gc).abs() < 2e-3 * cc, "final cost cpu {cc} gpu {gc}");
+    assert_eq!(l(&clean)[0], 1.0, "{:?}", clean.noise_scales);
+    let [lb, lh] = l(&run);
+    assert!((1.7..3.4).contains(&lb), "body level {lb}");
+    assert!(
+        lb > 1.6 * l(&clean)[0],
+        "body level {lb} vs {:?}",
+        l(&clean)
+    );
+    assert!(
+        lh > 1.4 * l(&clean)[1],
+        "hand level {lh} vs {:?}",
+        l(&clean)
+    );
+    assert_eq!(l(&flat), [1.0, 1.0]);
+    // The views, alike, keep relative scales near 1: the level goes to the smoothness only.
+    for v in 0..4 {
+        let s = run.noise_scales[2 * v];
+        assert!((0.8..1.25).contains(&s), "{:?}", run.noise_scales);
+    }
 }
 
 /// One view's detections three times noisier than the others' (`synth --view-noise cam02=3`):
@@ -238,7 +320,7 @@ fn a_noisier_view_gets_a_larger_noise_scale(b: &dyn Backend) {
         "{}: noise scales {s:?}; {body:.2} / {hands:.2} mm",
         b.name()
     );
-    assert_eq!(s.len(), 8);
+    assert_eq!(s.len(), 10);
     for g in 0..2 {
         let noisy = s[2 + g];
         for v in [0, 2, 3] {

@@ -343,9 +343,12 @@ fn counters_meet_the_targets() {
         );
         assert_eq!((c.buffers_created, c.bind_groups_created), (0, 0));
         // Every wait reads the rule states back, plus the final state, the take's cost trace
-        // and its 4 views' noise scales once.
-        let state_bytes =
-            ((frames * FRAME_DIM + 16 + ehm_gpu::fit::lm::HISTORY_LEN + 4 * 2) * 4) as u64;
+        // and its 4 views' noise scales and 2 noise levels once.
+        let state_bytes = ((frames * FRAME_DIM
+            + 16
+            + ehm_gpu::fit::lm::HISTORY_LEN
+            + ehm_gpu::fit::noise::len(4))
+            * 4) as u64;
         assert_eq!(c.result_bytes_read_back, state_bytes);
         assert_eq!((c.bytes_read_back - state_bytes) % (c.host_waits - 1), 0);
         per_wait.push((c.bytes_read_back - state_bytes) / (c.host_waits - 1));

@@ -108,12 +108,13 @@ fn cost_gradient_matches_finite_differences() {
         }
     }
     state.betas[2] = 0.7;
-    let sys = system::build(
-        &problem,
-        &state,
-        &Active::all(true),
-        ehm_gpu::fit::Terms::full(),
-    );
+    // Noise scales and levels other than 1, so the views' 2D sigmas and the groups' smoothness
+    // sigmas they scale are covered.
+    let noise: Vec<f64> = (0..ehm_gpu::fit::noise::len(problem.views))
+        .map(|i| 1.0 + 0.37 * (i % 3) as f64)
+        .collect();
+    let terms = ehm_gpu::fit::Terms::full().with_noise(&noise);
+    let sys = system::build(&problem, &state, &Active::all(true), terms);
     let n = 3 * FRAME_DIM + 16;
     let grad = |i: usize| -> f64 {
         if i < 3 * FRAME_DIM {
@@ -127,9 +128,9 @@ fn cost_gradient_matches_finite_differences() {
     for i in 0..n {
         let mut step = vec![0.0; n];
         step[i] = eps;
-        let cp = system::cost(&problem, &state.apply(&step), ehm_gpu::fit::Terms::full());
+        let cp = system::cost(&problem, &state.apply(&step), terms);
         step[i] = -eps;
-        let cm = system::cost(&problem, &state.apply(&step), ehm_gpu::fit::Terms::full());
+        let cm = system::cost(&problem, &state.apply(&step), terms);
         let fd = (cp - cm) / (2.0 * eps);
         let an = 2.0 * grad(i);
         let rel = (fd - an).abs() / (1.0 + fd.abs());
@@ -143,7 +144,7 @@ fn cost_gradient_matches_finite_differences() {
     }
     println!("worst relative gradient error {worst:.2e}");
     // The cost at the linearisation point is the same as the cost function's.
-    let c = system::cost(&problem, &state, ehm_gpu::fit::Terms::full());
+    let c = system::cost(&problem, &state, terms);
     assert!(
         (c - sys.cost).abs() < 1e-9 * c.max(1.0),
         "{c} vs {}",

@@ -7,8 +7,11 @@
 //   |r| / (sigma_2d x width / 1920) at the state into its (view, group) histogram: integer atomics,
 //   so the counts, and everything after them, do not depend on the order of the frames;
 // - `scales` (one workgroup per take) takes each histogram's median and writes the scales: the
-//   median over the geometric mean of the group's medians, shrunk towards 1 by NOISE_DEADBAND and
-//   clamped (1 without enough samples, or with the option off).
+//   median over the geometric mean of the group's medians, shrunk towards 1 by NOISE_DEADBAND
+//   and clamped (1 without enough samples, or with the option off); then the groups' levels
+//   (with `noise_level`: that geometric mean over NOISE_RAYLEIGH_MEDIAN, 1 within
+//   NOISE_LEVEL_DEADBAND and fading in beyond it, at least NOISE_LEVEL_MIN), which divide the
+//   smoothness sigmas.
 // #include rotation.wgsl
 // #include camera.wgsl
 // #include fit/frame.wgsl
@@ -157,6 +160,21 @@ fn histogram(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg:
 var<workgroup> wg_med: array<f32, NOISE_MAX_PAIRS>;
 var<workgroup> wg_mean: array<f32, NOISE_GROUPS>;
 
+// A log scale l shrunk towards 0 by ln(NOISE_DEADBAND) (fit::noise::shrink).
+fn noise_shrink(l: f32) -> f32 {
+    return sign(l) * max(abs(l) - log(NOISE_DEADBAND), 0.0);
+}
+
+// A log level: 0 within ln(NOISE_LEVEL_DEADBAND) of 0, beyond it l - b^2 / l
+// (fit::noise::shrink_level).
+fn noise_shrink_level(l: f32) -> f32 {
+    let b = log(NOISE_LEVEL_DEADBAND);
+    if (abs(l) <= b) {
+        return 0.0;
+    }
+    return l - b * b / l;
+}
+
 @compute @workgroup_size(WG)
 fn scales(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
           @builtin(local_invocation_index) lid: u32) {
@@ -184,22 +202,31 @@ fn scales(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
                 c += 1u;
             }
         }
+        // A single view has no relative scale, but has a level.
+        var need = 2u;
+        if (params.noise_level != 0u) {
+            need = 1u;
+        }
         var mean = 1e30;
-        if (c >= 2u) {
+        var level = 0.0;
+        if (c >= need) {
             mean = s / f32(c);
+            if (params.noise_level != 0u) {
+                level = noise_shrink_level(mean - log(NOISE_RAYLEIGH_MEDIAN));
+            }
         }
         wg_mean[lid] = mean;
+        noise[tk.noise0 + n + lid] = clamp(exp(level), NOISE_LEVEL_MIN, NOISE_SCALE_MAX);
     }
     workgroupBarrier();
     for (var i = lid; i < n; i += WG) {
         let m = wg_med[i];
-        let mean = wg_mean[i % NOISE_GROUPS];
+        let g = i % NOISE_GROUPS;
+        let mean = wg_mean[g];
         var scale = 1.0;
         if (m > 0.0 && mean < 1e29) {
-            // The log scale, shrunk towards 0 by ln(NOISE_DEADBAND) (fit::noise::shrink).
-            let l = log(m) - mean;
-            let shrunk = sign(l) * max(abs(l) - log(NOISE_DEADBAND), 0.0);
-            scale = clamp(exp(shrunk), NOISE_SCALE_MIN, NOISE_SCALE_MAX);
+            let l = noise_shrink(log(m) - mean);
+            scale = clamp(exp(l), NOISE_SCALE_MIN, NOISE_SCALE_MAX);
         }
         noise[tk.noise0 + i] = scale;
     }

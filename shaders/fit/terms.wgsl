@@ -292,16 +292,26 @@ struct Smooth {
     jb: mat3x3<f32>,
 }
 
+// The noise level of the keypoint group block b's smoothness follows (fit::noise::block_group):
+// it divides the block's smoothness sigma.
+fn smooth_level(k: u32, b: u32) -> f32 {
+    var g = 0u;
+    if (b >= NOISE_HAND_BLOCK0) {
+        g = 1u;
+    }
+    return noise[takes[k].noise0 + takes[k].views * NOISE_GROUPS + g];
+}
+
 // Smoothness of block b between frame slots fa and fa + 1 of take k.
 fn smooth_pair(k: u32, fa: u32, b: u32) -> Smooth {
     if (b == 0u) {
-        let f = params.smooth_wsq / takes[k].sigma_trans;
+        let f = params.smooth_wsq * smooth_level(k, b) / takes[k].sigma_trans;
         return Smooth((wp3(fa + 1u, 0u) - wp3(fa, 0u)) * f, I3 * -f, I3 * f);
     }
     let ra = rodrigues(wp3(fa, b));
     let rb = rodrigues(wp3(fa + 1u, b));
     let s = log_so3(transpose(ra) * rb);
-    let f = params.smooth_wsq / takes[k].sigma_rot;
+    let f = params.smooth_wsq * smooth_level(k, b) / takes[k].sigma_rot;
     return Smooth(s * f, right_jacobian_inv(-s) * -f, right_jacobian_inv(s) * f);
 }
 

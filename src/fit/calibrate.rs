@@ -297,7 +297,7 @@ pub fn fit_batch(
             // The terms of the last stage (its re-runs differ only in what they free).
             let stage = p.opts.stages.last().expect("options have a stage");
             let scales = if prev.noise_scales.is_empty() {
-                vec![1.0; p.views * noise::GROUPS]
+                noise::ones(p.views)
             } else {
                 prev.noise_scales.clone()
             };

@@ -40,8 +40,8 @@ pub struct FitOutcome {
     pub stages: Vec<StageLog>,
     /// The rule's final state (decision history, counts).
     pub lm: Lm,
-    /// The views' noise scales of the last stage (views x 2: body, hands; see
-    /// [`super::noise`]).
+    /// The views' noise scales of the last stage (views x 2: body, hands; then the 2 groups'
+    /// levels; see [`super::noise`]).
     pub noise_scales: Vec<f64>,
     /// The fit points' offsets in their joints' frames ([`super::calibrate`]; zero unless
     /// calibrated or preset).
@@ -151,7 +151,7 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
     let mut state = start;
     let mut sys: Option<system::System> = None;
     let mut buffers = solve::SolveBuffers::new(problem.frames);
-    let mut scales = vec![1.0; problem.views * noise::GROUPS];
+    let mut scales = noise::ones(problem.views);
     while !lm.done() {
         let stage = &problem.opts.stages[lm.stage as usize];
         if lm.flags & NEED_LIN != 0 && lm.flags & STAGE_START != 0 && stage.estimate_noise {

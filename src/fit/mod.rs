@@ -41,7 +41,8 @@ pub struct FitRun {
     pub stages: Vec<StageLog>,
     /// The rule's decisions in order (`+` accepted, `=` stalled, `-` rejected) and counts.
     pub lm: lm::Lm,
-    /// The views' noise scales of the last stage (views x 2: body, hands).
+    /// The views' noise scales of the last stage (views x 2: body, hands; then the 2 groups'
+    /// levels; [`noise`]).
     pub noise_scales: Vec<f64>,
     /// The fitted 67 keypoints (T, 67, 3): the model's with the calibration's offsets, where a
     /// detector and its annotators put them.

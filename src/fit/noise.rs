@@ -9,16 +9,30 @@
 //! nearest bin centres in integer units of 1/[`QUANT`], so the median moves continuously with the
 //! state and the GPU's integer atomics give the same counts in any order; linear inside the
 //! median's bin). The
-//! view's scale is m_vg over the geometric mean of the group's m over its views, shrunk towards 1
-//! by the factor [`DEADBAND`] (views within 10% of the mean keep 1) and clamped to
-//! [`SCALE_MIN`]..[`SCALE_MAX`]: only the views' relative noise changes the weights, the overall
-//! level stays the user's `sigma_2d_px`. A view-group with fewer than [`MIN_SAMPLES`]
-//! observations keeps scale 1 and is left out of the mean. The 2D term of view v, group g then
-//! uses sigma_2d x scale_vg (the robust scale stays in pixels), so a view twice as noisy costs a
-//! quarter per pixel of residual.
+//! view's relative scale is m_vg over the geometric mean of the group's m over its views, shrunk
+//! towards 1 by the factor [`DEADBAND`] (views within 10% of the mean keep 1).
 //!
-//! The scales are estimated at the first linearisation of every stage and held for the stage (four
-//! times per fit with the default stages, the last from the state the pose stage reached): the
+//! With the fit option `noise_level` (the default) each group also gets a level: the geometric
+//! mean of its views' m over [`RAYLEIGH_MEDIAN`] (the median |r| / sigma of a 2D residual whose
+//! coordinates have noise sigma), 1 within a factor [`LEVEL_DEADBAND`] of it and fading in
+//! beyond ([`shrink_level`]). A take whose residuals show the noise `sigma_2d_px` says (the
+//! synthetic takes' 4 px at 4K) keeps level 1; a real capture whose residuals are three times
+//! that (the detector's noise and the body model's and the calibration's misfit) gets about 3.
+//! The level divides the smoothness sigmas of the group's blocks ([`block_group`]): noisier
+//! detections are smoothed more over time, as a Wiener filter would, while the 2D and 3D terms
+//! keep their weights against the pose and shape priors (weakening the data against those too,
+//! as a plain rescaled sigma_2d would, cost a real 12-frame capture its shape: README, Stage 3).
+//! Without the option the level is 1.
+//!
+//! Scales are clamped to [`SCALE_MIN`]..[`SCALE_MAX`], levels to [`LEVEL_MIN`]..[`SCALE_MAX`]
+//! (a level never weakens the smoothing). A view-group with fewer than
+//! [`MIN_SAMPLES`] observations keeps scale 1 and is left out of the mean. The 2D term of view v,
+//! group g then uses sigma_2d x scale_vg (the robust scale stays in pixels), so a view twice as
+//! noisy costs a quarter per pixel of residual.
+//!
+//! The scales are estimated at the first linearisation of every stage that asks for it
+//! (`estimate_noise`; with the default stages the last one, from the state the pose stage reached)
+//! and held for the stage: the
 //! Levenberg-Marquardt rule compares each candidate's cost with the state's under one set of
 //! weights, and a stage's cost trace stays one function. Re-estimating at every linearisation
 //! would change the cost under the rule between two steps (a state's cost would then depend on
@@ -49,6 +63,18 @@ pub const DEADBAND: f64 = 1.1;
 pub const SCALE_MIN: f64 = 0.25;
 /// Largest scale.
 pub const SCALE_MAX: f64 = 4.0;
+/// Levels within this factor of 1 are taken for `sigma_2d_px` being right (the synthetic takes'
+/// hands, 6 px at 4K against the 4 px sigma says, stay at 1); beyond it the level fades in
+/// ([`shrink_level`]).
+pub const LEVEL_DEADBAND: f64 = 1.5;
+/// Smallest level: residuals below what `sigma_2d_px` says keep the default smoothing (weaker
+/// smoothing fitted the hands of a synthetic take with 1.5 px of noise worse: 1.09 mm against
+/// 1.04 at level 0.42).
+pub const LEVEL_MIN: f64 = 1.0;
+/// The median of |r| / sigma for a 2D residual r with independent N(0, sigma^2) coordinates
+/// (a Rayleigh distribution's median, sqrt(2 ln 2)): the normalised median a group's residuals
+/// have when its noise is `sigma_2d_px`.
+pub const RAYLEIGH_MEDIAN: f64 = 1.177_410_022_515_474_7;
 
 /// The group of keypoint `k`.
 pub fn group(k: usize) -> usize {
@@ -106,24 +132,52 @@ pub fn median(hist: &[u32]) -> Option<f64> {
     None
 }
 
-/// A log scale shrunk towards 0 by ln([`DEADBAND`]).
-fn shrink(l: f64) -> f64 {
-    l.signum() * (l.abs() - DEADBAND.ln()).max(0.0)
+/// A log scale `l` shrunk towards 0 by ln(`band`).
+fn shrink_by(l: f64, band: f64) -> f64 {
+    l.signum() * (l.abs() - band.ln()).max(0.0)
 }
 
-/// Scales (views x [`GROUPS`], row-major) from the histograms (views x groups x [`BINS`]).
-pub fn scales_from(hist: &[u32], views: usize) -> Vec<f64> {
+/// A view's log scale shrunk towards 0 by ln([`DEADBAND`]).
+fn shrink(l: f64) -> f64 {
+    shrink_by(l, DEADBAND)
+}
+
+/// A log level: 0 within ln([`LEVEL_DEADBAND`]) = b of 0, beyond it l - b^2 / l (continuous,
+/// and nearly l for a level well beyond the band, where the soft threshold of the views' scales
+/// would take a factor 1.5 off every level).
+fn shrink_level(l: f64) -> f64 {
+    let b = LEVEL_DEADBAND.ln();
+    if l.abs() <= b {
+        0.0
+    } else {
+        l - b * b / l
+    }
+}
+
+/// Scales ([`len`]`(views)`: views x [`GROUPS`], row-major, then the groups' levels) from the
+/// histograms (views x groups x [`BINS`]). Each view's scale is its median over the geometric
+/// mean of the group's medians; with `level`, the group's level is that geometric mean over
+/// [`RAYLEIGH_MEDIAN`] ([`shrink_level`]). Without `level` (or without a view of enough
+/// samples) the level is 1.
+pub fn scales_from(hist: &[u32], views: usize, level: bool) -> Vec<f64> {
     let med: Vec<Option<f64>> = hist.chunks_exact(BINS).map(median).collect();
-    let mut out = vec![1.0; views * GROUPS];
+    let mut out = vec![1.0; len(views)];
     for g in 0..GROUPS {
         let logs: Vec<f64> = (0..views)
             .filter_map(|v| med[v * GROUPS + g])
             .map(f64::ln)
             .collect();
-        if logs.len() < 2 {
+        // One view has no relative scale, but has a level.
+        if logs.len() < if level { 1 } else { 2 } {
             continue;
         }
         let mean = logs.iter().sum::<f64>() / logs.len() as f64;
+        let lvl = if level {
+            shrink_level(mean - RAYLEIGH_MEDIAN.ln())
+        } else {
+            0.0
+        };
+        out[views * GROUPS + g] = lvl.exp().clamp(LEVEL_MIN, SCALE_MAX);
         for v in 0..views {
             if let Some(m) = med[v * GROUPS + g] {
                 out[v * GROUPS + g] = shrink(m.ln() - mean).exp().clamp(SCALE_MIN, SCALE_MAX);
@@ -131,6 +185,33 @@ pub fn scales_from(hist: &[u32], views: usize) -> Vec<f64> {
         }
     }
     out
+}
+
+/// Length of a take's scales: views x [`GROUPS`] view scales, then [`GROUPS`] levels.
+pub fn len(views: usize) -> usize {
+    (views + 1) * GROUPS
+}
+
+/// Every scale and level 1 (before the first estimate, or with the option off).
+pub fn ones(views: usize) -> Vec<f64> {
+    vec![1.0; len(views)]
+}
+
+/// The keypoint group whose level a smoothness block follows: the hands' for the hand joints,
+/// the body's for the translation, the root and the body joints.
+pub fn block_group(b: usize) -> usize {
+    usize::from(b >= HAND_BLOCK0)
+}
+
+/// The first hand joint's block.
+pub const HAND_BLOCK0: usize = super::layout::joint_block(crate::model::NUM_BODY_JOINTS + 1);
+
+/// Group `g`'s level in `scales` (laid out as [`scales_from`]'s), or 1 for an empty slice.
+pub fn level(scales: &[f64], g: usize) -> f64 {
+    match scales.len().checked_sub(GROUPS) {
+        Some(at) => scales[at + g],
+        None => 1.0,
+    }
 }
 
 /// The histograms of the take's normalised 2D residuals at `state` (views x groups x [`BINS`]):
@@ -171,13 +252,13 @@ pub fn histograms(p: &FitProblem, state: &FitState) -> Vec<u32> {
     h
 }
 
-/// The scales at `state` (views x [`GROUPS`]), or every scale 1 when the problem's options turn
-/// them off.
+/// The scales at `state` ([`scales_from`]'s layout), or every scale 1 when the problem's options
+/// turn them off.
 pub fn scales(p: &FitProblem, state: &FitState) -> Vec<f64> {
     if !p.opts.noise_scales {
-        return vec![1.0; p.views * GROUPS];
+        return ones(p.views);
     }
-    scales_from(&histograms(p, state), p.views)
+    scales_from(&histograms(p, state), p.views, p.opts.noise_level)
 }
 
 #[cfg(test)]
@@ -219,6 +300,55 @@ mod tests {
         assert_eq!(median(&few), None);
     }
 
+    /// Every view's residuals with median `m` (a spread around it), in group 0 only.
+    fn uniform(views: usize, m: f64) -> Vec<u32> {
+        let mut h = vec![0u32; views * GROUPS * BINS];
+        for v in 0..views {
+            for i in 0..=200 {
+                let e = m * (0.5 + i as f64 / 200.0);
+                let at = v * GROUPS * BINS;
+                add(&mut h[at..at + BINS], e);
+            }
+        }
+        h
+    }
+
+    #[test]
+    fn a_take_three_times_noisier_than_sigma_gets_level_three() {
+        let views = 3;
+        let h = uniform(views, 3.0 * RAYLEIGH_MEDIAN);
+        let s = scales_from(&h, views, true);
+        assert_eq!(s.len(), len(views));
+        // The level, faded in past the deadband; the views, alike, keep scale 1.
+        let b = LEVEL_DEADBAND.ln();
+        let want = (3f64.ln() - b * b / 3f64.ln()).exp();
+        assert!((level(&s, 0) / want - 1.0).abs() < 0.02, "{s:?}");
+        assert!((0..views).all(|v| s[v * GROUPS] == 1.0), "{s:?}");
+        // The hands have no samples: level and scales 1.
+        assert_eq!(level(&s, 1), 1.0);
+        assert!((0..views).all(|v| s[v * GROUPS + 1] == 1.0));
+        // Without the level: only relative scales, all 1 here.
+        let r = scales_from(&h, views, false);
+        assert!(r.iter().all(|&x| x == 1.0), "{r:?}");
+        // Residuals at the noise sigma says, or 1.4 times it (within the deadband): level 1.
+        for m in [1.0, 1.4] {
+            let ok = scales_from(&uniform(views, m * RAYLEIGH_MEDIAN), views, true);
+            assert!(ok.iter().all(|&x| x == 1.0), "{m}: {ok:?}");
+        }
+        // A third of it: level 1 (the smallest), continuous across the band's edge.
+        let low = scales_from(&uniform(views, RAYLEIGH_MEDIAN / 3.0), views, true);
+        assert_eq!(level(&low, 0), LEVEL_MIN, "{low:?}");
+        assert_eq!(shrink_level(b), 0.0);
+        assert!(shrink_level(b * 1.0001) < 1e-4);
+        assert_eq!(block_group(HAND_BLOCK0 - 1), 0);
+        assert_eq!(block_group(HAND_BLOCK0), 1);
+        assert_eq!(block_group(0), 0);
+        // One view is enough for a level; far too noisy clamps.
+        let one = scales_from(&uniform(1, 100.0), 1, true);
+        assert_eq!((one[0], level(&one, 0)), (1.0, SCALE_MAX));
+        assert_eq!(level(&[], 0), 1.0);
+    }
+
     #[test]
     fn a_three_times_noisier_view_gets_three_times_the_scale() {
         let views = 4;
@@ -234,7 +364,7 @@ mod tests {
                 }
             }
         }
-        let s = scales_from(&h, views);
+        let s = scales_from(&h, views, false);
         // Relative to the geometric mean (3^(3/4) and 3^(-1/4)), each shrunk by 10%.
         let (noisy, clean) = (3f64.powf(0.75) / DEADBAND, 3f64.powf(-0.25) * DEADBAND);
         assert!((s[2 * GROUPS] / noisy - 1.0).abs() < 0.02, "{s:?}");
@@ -248,13 +378,13 @@ mod tests {
                 add(&mut alike[at..at + BINS], e);
             }
         }
-        let a = scales_from(&alike, views);
+        let a = scales_from(&alike, views, false);
         assert!(a.iter().all(|&x| x == 1.0), "{a:?}");
         // A view-group without enough samples keeps 1 and leaves the others alone.
         for b in 0..BINS {
             h[(3 * GROUPS + 1) * BINS + b] = 0;
         }
-        let s2 = scales_from(&h, views);
+        let s2 = scales_from(&h, views, false);
         assert_eq!(s2[3 * GROUPS + 1], 1.0);
         assert_eq!(s2[0], s[0]);
     }

@@ -92,8 +92,9 @@ pub struct Terms<'a> {
     pub robust_mult: f64,
     /// The points.
     pub points: PointSet,
-    /// Per view and group (body, hands), the 2D sigma's multiplier ([`super::noise`]; views x 2,
-    /// row-major); empty: every multiplier 1.
+    /// Per view and group (body, hands), the 2D sigma's multiplier, then per group its noise
+    /// level, the divisor of its smoothness sigmas ([`super::noise`]; views x 2, row-major, then
+    /// 2); empty: every multiplier 1.
     pub noise: &'a [f64],
 }
 
@@ -181,6 +182,10 @@ pub struct FitOptions {
     /// Estimate a noise scale per view and keypoint group (body, hands) from the 2D residuals
     /// at the start of every stage ([`super::noise`]), so a noisier view weighs less.
     pub noise_scales: bool,
+    /// With `noise_scales`, also estimate each keypoint group's overall noise level against
+    /// `sigma_2d_px` ([`super::noise`]); it divides the group's smoothness sigmas, so a noisier
+    /// take is smoothed more over time.
+    pub noise_level: bool,
     /// Weight of the 3D term (distance to the triangulated points).
     pub w_3d: f64,
     /// Sigma of the 3D term, metres.
@@ -243,6 +248,7 @@ impl Default for FitOptions {
             mask_tri_outliers: true,
             hip_adjust: false,
             noise_scales: true,
+            noise_level: true,
             w_3d: 1.0,
             sigma_3d: 0.02,
             robust_3d: 0.15,

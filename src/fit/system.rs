@@ -434,21 +434,24 @@ fn priors(p: &FitProblem, params: &[f64], active: &Active, mut asm: Option<&mut 
 /// One block's smoothness residual between frames a and a + 1: (block, residual / sigma, J_a, J_b).
 pub type SmoothTerm = (usize, Vector3<f64>, Matrix3<f64>, Matrix3<f64>);
 
-/// Smoothness between frames a and b = a + 1, per block.
-pub fn smoothness(p: &FitProblem, pa: &[f64], pb: &[f64]) -> Vec<SmoothTerm> {
+/// Smoothness between frames a and b = a + 1, per block, with the keypoint groups' noise levels
+/// in `noise` (laid out as [`super::noise::scales_from`]'s; empty: levels 1) dividing the
+/// sigmas of the blocks that follow them ([`super::noise::block_group`]).
+pub fn smoothness(p: &FitProblem, pa: &[f64], pb: &[f64], noise: &[f64]) -> Vec<SmoothTerm> {
     let (s_rot, s_tr) = p.smooth_sigmas();
+    let level = |b: usize| super::noise::level(noise, super::noise::block_group(b));
     let wsq = p.opts.w_smooth.sqrt();
     let mut out = Vec::with_capacity(BLOCKS);
     let i3 = Matrix3::identity();
     let dt = Vector3::new(pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]);
-    let f = wsq / s_tr;
+    let f = wsq * level(0) / s_tr;
     out.push((0, dt * f, -i3 * f, i3 * f));
     for j in 0..NUM_JOINTS {
         let b = 3 * joint_block(j);
         let ra = exp_so3_slice(&pa[b..b + 3]);
         let rb = exp_so3_slice(&pb[b..b + 3]);
         let s = log_so3(&(ra.transpose() * rb));
-        let f = wsq / s_rot;
+        let f = wsq * level(joint_block(j)) / s_rot;
         out.push((
             joint_block(j),
             s * f,
@@ -524,7 +527,7 @@ fn frame_blocks(
     // Smoothness: the pair (t-1, t) contributes through J_b, the pair (t, t+1) through J_a; the
     // pair's cost is counted by its first frame.
     if t > 0 {
-        for (b, r, _, jb) in smoothness(p, state.frame(t - 1), params) {
+        for (b, r, _, jb) in smoothness(p, state.frame(t - 1), params, terms.noise) {
             if active.block(b) {
                 asm.add_block(b, b, &(jb.transpose() * jb));
                 asm.add_grad(b, &(jb.transpose() * r));
@@ -532,7 +535,7 @@ fn frame_blocks(
         }
     }
     if t + 1 < p.frames {
-        for (b, r, ja, _) in smoothness(p, params, state.frame(t + 1)) {
+        for (b, r, ja, _) in smoothness(p, params, state.frame(t + 1), terms.noise) {
             asm.fb.cost += r.norm_squared();
             if active.block(b) {
                 asm.add_block(b, b, &(ja.transpose() * ja));
@@ -553,7 +556,7 @@ fn frame_cost(p: &FitProblem, state: &FitState, t: usize, terms: Terms) -> f64 {
     }
     c += priors(p, params, &Active::none(), None);
     if t + 1 < p.frames {
-        c += smoothness(p, params, state.frame(t + 1))
+        c += smoothness(p, params, state.frame(t + 1), terms.noise)
             .iter()
             .map(|s| s.1.norm_squared())
             .sum::<f64>();
@@ -601,7 +604,7 @@ pub fn rebuild(
         .into_par_iter()
         .map(|t| {
             let mut o = [Matrix3::zeros(); BLOCKS];
-            for (b, _, ja, jb) in smoothness(p, state.frame(t), state.frame(t + 1)) {
+            for (b, _, ja, jb) in smoothness(p, state.frame(t), state.frame(t + 1), terms.noise) {
                 if active.block(b) {
                     o[b] = ja.transpose() * jb;
                 }

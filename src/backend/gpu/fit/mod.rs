@@ -109,7 +109,7 @@ fn take_bytes(p: &FitProblem) -> u64 {
             + FAIL_SLOTS
             + 4 * NUM_LISTS
             + 2 * PACKED_DIM)
-        + 4 * p.views * noise::GROUPS * (1 + noise::BINS)
+        + 4 * noise::len(p.views) * (1 + noise::BINS)
         + std::mem::size_of::<LmState>()
         + std::mem::size_of::<TakeInfo>()) as u64
 }
@@ -360,7 +360,7 @@ impl<'a> Engine<'a> {
                 noise0: n_noise as u32,
                 ..Default::default()
             });
-            n_noise += p.views * noise::GROUPS;
+            n_noise += noise::len(p.views);
             pack::pack_obs(p, &origins[i], &mut obs);
             takes[i].offsets0 = obs.len() as u32;
             pack::pack_offsets(p, &mut obs);
@@ -430,6 +430,7 @@ impl<'a> Engine<'a> {
             sigma_limits: o.sigma_limits as f32,
             sigma_betas: o.sigma_betas as f32,
             noise_scales: o.noise_scales as u32,
+            noise_level: o.noise_level as u32,
             ..Default::default()
         };
         // The start states, take-local.
@@ -853,9 +854,10 @@ impl<'a> Engine<'a> {
         Ok(self.unpack_state(i, &x))
     }
 
-    /// Take `i`'s noise scales of its last linearisation (views x 2; tests and diagnostics).
+    /// Take `i`'s noise scales of its last linearisation (views x 2, then the 2 levels;
+    /// tests and diagnostics).
     pub fn download_noise_scales(&self, i: usize) -> Result<Vec<f64>> {
-        let n = self.jobs[i].problem.views * noise::GROUPS;
+        let n = noise::len(self.jobs[i].problem.views);
         let x: Vec<f32> = self
             .ctx
             .read(&self.b.noise, (self.noise0[i] * 4) as u64, n as u64)?;
@@ -1063,7 +1065,7 @@ impl<'a> Engine<'a> {
                 state: self.unpack_state(i, &x),
                 stages: stage_logs(p, &lm),
                 lm,
-                noise_scales: scales[self.noise0[i]..self.noise0[i] + p.views * noise::GROUPS]
+                noise_scales: scales[self.noise0[i]..self.noise0[i] + noise::len(p.views)]
                     .iter()
                     .map(|&v| v as f64)
                     .collect(),

@@ -100,8 +100,8 @@ crate::shared_struct! {
         pub t_diag: u32,
         /// Whether the views' noise scales are estimated (fit::noise; 0: every scale 1).
         pub noise_scales: u32,
-        /// Padding.
-        pub _pad1: u32,
+        /// Whether the groups' noise levels are estimated too (fit::noise; 0: levels 1).
+        pub noise_level: u32,
         /// Padding.
         pub _pad2: u32,
         /// Weight of the 2D term.
@@ -429,7 +429,11 @@ pub fn wgsl() -> String {
         .f("NOISE_E_MIN", noise::E_MIN)
         .f("NOISE_DEADBAND", noise::DEADBAND)
         .f("NOISE_SCALE_MIN", noise::SCALE_MIN)
-        .f("NOISE_SCALE_MAX", noise::SCALE_MAX);
+        .f("NOISE_SCALE_MAX", noise::SCALE_MAX)
+        .f("NOISE_LEVEL_DEADBAND", noise::LEVEL_DEADBAND)
+        .f("NOISE_LEVEL_MIN", noise::LEVEL_MIN)
+        .u("NOISE_HAND_BLOCK0", noise::HAND_BLOCK0)
+        .f("NOISE_RAYLEIGH_MEDIAN", noise::RAYLEIGH_MEDIAN);
     for (i, name) in ARGS.iter().enumerate() {
         c.u(name, 3 * i);
     }
