@@ -368,7 +368,8 @@ pub fn write_fit(
     crate::io::atomic::write_string(out.with_extension("json"), &text)
 }
 
-/// The views' noise scales (fit::noise, levels included) as `{ view: { "body": s, "hands": s } }`.
+/// The views' noise scales (fit::noise; the levels after them are written apart) as
+/// `{ view: { "body": s, "hands": s } }`.
 fn noise_scales_json(take: &Take, scales: &[f64]) -> serde_json::Value {
     let mut m = serde_json::Map::new();
     for (v, view) in take.views.iter().enumerate() {

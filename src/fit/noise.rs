@@ -132,14 +132,9 @@ pub fn median(hist: &[u32]) -> Option<f64> {
     None
 }
 
-/// A log scale `l` shrunk towards 0 by ln(`band`).
-fn shrink_by(l: f64, band: f64) -> f64 {
-    l.signum() * (l.abs() - band.ln()).max(0.0)
-}
-
 /// A view's log scale shrunk towards 0 by ln([`DEADBAND`]).
 fn shrink(l: f64) -> f64 {
-    shrink_by(l, DEADBAND)
+    l.signum() * (l.abs() - DEADBAND.ln()).max(0.0)
 }
 
 /// A log level: 0 within ln([`LEVEL_DEADBAND`]) = b of 0, beyond it l - b^2 / l (continuous,
