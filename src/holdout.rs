@@ -1,14 +1,16 @@
 //! Evaluation without ground truth: leave one camera out. Each view in turn is held out; the take
 //! is triangulated and fitted from the other views, and the held-out view's detections above the
 //! confidence threshold are compared with the projections of the fit's keypoints, of ehm-gpu's
-//! triangulation and of a plain confidence-weighted DLT over the same views. Reported per view and
-//! overall (every held-out sample pooled): the median distance in the view's keypoint pixels and
-//! the coverage (the share of those detections whose 3D point exists and projects).
+//! triangulation and of a plain confidence-weighted DLT over the same views. Reported per view,
+//! overall (every held-out sample pooled), per keypoint group and per keypoint (every view
+//! pooled): the median distance in the view's keypoint pixels and the coverage (the share of those
+//! detections whose 3D point exists and projects).
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::fit::{FitOptions, PosePrior};
 use crate::geometry::camera::Camera;
+use crate::model::{keypoint_group, keypoint_name, KEYPOINT_GROUPS};
 use crate::pipeline;
 use crate::progress::Progress;
 use crate::quality::QualityOptions;
@@ -18,11 +20,9 @@ use nalgebra::{Vector2, Vector3};
 use ndarray::ArrayView3;
 use serde::Serialize;
 
-/// One held-out view's (or all views') errors.
+/// The errors of a set of held-out samples: one view's, one keypoint's, a group's or all.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct HoldoutStats {
-    /// The view (`overall` for all).
-    pub view: String,
     /// Detections above the threshold.
     pub samples: usize,
     /// Median pixel distance of the fit's keypoints (None without any projected point).
@@ -47,6 +47,38 @@ pub struct HoldoutStats {
     pub dlt_px_common: Option<f64>,
 }
 
+/// One held-out view's errors.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ViewStats {
+    /// The view.
+    pub view: String,
+    /// Its samples' errors.
+    #[serde(flatten)]
+    pub stats: HoldoutStats,
+}
+
+/// One keypoint's errors, every view's held-out samples of it pooled.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct KeypointStats {
+    /// Its name (`model::keypoint_name`, such as `LHip` or `rhand_Index4`).
+    pub keypoint: String,
+    /// Its group (`model::KEYPOINT_GROUPS`).
+    pub group: String,
+    /// Its samples' errors.
+    #[serde(flatten)]
+    pub stats: HoldoutStats,
+}
+
+/// One keypoint group's errors, every view's held-out samples of its keypoints pooled.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GroupStats {
+    /// The group (`model::KEYPOINT_GROUPS`).
+    pub group: String,
+    /// Its samples' errors.
+    #[serde(flatten)]
+    pub stats: HoldoutStats,
+}
+
 /// The leave-one-out report of a take.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct HoldoutReport {
@@ -55,44 +87,68 @@ pub struct HoldoutReport {
     /// The confidence threshold of the held-out detections.
     pub min_conf: f64,
     /// Per view.
-    pub views: Vec<HoldoutStats>,
+    pub views: Vec<ViewStats>,
+    /// Per keypoint group (body, face, feet, hands) with samples.
+    pub groups: Vec<GroupStats>,
+    /// Per keypoint with samples, in the 67-point order.
+    pub keypoints: Vec<KeypointStats>,
     /// Every held-out sample pooled.
     pub overall: HoldoutStats,
 }
 
+/// One table row: a label, the samples, each method's median and coverage, and the like-for-like
+/// medians.
+fn row(label: &str, r: &HoldoutStats) -> String {
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+    format!(
+        "  {:<13} {:>8} {:>8} ({:>4.0}%) {:>8} ({:>4.0}%) {:>8} ({:>4.0}%)   {:>6} {:>6} / {:>5} / {:>5}\n",
+        label,
+        r.samples,
+        f(r.fit_px),
+        100.0 * r.fit_coverage,
+        f(r.tri_px),
+        100.0 * r.tri_coverage,
+        f(r.dlt_px),
+        100.0 * r.dlt_coverage,
+        r.common_samples,
+        f(r.fit_px_common),
+        f(r.tri_px_common),
+        f(r.dlt_px_common)
+    )
+}
+
+/// The header of a table whose rows are `label`s.
+fn header(label: &str) -> String {
+    format!(
+        "  {:<13} {:>8} {:>16} {:>16} {:>16}   {:>26}\n",
+        label, "samples", "fit", "triangulation", "plain DLT", "where all three: fit / tri / DLT"
+    )
+}
+
 impl HoldoutReport {
-    /// A table, one row per view and the overall row.
+    /// A table, one row per view and the overall row, then one per keypoint group.
     pub fn text(&self) -> String {
-        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
         let mut s = format!(
             "leave-one-camera-out on {} (held-out detections with confidence > {}): median px (coverage)\n",
             self.take, self.min_conf
         );
-        s.push_str(&format!(
-            "  {:<10} {:>8} {:>16} {:>16} {:>16}   {:>26}\n",
-            "view",
-            "samples",
-            "fit",
-            "triangulation",
-            "plain DLT",
-            "where all three: fit / tri / DLT"
-        ));
-        for r in self.views.iter().chain(std::iter::once(&self.overall)) {
-            s.push_str(&format!(
-                "  {:<10} {:>8} {:>8} ({:>4.0}%) {:>8} ({:>4.0}%) {:>8} ({:>4.0}%)   {:>6} {:>6} / {:>5} / {:>5}\n",
-                r.view,
-                r.samples,
-                f(r.fit_px),
-                100.0 * r.fit_coverage,
-                f(r.tri_px),
-                100.0 * r.tri_coverage,
-                f(r.dlt_px),
-                100.0 * r.dlt_coverage,
-                r.common_samples,
-                f(r.fit_px_common),
-                f(r.tri_px_common),
-                f(r.dlt_px_common)
-            ));
+        s.push_str(&header("view"));
+        for v in &self.views {
+            s.push_str(&row(&v.view, &v.stats));
+        }
+        s.push_str(&row("overall", &self.overall));
+        s.push_str(&header("group"));
+        for g in &self.groups {
+            s.push_str(&row(&g.group, &g.stats));
+        }
+        s
+    }
+
+    /// A table, one row per keypoint (every view pooled).
+    pub fn keypoints_text(&self) -> String {
+        let mut s = header("keypoint");
+        for k in &self.keypoints {
+            s.push_str(&row(&k.keypoint, &k.stats));
         }
         s
     }
@@ -123,7 +179,7 @@ fn distances(
 }
 
 /// The statistics of one set of samples' distances (fit, tri, dlt).
-fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
+fn stats(d: &[[Option<f64>; 3]]) -> HoldoutStats {
     let col = |i: usize| -> (Option<f64>, f64) {
         let v: Vec<f64> = d.iter().filter_map(|x| x[i]).collect();
         let cov = if d.is_empty() {
@@ -142,7 +198,6 @@ fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
     let common_median =
         |i: usize| crate::eval::median(&common.iter().map(|c| c[i]).collect::<Vec<f64>>());
     HoldoutStats {
-        view: view.to_string(),
         samples: d.len(),
         fit_px,
         tri_px,
@@ -155,6 +210,35 @@ fn stats(view: &str, d: &[[Option<f64>; 3]]) -> HoldoutStats {
         tri_px_common: common_median(1),
         dlt_px_common: common_median(2),
     }
+}
+
+/// The per-group and per-keypoint rows of the samples' distances, `per_keypoint[k]` those of
+/// keypoint `k` of the 67 (every view pooled); groups and keypoints without samples are left out.
+fn keypoint_tables(
+    per_keypoint: &[Vec<[Option<f64>; 3]>],
+) -> (Vec<GroupStats>, Vec<KeypointStats>) {
+    let groups = KEYPOINT_GROUPS
+        .iter()
+        .filter_map(|&g| {
+            let d: Vec<[Option<f64>; 3]> = (0..per_keypoint.len())
+                .filter(|&k| keypoint_group(k) == g)
+                .flat_map(|k| per_keypoint[k].iter().copied())
+                .collect();
+            (!d.is_empty()).then(|| GroupStats {
+                group: g.to_string(),
+                stats: stats(&d),
+            })
+        })
+        .collect();
+    let keypoints = (0..per_keypoint.len())
+        .filter(|&k| !per_keypoint[k].is_empty())
+        .map(|k| KeypointStats {
+            keypoint: keypoint_name(k),
+            group: keypoint_group(k).to_string(),
+            stats: stats(&per_keypoint[k]),
+        })
+        .collect();
+    (groups, keypoints)
 }
 
 fn point(a: &ArrayView3<f64>, t: usize, k: usize) -> Option<Vector3<f64>> {
@@ -187,8 +271,10 @@ pub fn leave_one_out(
             "leave-one-out: a confidence threshold in [0, 1), got {min_conf}"
         )));
     }
+    let k_n = take.keypoints.shape()[2];
     let mut views = Vec::with_capacity(v_n);
     let mut all: Vec<[Option<f64>; 3]> = Vec::new();
+    let mut per_keypoint: Vec<Vec<[Option<f64>; 3]>> = vec![Vec::new(); k_n];
     for h in 0..v_n {
         let sub = take.without_view(h);
         let cams = pipeline::camera_table(&sub);
@@ -213,7 +299,7 @@ pub fn leave_one_out(
         );
         let mut samples = Vec::new();
         for t in 0..take.frames {
-            for k in 0..take.keypoints.shape()[2] {
+            for k in 0..k_n {
                 let d = take.keypoints.slice(ndarray::s![h, t, k, ..]);
                 let (x, y, c) = (d[0] as f64, d[1] as f64, d[2] as f64);
                 if c > min_conf && x.is_finite() && y.is_finite() {
@@ -229,15 +315,24 @@ pub fn leave_one_out(
         let b = distances(&samples, |t, k| point(&tri_p.view(), t, k), cam);
         let c = distances(&samples, |t, k| point(&dlt_p.view(), t, k), cam);
         let d: Vec<[Option<f64>; 3]> = (0..samples.len()).map(|i| [a[i], b[i], c[i]]).collect();
-        views.push(stats(&take.views[h].name, &d));
+        for (s, x) in samples.iter().zip(&d) {
+            per_keypoint[s.1].push(*x);
+        }
+        views.push(ViewStats {
+            view: take.views[h].name.clone(),
+            stats: stats(&d),
+        });
         all.extend(d);
         progress.inc(1);
     }
+    let (groups, keypoints) = keypoint_tables(&per_keypoint);
     Ok(HoldoutReport {
         take: take.name.clone(),
         min_conf,
         views,
-        overall: stats("overall", &all),
+        groups,
+        keypoints,
+        overall: stats(&all),
     })
 }
 
@@ -253,7 +348,7 @@ mod tests {
             [Some(4.0), Some(1.0), Some(1.0)],
             [None, None, Some(7.0)],
         ];
-        let s = stats("cam01", &d);
+        let s = stats(&d);
         assert_eq!((s.samples, s.common_samples), (4, 2));
         assert_eq!(
             (s.fit_px, s.tri_px, s.dlt_px),
@@ -267,5 +362,27 @@ mod tests {
             (s.fit_px_common, s.tri_px_common, s.dlt_px_common),
             (Some(2.5), Some(1.5), Some(2.0))
         );
+    }
+
+    #[test]
+    fn keypoints_and_groups_pool_their_samples() {
+        let mut per = vec![Vec::new(); crate::model::NUM_KEYPOINTS];
+        per[crate::model::kp::L_HIP] = vec![[Some(2.0), None, Some(4.0)]];
+        per[crate::model::kp::NECK] = vec![[Some(4.0), Some(1.0), Some(2.0)]];
+        per[crate::model::kp::NOSE] = vec![[Some(9.0), Some(9.0), None]; 3];
+        let (groups, keypoints) = keypoint_tables(&per);
+        let names: Vec<&str> = keypoints.iter().map(|k| k.keypoint.as_str()).collect();
+        assert_eq!(names, ["Nose", "Neck", "LHip"]);
+        assert_eq!(keypoints[2].group, "body");
+        assert_eq!(keypoints[0].stats.samples, 3);
+        // Body pools the neck and the hip; the face has the nose alone; no feet, no hands.
+        let g: Vec<(&str, usize)> = groups
+            .iter()
+            .map(|g| (g.group.as_str(), g.stats.samples))
+            .collect();
+        assert_eq!(g, [("body", 2), ("face", 3)]);
+        assert_eq!(groups[0].stats.fit_px, Some(3.0));
+        assert_eq!(groups[0].stats.common_samples, 1);
+        assert_eq!(groups[1].stats.dlt_coverage, 0.0);
     }
 }

@@ -58,6 +58,21 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `ehm-gpu synth --out TAKE --frames FRAMES --views VIEWS --seed SEED`, which must succeed.
+fn synth_take(take: &Path, frames: &str, views: &str, seed: &str) {
+    ok(&[
+        "synth",
+        "--out",
+        s(take),
+        "--frames",
+        frames,
+        "--views",
+        views,
+        "--seed",
+        seed,
+    ]);
+}
+
 fn main() {
     let mut trials = vec![
         common::trial(
@@ -76,6 +91,11 @@ fn main() {
         "keypoint_calibration_recovers_detector_offsets",
         &[],
         keypoint_calibration_recovers_detector_offsets,
+    ));
+    trials.push(common::trial(
+        "eval_leave_one_out_reports_views_groups_and_keypoints",
+        &[],
+        eval_leave_one_out_reports_views_groups_and_keypoints,
     ));
     trials.push(common::trial(
         "a_view_whose_clock_is_off_is_found_and_aligned",
@@ -213,20 +233,76 @@ fn info_lists_adapters() {
     }
 }
 
+/// `eval --leave-one-out` on a small synthetic take: a row per view, per keypoint group and (with
+/// --per-keypoint) per keypoint, in the text and in the JSON, each held-out sample in one of each.
+fn eval_leave_one_out_reports_views_groups_and_keypoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("take");
+    synth_take(&take, "12", "3", "2");
+    let json = dir.path().join("loo.json");
+    let text = ok(&[
+        "eval",
+        "--leave-one-out",
+        "--take",
+        s(&take),
+        "--backend",
+        "cpu",
+        "--per-keypoint",
+        "--json",
+        s(&json),
+    ]);
+    for want in [
+        "cam01",
+        "overall",
+        "group",
+        "body",
+        "face",
+        "feet",
+        "hands",
+        "LHip",
+        "rhand_Index4",
+    ] {
+        assert!(text.contains(want), "{want:?} missing:\n{text}");
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = |key: &str| r[key].as_array().unwrap().clone();
+    let total = |rows: &[serde_json::Value]| -> u64 {
+        rows.iter().map(|v| v["samples"].as_u64().unwrap()).sum()
+    };
+    let overall = r["overall"]["samples"].as_u64().unwrap();
+    assert!(overall > 0);
+    let (views, groups, keypoints) = (rows("views"), rows("groups"), rows("keypoints"));
+    assert_eq!(views.len(), 3);
+    assert!(views.iter().all(|v| v["view"].is_string()));
+    let names: Vec<&str> = groups
+        .iter()
+        .map(|g| g["group"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["body", "face", "feet", "hands"]);
+    assert!(
+        keypoints.len() > 50 && keypoints.len() <= 67,
+        "{}",
+        keypoints.len()
+    );
+    assert!(keypoints
+        .iter()
+        .all(|k| k["keypoint"].is_string() && k["group"].is_string()));
+    assert_eq!(
+        (total(&views), total(&groups), total(&keypoints)),
+        (overall, overall, overall)
+    );
+    // The synthetic detections are near the model's points: every group's fit is held out close.
+    for g in &groups {
+        let px = g["fit_px"].as_f64().unwrap();
+        assert!(px.is_finite() && px < 30.0, "{g}");
+    }
+}
+
 fn synth_triangulate_fit_eval(backend: &str) {
     let dir = tempfile::tempdir().unwrap();
     let take = dir.path().join("take");
-    ok(&[
-        "synth",
-        "--out",
-        s(&take),
-        "--frames",
-        "40",
-        "--views",
-        "3",
-        "--seed",
-        "5",
-    ]);
+    synth_take(&take, "40", "3", "5");
     let tri = dir.path().join("tri.npz");
     let text = ok(&[
         "triangulate",

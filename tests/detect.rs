@@ -550,12 +550,24 @@ fn detects_and_evaluates_the_walking_demo() {
     eprintln!("{}", rep.text());
     let o = &rep.overall;
     assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 1.0, "{o:?}");
-    // README: 19.2 against 23.2 px (17% lower), like for like 19.5 against 22.0 (11% lower).
+    // README: 17.5 against 23.2 px (25% lower), like for like 18.5 against 22.0 (16% lower).
     assert!(o.fit_px.unwrap() <= 0.88 * o.dlt_px.unwrap(), "{o:?}");
     assert!(
-        o.fit_px_common.unwrap() <= 0.93 * o.dlt_px_common.unwrap(),
+        o.fit_px_common.unwrap() <= 0.86 * o.dlt_px_common.unwrap(),
         "{o:?}"
     );
+    // By group (README: the fit covers every hand detection, the DLT 61%; where all three have a
+    // point the body is held out at 21.0 against 23.9 px, the hands at 13.0 against 16.0).
+    eprintln!("{}", rep.keypoints_text());
+    let group = |g: &str| &rep.groups.iter().find(|r| r.group == g).unwrap().stats;
+    let (body, hands) = (group("body"), group("hands"));
+    assert!(
+        hands.fit_coverage == 1.0 && hands.dlt_coverage < 0.8,
+        "{hands:?}"
+    );
+    for s in [body, hands] {
+        assert!(s.fit_px_common.unwrap() < s.dlt_px_common.unwrap(), "{s:?}");
+    }
 }
 
 /// Errors a user meets, each naming what is wrong.

@@ -33,6 +33,11 @@ fn main() {
         &[],
         keypoint_calibration_corrects_detector_offsets,
     ));
+    trials.extend(common::on_backends(
+        "the_calibration_rounds_hold_the_first_runs_noise_levels",
+        &[],
+        the_calibration_rounds_hold_the_first_runs_noise_levels,
+    ));
     trials.push(common::trial(
         "gpu_fit_agrees_with_the_cpu",
         &[Need::Gpu],
@@ -328,6 +333,46 @@ fn a_noisier_view_gets_a_larger_noise_scale(b: &dyn Backend) {
         }
     }
     assert!(body < 8.0 && hands < 8.0, "{body} / {hands}");
+}
+
+/// The calibration's re-runs of the last stage hold the noise scales and levels that the first run
+/// estimated, on every backend: on a take with COCO-like offsets and three times the default
+/// noise, the calibrated fit keeps offsets and re-runs, and ends with the uncalibrated fit's
+/// scales and levels (its first run). Estimated again from the calibrated fit's own residuals,
+/// which shrink as the fit follows the noise, the levels came out lower each round and the
+/// smoothing weaker (README, Real captures: the walk's hands held out worse).
+fn the_calibration_rounds_hold_the_first_runs_noise_levels(b: &dyn Backend) {
+    use ehm_gpu::fit::{noise::level, Calibration};
+    let mut so = noise_take(3.0);
+    so.keypoint_offsets = ehm_gpu::synth::offsets::OffsetProfile::Coco;
+    let with = |c| FitOptions {
+        keypoint_calibration: c,
+        ..FitOptions::default()
+    };
+    let (on, on_body, on_hands) = fit_synth(b, &so, &with(Calibration::On));
+    let (off, off_body, off_hands) = fit_synth(b, &so, &with(Calibration::Off));
+    println!(
+        "{}: levels calibrated {:?} ({on_body:.2} / {on_hands:.2} mm), not {:?} ({off_body:.2} / \
+         {off_hands:.2} mm)",
+        b.name(),
+        [level(&on.noise_scales, 0), level(&on.noise_scales, 1)],
+        [level(&off.noise_scales, 0), level(&off.noise_scales, 1)]
+    );
+    assert!(
+        on.keypoint_offsets.iter().any(|o| o != &[0.0; 3]),
+        "no offset kept"
+    );
+    assert!(on.stages.len() > 4, "no re-run: {:?}", on.stages);
+    assert!(level(&off.noise_scales, 0) > 1.5, "{:?}", off.noise_scales);
+    assert_eq!(on.noise_scales.len(), off.noise_scales.len());
+    for (a, c) in on.noise_scales.iter().zip(&off.noise_scales) {
+        assert!(
+            (a - c).abs() <= 1e-6 * c,
+            "calibrated {:?}, not {:?}",
+            on.noise_scales,
+            off.noise_scales
+        );
+    }
 }
 
 /// The calibrated and the uncalibrated fit of a take with COCO-like keypoint offsets on `b`:

@@ -236,12 +236,13 @@ fn leave_one_out_on_the_real_capture() {
     assert_eq!(r.views.len(), 4);
     assert_eq!(
         r.overall.samples,
-        r.views.iter().map(|v| v.samples).sum::<usize>()
+        r.views.iter().map(|v| v.stats.samples).sum::<usize>()
     );
     for v in &r.views {
-        assert!(v.samples > 100 && v.fit_coverage == 1.0, "{v:?}");
+        let s = &v.stats;
+        assert!(s.samples > 100 && s.fit_coverage == 1.0, "{v:?}");
         assert!(
-            v.fit_px.unwrap() < 40.0 && v.dlt_px.unwrap() < 40.0,
+            s.fit_px.unwrap() < 40.0 && s.dlt_px.unwrap() < 40.0,
             "{v:?}"
         );
     }
@@ -249,13 +250,28 @@ fn leave_one_out_on_the_real_capture() {
     // and two at 21-25 px by every method, so the pooled median of 912 detections falls in the
     // gap between them and jumps with a few detections (fit 19.6, DLT 18.3 px pooled).
     let mean = |px: fn(&ehm_gpu::holdout::HoldoutStats) -> Option<f64>| {
-        r.views.iter().map(|v| px(v).unwrap()).sum::<f64>() / r.views.len() as f64
+        r.views.iter().map(|v| px(&v.stats).unwrap()).sum::<f64>() / r.views.len() as f64
     };
     let (fit, dlt) = (mean(|v| v.fit_px), mean(|v| v.dlt_px));
     assert!(fit < dlt, "fit {fit} px, DLT {dlt} px");
     // Every method covers every detection here, so like for like is the same comparison.
     let o = &r.overall;
     assert_eq!(o.common_samples, o.samples, "{o:?}");
+    // Each held-out detection is in one group's row and one keypoint's; BODY_25B has no hands.
+    let sum = |n: Vec<usize>| n.iter().sum::<usize>();
+    assert_eq!(
+        sum(r.groups.iter().map(|g| g.stats.samples).collect()),
+        o.samples
+    );
+    assert_eq!(
+        sum(r.keypoints.iter().map(|k| k.stats.samples).collect()),
+        o.samples
+    );
+    assert!(
+        r.groups.iter().all(|g| g.group != "hands"),
+        "{:?}",
+        r.groups
+    );
 }
 
 /// The paper's quality filter on the fit of all four views: it passes wherever the triangulation

@@ -22,6 +22,10 @@ pub struct EvalArgs {
     /// a plain confidence-weighted DLT.
     #[arg(long, requires = "take", conflicts_with = "fit")]
     leave_one_out: bool,
+    /// With --leave-one-out, also print a row per keypoint (every view pooled; --json has them
+    /// always).
+    #[arg(long, requires = "leave_one_out")]
+    per_keypoint: bool,
     #[command(flatten)]
     model: ModelArgs,
     #[command(flatten)]
@@ -113,6 +117,9 @@ fn leave_one_out(a: &EvalArgs) -> Result<()> {
     )?;
     progress.finish();
     print!("{}", report.text());
+    if a.per_keypoint {
+        print!("{}", report.keypoints_text());
+    }
     if let Some(j) = &a.json {
         report.write_json(j)?;
         println!("wrote {}", j.display());

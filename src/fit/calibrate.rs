@@ -10,7 +10,8 @@
 //! 67 independent 3-unknown problems, solved here by damped Gauss-Newton on the point's data terms
 //! ([`super::system::point_info`]: the same residuals, robust weights and noise scales as the
 //! stage that ran); then the last stage runs again from where it stopped, for at most
-//! `calibration_iters` iterations and with the shape held, and so on for `calibration_rounds`
+//! `calibration_iters` iterations and with the shape and the noise scales and levels held (those
+//! the first run estimated, which the offset estimates use too), and so on for `calibration_rounds`
 //! estimates. The shape is held because an offset along a bone is indistinguishable from a change
 //! of the bone's length: with the betas free the priors trade shape into offsets (on a noise-free
 //! synthetic take, offsets of up to 17 mm where the truth has none, and a worse fit). Every block
@@ -240,15 +241,19 @@ pub fn estimate(p: &FitProblem, state: &FitState, terms: Terms) -> OffsetEstimat
 }
 
 /// A copy of `p` that runs its last stage again for at most `calibration_iters` iterations, with
-/// the shape held.
-fn rerun_of_last_stage(p: &FitProblem) -> FitProblem {
+/// the shape held and the noise scales and levels `scales` (the first run's) held too: the rounds
+/// then descend one cost. (Estimated again from the fit's own residuals, which shrink as the fit
+/// follows the noise, the levels came out lower each round and the smoothing weaker.)
+fn rerun_of_last_stage(p: &FitProblem, scales: &[f64]) -> FitProblem {
     let mut q = p.clone();
     let mut last = p.opts.stages[p.opts.stages.len() - 1].clone();
     last.max_iters = last.max_iters.min(p.opts.calibration_iters);
     if last.scope == StageScope::All {
         last.scope = StageScope::Pose;
     }
+    last.estimate_noise = false;
     q.opts.stages = vec![last];
+    q.noise_start = scales.to_vec();
     q
 }
 
@@ -303,7 +308,7 @@ pub fn fit_batch(
             };
             let terms = stage.terms().with_noise(&scales);
             // The re-run's problem holds the current offsets, from which they are estimated.
-            let mut q = rerun_of_last_stage(p);
+            let mut q = rerun_of_last_stage(p, &scales);
             q.offsets.clone_from(&prev.offsets);
             let e = estimate(&q, &prev.state, terms);
             if trace {

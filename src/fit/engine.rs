@@ -151,7 +151,7 @@ pub fn fit_cpu(problem: &FitProblem, start: FitState, progress: &Progress) -> Fi
     let mut state = start;
     let mut sys: Option<system::System> = None;
     let mut buffers = solve::SolveBuffers::new(problem.frames);
-    let mut scales = noise::ones(problem.views);
+    let mut scales = problem.start_noise();
     while !lm.done() {
         let stage = &problem.opts.stages[lm.stage as usize];
         if lm.flags & NEED_LIN != 0 && lm.flags & STAGE_START != 0 && stage.estimate_noise {

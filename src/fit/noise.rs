@@ -36,7 +36,9 @@
 //! Levenberg-Marquardt rule compares each candidate's cost with the state's under one set of
 //! weights, and a stage's cost trace stays one function. Re-estimating at every linearisation
 //! would change the cost under the rule between two steps (a state's cost would then depend on
-//! when it was linearised).
+//! when it was linearised). An engine run starts from the problem's `noise_start` (all 1 unless
+//! given): the keypoint calibration's re-runs of the last stage start from the first run's
+//! scales and levels and do not estimate them again ([`super::calibrate`]).
 
 use super::kinematics::FrameKin;
 use super::problem::{FitProblem, FitState};

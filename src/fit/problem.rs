@@ -68,6 +68,10 @@ pub struct FitProblem {
     pub offsets: Vec<Vector3<f64>>,
     /// The offsets' prior means (the preset offsets, or zero).
     pub offset_prior: Vec<Vector3<f64>>,
+    /// The noise scales and levels an engine run starts with (laid out as
+    /// [`super::noise::len`] says; empty: all 1). A stage that estimates them replaces them; the
+    /// calibration's re-runs of the last stage hold the first run's ([`super::calibrate`]).
+    pub noise_start: Vec<f64>,
     /// The model's fit view.
     pub model: FitModel,
     /// The id of the model it came from ([`SmplhModel::id`]).
@@ -183,6 +187,7 @@ impl FitProblem {
             attach,
             offsets: vec![Vector3::zeros(); NUM_POINTS],
             offset_prior: vec![Vector3::zeros(); NUM_POINTS],
+            noise_start: Vec::new(),
             model: fit_model,
             model_id: model.id,
             pattern,
@@ -193,6 +198,15 @@ impl FitProblem {
             problem.preset_offsets(o)?;
         }
         Ok(problem)
+    }
+
+    /// The noise scales and levels an engine run starts with: [`Self::noise_start`], or all 1.
+    pub fn start_noise(&self) -> Vec<f64> {
+        if self.noise_start.len() == super::noise::len(self.views) {
+            self.noise_start.clone()
+        } else {
+            super::noise::ones(self.views)
+        }
     }
 
     /// Presets the keypoint offsets (67 rows, metres, each in its joint's frame): the fit starts

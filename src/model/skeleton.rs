@@ -209,6 +209,8 @@ pub mod kp {
     pub const L_EYE: usize = 16;
     pub const R_EAR: usize = 17;
     pub const L_EAR: usize = 18;
+    /// The first foot keypoint (LBigToe; then LSmallToe, LHeel, RBigToe, RSmallToe, RHeel).
+    pub const FEET: usize = 19;
     /// First keypoint of the left hand block (its wrist).
     pub const LEFT_HAND: usize = 25;
     /// First keypoint of the right hand block (its wrist).
@@ -222,6 +224,21 @@ pub fn keypoint_name(i: usize) -> String {
         25..=45 => format!("lhand_{}", HAND21_NAMES[i - 25]),
         46..=66 => format!("rhand_{}", HAND21_NAMES[i - 46]),
         _ => format!("keypoint{i}"),
+    }
+}
+
+/// The groups of the 67 keypoints that evaluations report apart, in report order.
+pub const KEYPOINT_GROUPS: [&str; 4] = ["body", "face", "feet", "hands"];
+
+/// The group of keypoint `i` of the 67 ([`KEYPOINT_GROUPS`]): `face` (nose, eyes, ears), `feet`
+/// (toes and heels), `hands` (both hand blocks, their wrists included), `body` (the other 14:
+/// neck, shoulders, elbows, wrists, the mid-hip and hips, knees, ankles).
+pub fn keypoint_group(i: usize) -> &'static str {
+    match i {
+        kp::NOSE | kp::R_EYE..=kp::L_EAR => "face",
+        kp::FEET..kp::LEFT_HAND => "feet",
+        0..kp::FEET => "body",
+        _ => "hands",
     }
 }
 
@@ -281,6 +298,21 @@ mod tests {
         for (j, &p) in PARENTS.iter().enumerate().skip(1) {
             assert!(p >= 0 && (p as usize) < j, "joint {j} parent {p}");
         }
+    }
+
+    #[test]
+    fn keypoint_groups_split_the_67() {
+        let count = |g: &str| {
+            (0..NUM_KEYPOINTS)
+                .filter(|&i| keypoint_group(i) == g)
+                .count()
+        };
+        assert_eq!(KEYPOINT_GROUPS.map(count), [14, 5, 6, 42]);
+        assert_eq!(keypoint_group(kp::NECK), "body");
+        assert_eq!(keypoint_group(kp::L_EAR), "face");
+        assert_eq!(keypoint_name(kp::FEET), "LBigToe");
+        assert_eq!(keypoint_group(kp::FEET + 5), "feet");
+        assert_eq!(keypoint_group(kp::LEFT_HAND), "hands");
     }
 
     #[test]

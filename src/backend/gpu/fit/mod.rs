@@ -515,7 +515,12 @@ impl<'a> Engine<'a> {
         let b_takesum = storage("fit take sums", k_n * TAKESUM_STRIDE);
         let b_fail = storage("fit failures", k_n * FAIL_SLOTS);
         let b_costs = storage("fit cost trace", k_n * HISTORY_LEN);
-        let b_noise = ctx.upload("fit noise scales", &vec![1f32; n_noise.max(1)]);
+        let mut noise_start: Vec<f32> = jobs
+            .iter()
+            .flat_map(|j| j.problem.start_noise().into_iter().map(|x| x as f32))
+            .collect();
+        noise_start.resize(n_noise.max(1), 1.0);
+        let b_noise = ctx.upload("fit noise scales", &noise_start);
         let b_hist = storage("fit noise histograms", (n_noise * noise::BINS).max(1));
         let lm_bytes = (k_n * std::mem::size_of::<LmState>()) as u64;
         let lm_staging = ctx.buffer(
