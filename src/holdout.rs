@@ -273,7 +273,6 @@ pub fn leave_one_out(
     }
     let k_n = take.keypoints.shape()[2];
     let mut views = Vec::with_capacity(v_n);
-    let mut all: Vec<[Option<f64>; 3]> = Vec::new();
     let mut per_keypoint: Vec<Vec<[Option<f64>; 3]>> = vec![Vec::new(); k_n];
     for h in 0..v_n {
         let sub = take.without_view(h);
@@ -322,7 +321,6 @@ pub fn leave_one_out(
             view: take.views[h].name.clone(),
             stats: stats(&d),
         });
-        all.extend(d);
         progress.inc(1);
     }
     let (groups, keypoints) = keypoint_tables(&per_keypoint);
@@ -332,7 +330,8 @@ pub fn leave_one_out(
         views,
         groups,
         keypoints,
-        overall: stats(&all),
+        // Every held-out sample is one keypoint's: the keypoints' samples pooled are all of them.
+        overall: stats(&per_keypoint.concat()),
     })
 }
 

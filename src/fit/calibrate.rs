@@ -22,7 +22,6 @@
 
 use super::engine::{FitBatch, FitJob, FitOutcome};
 use super::kinematics::FrameKin;
-use super::noise;
 use super::options::{StageScope, Terms};
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
@@ -301,15 +300,12 @@ pub fn fit_batch(
             }
             // The terms of the last stage (its re-runs differ only in what they free).
             let stage = p.opts.stages.last().expect("options have a stage");
-            let scales = if prev.noise_scales.is_empty() {
-                noise::ones(p.views)
-            } else {
-                prev.noise_scales.clone()
-            };
-            let terms = stage.terms().with_noise(&scales);
-            // The re-run's problem holds the current offsets, from which they are estimated.
-            let mut q = rerun_of_last_stage(p, &scales);
+            // The re-run's problem holds the first run's noise scales and the current offsets,
+            // from which they are estimated.
+            let mut q = rerun_of_last_stage(p, &prev.noise_scales);
             q.offsets.clone_from(&prev.offsets);
+            let scales = q.start_noise();
+            let terms = stage.terms().with_noise(&scales);
             let e = estimate(&q, &prev.state, terms);
             if trace {
                 eprintln!(
