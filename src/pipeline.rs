@@ -219,21 +219,20 @@ pub fn fit_data<'a>(take: &'a Take, cams: &'a CameraTable, tri: &'a TriOutput) -
     }
 }
 
-/// The fit options for `take`: keypoints whose hips sit where COCO's do (BODY_25B files) get the
-/// hip adjustment unless the keypoint calibration runs (its hip offsets replace it); returns the
-/// options and a notice when they changed.
+/// The fit options for `take`: keypoints whose hips sit where COCO's do (every declared layout
+/// but BODY_25: BODY_25B, HALPE_26, COCO-17, COCO-WholeBody) get the hip adjustment unless the
+/// keypoint calibration runs (its hip offsets replace it); returns the options and a notice when
+/// they changed.
 pub fn options_for_take(opts: &FitOptions, take: &Take) -> (FitOptions, Option<String>) {
     let mut o = opts.clone();
-    if take.body_layout == crate::io::openpose::BodyLayout::Body25b
-        && !o.hip_adjust
-        && !o.calibrates(take.frames)
-    {
+    if take.body_layout.coco_hips() && !o.hip_adjust && !o.calibrates(take.frames) {
         o.hip_adjust = true;
         return (
             o,
             Some(format!(
-                "notice: {}: BODY_25B keypoints have COCO-style hips, so the fit's hip adjustment is on",
-                take.name
+                "notice: {}: {} keypoints have COCO-style hips, so the fit's hip adjustment is on",
+                take.name,
+                take.body_layout.name()
             )),
         );
     }

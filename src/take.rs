@@ -135,8 +135,8 @@ pub struct Take {
     pub gt_motion: Option<Motion>,
     /// Things the user should know (skipped cameras, sanitised confidences, ...).
     pub warnings: Vec<String>,
-    /// The body layout the keypoint files were read in (BODY_25B: COCO-style hips, no neck or
-    /// mid-hip).
+    /// The body layout the keypoint files were read in (all but BODY_25: COCO-style hips; BODY_25B
+    /// and COCO-17 have no neck or mid-hip).
     pub body_layout: openpose::BodyLayout,
     /// How the views' clocks are to be aligned (take.json `sync`; default auto for a take
     /// folder, off for an Ego-Exo4D release take, whose views the release synchronises).

@@ -267,7 +267,13 @@ fn readers_survive_mutated_inputs() {
         (
             "openpose",
             kp,
-            Box::new(|p| io::openpose::read_people(p).is_ok()),
+            // Every declared layout reads the same bytes without panicking (the seed is BODY_25).
+            Box::new(|p| {
+                for l in io::keypoint_layout::REMAPPED {
+                    let _ = io::openpose::read_people_as(p, l);
+                }
+                io::openpose::read_people(p).is_ok()
+            }),
         ),
         (
             "gopro_calibs",

@@ -43,6 +43,96 @@ fn take_dir() -> (tempfile::TempDir, PathBuf) {
     (dir, take)
 }
 
+/// The take's BODY_25B files rewritten, person by person, into `layout`'s array as Pose2Sim
+/// writes it after RTMLib (every point in `pose_keypoints_2d`, empty hand arrays), from the
+/// datasets' orders (COCO-17 first in all three), with zeros for the points BODY_25B lacks
+/// (HALPE_26's Head, Neck and Hip; COCO-WholeBody's face and hands); take.json declares it.
+fn rewrite_as(take: &Path, layout: &str) {
+    // BODY_25B after COCO-17: UpperNeck, HeadTop, LBigToe, LSmallToe, LHeel, RBigToe, RSmallToe,
+    // RHeel.
+    let (l_big, l_small, l_heel, r_big, r_small, r_heel) = (19, 20, 21, 22, 23, 24);
+    let order: Vec<Option<usize>> = match layout {
+        // HALPE_26: COCO-17, Head, Neck, Hip, LBigToe, RBigToe, LSmallToe, RSmallToe, LHeel,
+        // RHeel.
+        "halpe26" => (0..17)
+            .map(Some)
+            .chain([None, None, None])
+            .chain([l_big, r_big, l_small, r_small, l_heel, r_heel].map(Some))
+            .collect(),
+        "coco17" => (0..17).map(Some).collect(),
+        // COCO-WholeBody: COCO-17, LBigToe, LSmallToe, LHeel, RBigToe, RSmallToe, RHeel, 68 face
+        // points, 21 left-hand and 21 right-hand points.
+        "coco133" => (0..17)
+            .map(Some)
+            .chain([l_big, l_small, l_heel, r_big, r_small, r_heel].map(Some))
+            .chain(std::iter::repeat_n(None, 68 + 42))
+            .collect(),
+        _ => unreachable!(),
+    };
+    for c in 1..=4 {
+        let dir = take.join(format!("keypoints2d/cam0{c}_json"));
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let path = e.unwrap().path();
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            for p in v["people"].as_array_mut().unwrap() {
+                let b: Vec<serde_json::Value> = p["pose_keypoints_2d"].as_array().unwrap().clone();
+                assert_eq!(b.len(), 75, "{}", path.display());
+                let pose: Vec<serde_json::Value> = order
+                    .iter()
+                    .flat_map(|o| match o {
+                        Some(i) => b[3 * i..3 * i + 3].to_vec(),
+                        None => vec![0.0.into(); 3],
+                    })
+                    .collect();
+                p["pose_keypoints_2d"] = pose.into();
+                p["hand_left_keypoints_2d"] = serde_json::json!([]);
+                p["hand_right_keypoints_2d"] = serde_json::json!([]);
+            }
+            std::fs::write(&path, v.to_string()).unwrap();
+        }
+    }
+    std::fs::write(
+        take.join("take.json"),
+        format!(r#"{{"keypoint_layout": "{layout}"}}"#),
+    )
+    .unwrap();
+}
+
+/// The same detections in the layouts Pose2Sim writes after RTMLib (HALPE_26, its default;
+/// COCO-17; COCO-WholeBody) open as the same take: every point lands on the same keypoint of
+/// the 67, and the fit's hip adjustment follows the layout's COCO hips.
+fn reads_the_layouts_pose2sim_writes() {
+    let (_d, dir) = take_dir();
+    let want = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
+    let feet = ehm_gpu::model::kp::FEET..ehm_gpu::model::kp::FEET + 6;
+    for layout in ["halpe26", "coco17", "coco133"] {
+        let (_d, dir) = take_dir();
+        rewrite_as(&dir, layout);
+        let take = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
+        assert_eq!(take.body_layout.key(), layout);
+        assert_eq!(take.keypoints.shape(), want.keypoints.shape());
+        let mut compared = 0;
+        for ((v, t, k, c), &x) in take.keypoints.indexed_iter() {
+            let expect = if layout == "coco17" && feet.contains(&k) {
+                0.0
+            } else {
+                want.keypoints[[v, t, k, c]]
+            };
+            assert_eq!(
+                x, expect,
+                "{layout}: view {v} frame {t} keypoint {k} value {c}"
+            );
+            compared += usize::from(c == 2 && x > 0.0);
+        }
+        assert!(compared > 500, "{layout}: {compared} detections");
+        let (opts, notice) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
+        let notice = notice.unwrap_or_default();
+        assert!(opts.hip_adjust, "{layout}: COCO hips");
+        assert!(notice.contains(take.body_layout.name()), "{notice}");
+    }
+}
+
 /// Pose2Sim's triangulated markers (the raw .trc): name -> per frame world (Z-up) position.
 fn read_trc(path: &Path) -> Vec<(String, Vec<[f64; 3]>)> {
     let text = std::fs::read_to_string(path).unwrap();
@@ -314,6 +404,11 @@ fn main() {
             "real_capture_fit_passes_where_the_triangulation_does",
             &needs,
             fit_passes_where_the_triangulation_does,
+        ),
+        common::trial(
+            "real_capture_reads_the_layouts_pose2sim_writes",
+            &needs,
+            reads_the_layouts_pose2sim_writes,
         ),
         common::trial(
             "real_capture_leave_one_out",

@@ -27,9 +27,10 @@
 //!   column `<aria>_214-1_capture_timestamp_ns`; `aria` defaults to the file's only Aria camera).
 //! - `image_size`: the image size of cameras that carry none (`cameras.npz` without
 //!   `image_size`, camera_pose-only views).
-//! - `keypoint_layout`: `"body25"` (default) or `"body25b"` (OpenPose BODY_25B, Pose2Sim's
-//!   default): how 25-point `pose_keypoints_2d` arrays are ordered, which their length cannot
-//!   tell.
+//! - `keypoint_layout`: `"body25"` (default), `"body25b"` (OpenPose BODY_25B), `"halpe26"`
+//!   (HALPE_26: AlphaPose, RTMPose, Pose2Sim's default), `"coco17"` or `"coco133"`
+//!   (COCO-WholeBody): how `pose_keypoints_2d` arrays are ordered, which their length cannot
+//!   always tell ([`crate::io::keypoint_layout`]).
 //! - `calibration`: the cameras' file relative to the take folder: a Pose2Sim `Calib*.toml`
 //!   ([`crate::io::pose2sim_calib`]), a `gopro_calibs.csv` or a `cameras.npz`.
 //! - `sync`: `"auto"` (the default for a take folder: find views whose clocks are off from their
@@ -140,7 +141,7 @@ pub struct TakeManifest {
     /// Image size (width, height) for cameras that carry none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub image_size: Option<[u32; 2]>,
-    /// The body layout of 25-point OpenPose arrays (default BODY_25).
+    /// The body layout of the pose arrays (default BODY_25).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keypoint_layout: Option<crate::io::openpose::BodyLayout>,
     /// The calibration file, relative to the take folder (a Pose2Sim `.toml`, a

@@ -14,6 +14,7 @@ pub mod frames;
 pub mod gltf;
 pub mod gopro_calibs;
 pub mod json;
+pub mod keypoint_layout;
 pub mod manifest;
 pub mod mesh;
 pub mod npz;

@@ -6,7 +6,11 @@
 //!   missing or empty arrays are missing keypoints;
 //! - Ego-Exo4D-HM: `pose_keypoints_2d` with all 67 x 3 = 201 values (hand arrays then ignored);
 //! - OpenPose's COCO model: `pose_keypoints_2d` with 18 x 3 = 54 values (no MidHip, no feet),
-//!   mapped into BODY_25, with the hand arrays as in the standard layout.
+//!   mapped into BODY_25, with the hand arrays as in the standard layout;
+//! - a declared layout ([`BodyLayout`], take.json `keypoint_layout`): BODY_25B, HALPE_26,
+//!   COCO-17 or COCO-WholeBody's 133 points in `pose_keypoints_2d`, mapped into the 67 by name
+//!   ([`crate::io::keypoint_layout`]); the hand arrays as in the standard layout, except for
+//!   COCO-WholeBody, whose pose array holds the hands.
 //!
 //! Confidence policy: a confidence that is NaN, null or infinite becomes 0; one outside [0, 1] is
 //! clamped into it; both are counted (see [`read_people`]). A point whose final
@@ -15,6 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::io::json::{parse_json, write_json, At};
+pub use crate::io::keypoint_layout::BodyLayout;
 use crate::model::skeleton::{kp, NUM_KEYPOINTS};
 use serde_json::{json, Value};
 use std::path::Path;
@@ -70,12 +75,23 @@ enum BlockError {
 }
 
 impl BlockError {
-    fn message(&self, lens: &[usize]) -> String {
+    /// The message for the block under `key`, which should have one of `lens` values.
+    fn message(&self, key: &str, lens: &[usize]) -> String {
         match self {
             BlockError::Length(n) => {
                 let want: Vec<String> = lens.iter().map(|n| n.to_string()).collect();
+                let hint = match BodyLayout::undeclared_for(*n) {
+                    Some(l) if key == BLOCK_KEYS[0] && lens == BodyLayout::Body25.pose_lens() => {
+                        format!(
+                            " ({n} is {}'s count: declare take.json \"keypoint_layout\": \"{}\")",
+                            l.name(),
+                            l.key()
+                        )
+                    }
+                    _ => String::new(),
+                };
                 format!(
-                    "{} values (x, y, confidence per point), found {n}",
+                    "{} values (x, y, confidence per point), found {n}{hint}",
                     want.join(" or ")
                 )
             }
@@ -128,9 +144,10 @@ struct Blocks {
     right: Vec<f64>,
 }
 
-/// One person in the 67-point layout from its arrays (the layouts of the module docs).
+/// One person in the 67-point layout from its arrays in `layout` (the module docs).
 fn person_from(
     b: &Blocks,
+    layout: BodyLayout,
     sanitized: &mut usize,
 ) -> std::result::Result<Keypoints67, (&'static str, &'static [usize], BlockError)> {
     let mut k = EMPTY;
@@ -141,34 +158,41 @@ fn person_from(
                  sanitized: &mut usize| {
         fill_block(vals, lens, out, sanitized).map_err(|e| (key, lens, e))
     };
-    if b.pose.len() == 3 * NUM_KEYPOINTS {
-        block("pose_keypoints_2d", &b.pose, &[201], &mut k, sanitized)?;
-        return Ok(k);
-    }
-    if b.pose.len() == 3 * COCO18_TO_BODY25.len() {
+    let pose_lens = layout.pose_lens();
+    if let Some(map) = layout.to_67() {
+        let mut src = vec![[0.0; 3]; map.len()];
+        block(BLOCK_KEYS[0], &b.pose, pose_lens, &mut src, sanitized)?;
+        for (p, to) in src.iter().zip(map) {
+            if let Some(i) = to {
+                k[*i] = *p;
+            }
+        }
+    } else if b.pose.len() == 3 * COCO18_TO_BODY25.len() {
         let mut coco = [[0.0; 3]; 18];
-        block("pose_keypoints_2d", &b.pose, &[54], &mut coco, sanitized)?;
+        block(BLOCK_KEYS[0], &b.pose, pose_lens, &mut coco, sanitized)?;
         for (c, &i) in coco.iter().zip(&COCO18_TO_BODY25) {
             k[i] = *c;
         }
     } else {
-        block(
-            "pose_keypoints_2d",
-            &b.pose,
-            &[75, 54, 201],
-            &mut k[..25],
-            sanitized,
-        )?;
+        let n = if b.pose.len() == 3 * NUM_KEYPOINTS {
+            NUM_KEYPOINTS
+        } else {
+            25
+        };
+        block(BLOCK_KEYS[0], &b.pose, pose_lens, &mut k[..n], sanitized)?;
+    }
+    if layout.pose_has_hands(b.pose.len()) {
+        return Ok(k);
     }
     block(
-        "hand_left_keypoints_2d",
+        BLOCK_KEYS[1],
         &b.left,
         &[63],
         &mut k[kp::LEFT_HAND..kp::LEFT_HAND + 21],
         sanitized,
     )?;
     block(
-        "hand_right_keypoints_2d",
+        BLOCK_KEYS[2],
         &b.right,
         &[63],
         &mut k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21],
@@ -183,8 +207,8 @@ const BLOCK_KEYS: [&str; 3] = [
     "hand_right_keypoints_2d",
 ];
 
-/// A person read through the JSON tree, with errors naming the JSON path.
-fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
+/// A person read through the JSON tree in `layout`, with errors naming the JSON path.
+fn read_person(p: At, layout: BodyLayout, sanitized: &mut usize) -> Result<Keypoints67> {
     let mut b = Blocks::default();
     let read = |key: &str, dst: &mut Vec<f64>| {
         p.opt(key, |a| {
@@ -195,13 +219,13 @@ fn read_person(p: At, sanitized: &mut usize) -> Result<Keypoints67> {
         })
     };
     read(BLOCK_KEYS[0], &mut b.pose)?;
-    // With all 67 points in the pose array the hand arrays are ignored.
-    if b.pose.len() != 3 * NUM_KEYPOINTS {
+    // With the hands in the pose array the hand arrays are ignored.
+    if !layout.pose_has_hands(b.pose.len()) {
         read(BLOCK_KEYS[1], &mut b.left)?;
         read(BLOCK_KEYS[2], &mut b.right)?;
     }
-    person_from(&b, sanitized).map_err(|(key, lens, e)| {
-        let msg = e.message(lens);
+    person_from(&b, layout, sanitized).map_err(|(key, lens, e)| {
+        let msg = e.message(key, lens);
         match p.key(key, |a| Err::<(), _>(a.err(&msg))) {
             Err(e) => e,
             Ok(()) => p.err(msg),
@@ -225,9 +249,9 @@ struct FastPerson {
     hand_right_keypoints_2d: Option<Vec<Option<f64>>>,
 }
 
-/// The fast path of [`parse_people`]: `None` when the text is not a well-formed file in one of
-/// the layouts, so that the JSON-tree path names the problem.
-fn parse_fast(text: &str) -> Option<(Vec<Keypoints67>, usize)> {
+/// The fast path of [`parse_people_as`]: `None` when the text is not a well-formed file in
+/// `layout`, so that the JSON-tree path names the problem.
+fn parse_fast(text: &str, layout: BodyLayout) -> Option<(Vec<Keypoints67>, usize)> {
     let f: FastFile = serde_json::from_str(text).ok()?;
     let vals = |v: &Option<Vec<Option<f64>>>| -> Vec<f64> {
         v.as_deref()
@@ -244,28 +268,38 @@ fn parse_fast(text: &str) -> Option<(Vec<Keypoints67>, usize)> {
             left: vals(&p.hand_left_keypoints_2d),
             right: vals(&p.hand_right_keypoints_2d),
         };
-        people.push(person_from(&b, &mut sanitized).ok()?);
+        people.push(person_from(&b, layout, &mut sanitized).ok()?);
     }
     Some((people, sanitized))
 }
 
-/// Parses every person of an OpenPose JSON text; `file` names it in errors.
+/// Parses every person of an OpenPose JSON text in the default layout (BODY_25); `file` names it
+/// in errors.
 pub fn parse_people(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
-    match parse_fast(text) {
+    parse_people_as(text, file, BodyLayout::default())
+}
+
+/// [`parse_people`] with the body layout of the pose arrays declared.
+pub fn parse_people_as(
+    text: &str,
+    file: &str,
+    layout: BodyLayout,
+) -> Result<(Vec<Keypoints67>, usize)> {
+    match parse_fast(text, layout) {
         Some(r) => Ok(r),
-        None => parse_tree(text, file),
+        None => parse_tree(text, file, layout),
     }
 }
 
-/// The JSON-tree path of [`parse_people`], whose errors name the JSON path.
-fn parse_tree(text: &str, file: &str) -> Result<(Vec<Keypoints67>, usize)> {
+/// The JSON-tree path of [`parse_people_as`], whose errors name the JSON path.
+fn parse_tree(text: &str, file: &str, layout: BodyLayout) -> Result<(Vec<Keypoints67>, usize)> {
     let v = parse_json(text, file)?;
     let root = At::root(file, &v);
     let mut people = vec![];
     let mut sanitized = 0;
     root.key("people", |l| {
         l.each_item(|_, p| {
-            people.push(read_person(p, &mut sanitized)?);
+            people.push(read_person(p, layout, &mut sanitized)?);
             Ok(())
         })
     })?;
@@ -277,72 +311,14 @@ pub fn read_people(path: impl AsRef<Path>) -> Result<(Vec<Keypoints67>, usize)> 
     read_people_as(path, BodyLayout::default())
 }
 
-/// [`read_people`] with the body layout of 25-point pose arrays declared.
+/// [`read_people`] with the body layout of the pose arrays declared.
 pub fn read_people_as(
     path: impl AsRef<Path>,
     layout: BodyLayout,
 ) -> Result<(Vec<Keypoints67>, usize)> {
     let path = path.as_ref();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let (mut people, fixed) = parse_people(&text, &path.display().to_string())?;
-    if layout == BodyLayout::Body25b {
-        people.iter_mut().for_each(body25b_to_body25);
-    }
-    Ok((people, fixed))
-}
-
-/// The body layout of 75-value `pose_keypoints_2d` arrays, which the count cannot tell apart
-/// (take.json `keypoint_layout`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BodyLayout {
-    /// OpenPose BODY_25 (also the 67-point and 18-point COCO arrays, told apart by length).
-    #[default]
-    Body25,
-    /// OpenPose BODY_25B (Pose2Sim's default): COCO-17 order, then UpperNeck, HeadTop and the
-    /// six foot points; trained on COCO, so its hips sit where COCO's do.
-    Body25b,
-}
-
-/// BODY_25 index of each BODY_25B keypoint (`None`: UpperNeck and HeadTop have no counterpart;
-/// BODY_25's Neck and MidHip stay missing).
-const BODY25B_TO_BODY25: [Option<usize>; 25] = [
-    Some(0),  // nose
-    Some(16), // left eye
-    Some(15), // right eye
-    Some(18), // left ear
-    Some(17), // right ear
-    Some(5),  // left shoulder
-    Some(2),  // right shoulder
-    Some(6),  // left elbow
-    Some(3),  // right elbow
-    Some(7),  // left wrist
-    Some(4),  // right wrist
-    Some(12), // left hip
-    Some(9),  // right hip
-    Some(13), // left knee
-    Some(10), // right knee
-    Some(14), // left ankle
-    Some(11), // right ankle
-    None,     // upper neck
-    None,     // head top
-    Some(19), // left big toe
-    Some(20), // left small toe
-    Some(21), // left heel
-    Some(22), // right big toe
-    Some(23), // right small toe
-    Some(24), // right heel
-];
-
-/// Reorders the 25 body points of a person read as BODY_25 from a BODY_25B array.
-fn body25b_to_body25(k: &mut Keypoints67) {
-    let src: [[f64; 3]; 25] = k[..25].try_into().expect("25 body points");
-    k[..25].iter_mut().for_each(|p| *p = [0.0; 3]);
-    for (b, to) in BODY25B_TO_BODY25.iter().enumerate() {
-        if let Some(i) = to {
-            k[*i] = src[b];
-        }
-    }
+    parse_people_as(&text, &path.display().to_string(), layout)
 }
 
 /// The file name of frame `frame` (0-based): `%06d_keypoints.json`.
@@ -547,15 +523,24 @@ mod tests {
         assert_eq!(ok, vec![3, 4]);
     }
 
+    /// A file in `layout` whose pose array holds point i at (i, 100 + i), confidence 0.9.
+    fn numbered(layout: BodyLayout) -> Keypoints67 {
+        let n = layout.pose_lens()[0] / 3;
+        let vals: Vec<f64> = (0..n)
+            .flat_map(|i| [i as f64, 100.0 + i as f64, 0.9])
+            .collect();
+        let text = json!({ "people": [{ "pose_keypoints_2d": vals }] }).to_string();
+        let (fast, _) = parse_fast(&text, layout).expect("well formed");
+        let (tree, _) = parse_tree(&text, "f", layout).unwrap();
+        assert_eq!(fast, tree);
+        fast[0]
+    }
+
     /// BODY_25B's points land on their BODY_25 names; UpperNeck and HeadTop are dropped and
     /// BODY_25's Neck and MidHip stay missing.
     #[test]
     fn body25b_reorders_into_body25() {
-        let mut k = EMPTY;
-        for (i, p) in k.iter_mut().take(25).enumerate() {
-            *p = [i as f64, 100.0 + i as f64, 0.9];
-        }
-        body25b_to_body25(&mut k);
+        let k = numbered(BodyLayout::Body25b);
         let x = |i: usize| k[i][0] as usize;
         // BODY_25: 2 RShoulder <- B 6, 5 LShoulder <- B 5, 9 RHip <- B 12, 12 LHip <- B 11,
         // 15 REye <- B 2, 16 LEye <- B 1, 11 RAnkle <- B 16, 24 RHeel <- B 24.
@@ -571,6 +556,90 @@ mod tests {
             "UpperNeck and HeadTop dropped"
         );
         assert_eq!(kept.len(), 23);
+    }
+
+    /// HALPE_26, COCO-17 and COCO-WholeBody land on the 67 by name, through both parse paths.
+    #[test]
+    fn halpe_coco_and_wholebody_land_on_their_names() {
+        let h = numbered(BodyLayout::Halpe26);
+        let x = |k: &Keypoints67, i: usize| (k[i][2] > 0.0).then_some(k[i][0] as usize);
+        // Neck <- 18, MidHip <- 19 (HALPE's Hip), LBigToe <- 20, RBigToe <- 21, RHeel <- 25.
+        assert_eq!(
+            (
+                x(&h, kp::NECK),
+                x(&h, kp::MID_HIP),
+                x(&h, kp::FEET),
+                x(&h, kp::FEET + 3)
+            ),
+            (Some(18), Some(19), Some(20), Some(21))
+        );
+        assert_eq!(x(&h, kp::FEET + 5), Some(25));
+        assert_eq!(x(&h, kp::R_SHOULDER), Some(6));
+        assert!(
+            (0..25).all(|i| h[i][2] > 0.0),
+            "HALPE_26 has all of BODY_25"
+        );
+        assert!(h[25..].iter().all(|p| p[2] == 0.0));
+        let c = numbered(BodyLayout::Coco17);
+        assert_eq!(
+            (x(&c, kp::L_WRIST), x(&c, kp::R_ANKLE)),
+            (Some(9), Some(16))
+        );
+        assert_eq!(
+            (x(&c, kp::NECK), x(&c, kp::MID_HIP), x(&c, kp::FEET)),
+            (None, None, None)
+        );
+        let w = numbered(BodyLayout::Coco133);
+        assert_eq!(
+            (
+                x(&w, kp::FEET + 1),
+                x(&w, kp::FEET + 3),
+                x(&w, kp::LEFT_HAND),
+                x(&w, kp::RIGHT_HAND + 20)
+            ),
+            (Some(18), Some(20), Some(91), Some(132))
+        );
+        assert_eq!(w.iter().filter(|p| p[2] > 0.0).count(), NUM_KEYPOINTS - 2);
+        // Hand arrays beside a whole-body array are ignored; beside HALPE_26 they are read.
+        let hand: Vec<f64> = (0..21)
+            .flat_map(|i| [1000.0 + i as f64, 5.0, 0.7])
+            .collect();
+        let with_hands = |n: usize| {
+            let pose: Vec<f64> = (0..n).flat_map(|i| [i as f64, 1.0, 0.9]).collect();
+            json!({ "people": [{ "pose_keypoints_2d": pose, "hand_left_keypoints_2d": hand,
+                                 "hand_right_keypoints_2d": [] }] })
+            .to_string()
+        };
+        let (p, _) = parse_people_as(&with_hands(133), "f", BodyLayout::Coco133).unwrap();
+        assert_eq!(p[0][kp::LEFT_HAND][0], 91.0);
+        let (p, _) = parse_people_as(&with_hands(26), "f", BodyLayout::Halpe26).unwrap();
+        assert_eq!(p[0][kp::LEFT_HAND][0], 1000.0);
+    }
+
+    /// An undeclared layout's count is refused with the declaration to make; a declared layout's
+    /// wrong count is refused too.
+    #[test]
+    fn layouts_are_declared_not_guessed() {
+        let file = |n: usize| {
+            let pose: Vec<f64> = (0..n).flat_map(|i| [i as f64, 1.0, 0.9]).collect();
+            json!({ "people": [{ "pose_keypoints_2d": pose }] }).to_string()
+        };
+        let e = parse_people(&file(26), "a.json").unwrap_err().to_string();
+        assert!(
+            e.contains("a.json") && e.contains("pose_keypoints_2d") && e.contains("\"halpe26\""),
+            "{e}"
+        );
+        let e = parse_people(&file(133), "a.json").unwrap_err().to_string();
+        assert!(e.contains("COCO_133") && e.contains("\"coco133\""), "{e}");
+        let e = parse_people_as(&file(25), "b.json", BodyLayout::Halpe26)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("b.json") && e.contains("78 values") && e.contains("found 75"),
+            "{e}"
+        );
+        assert!(!e.contains("declare"), "{e}");
+        assert!(parse_people_as(&file(67), "c.json", BodyLayout::Body25b).is_err());
     }
 
     /// The typed fast path and the JSON-tree path read the same people (the tree path is what
@@ -591,8 +660,9 @@ mod tests {
         }
         for layout in [Layout::Hm67, Layout::Standard] {
             let text = to_json(&[k, EMPTY], layout).to_string();
-            let fast = parse_fast(&text).expect("the fast path reads a well-formed file");
-            let tree = parse_tree(&text, "f").unwrap();
+            let fast = parse_fast(&text, BodyLayout::Body25)
+                .expect("the fast path reads a well-formed file");
+            let tree = parse_tree(&text, "f", BodyLayout::Body25).unwrap();
             assert_eq!(fast, tree);
         }
         // null and out-of-range confidences: sanitised alike on both paths.
@@ -609,14 +679,14 @@ mod tests {
                 v.extend((2..25).flat_map(|i| [format!("{i}"), format!("{i}"), "0.5".into()]));
                 format!("[{}]", v.join(", "))
             });
-        let fast = parse_fast(&text).unwrap();
+        let fast = parse_fast(&text, BodyLayout::Body25).unwrap();
         let with_nan = text.replacen("null", "NaN", 1);
-        assert!(parse_fast(&with_nan).is_none());
+        assert!(parse_fast(&with_nan, BodyLayout::Body25).is_none());
         assert_eq!(parse_people(&with_nan, "f").unwrap(), fast);
         assert_eq!(fast.1, 2);
         // A bad length goes to the tree path, which names the array.
         let bad = r#"{"people": [{"pose_keypoints_2d": [1, 2]}]}"#;
-        assert!(parse_fast(bad).is_none());
+        assert!(parse_fast(bad, BodyLayout::Body25).is_none());
         let e = parse_people(bad, "f").unwrap_err().to_string();
         assert!(
             e.contains("pose_keypoints_2d") && e.contains("75 or 54 or 201"),
