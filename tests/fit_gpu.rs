@@ -323,7 +323,13 @@ fn counters_meet_the_targets() {
     // Its own device, so that no other trial's work is counted.
     let req = ehm_gpu::backend::gpu::AdapterRequest::from_env(true).unwrap();
     let gpu = ehm_gpu::backend::GpuBackend::new(&req).unwrap();
-    let opts = FitOptions::default();
+    // One engine run per take: without the keypoint calibration (12 frames are calibrated by
+    // default), whose rounds re-run the last stage in the same call, each run with its own
+    // setup and result read-back.
+    let opts = FitOptions {
+        keypoint_calibration: ehm_gpu::fit::Calibration::Off,
+        ..Default::default()
+    };
     let mut per_wait = Vec::new();
     for frames in [6usize, 12] {
         let (p, s) = problem(frames, 4, 4, &opts);

@@ -126,7 +126,12 @@ fn reads_the_layouts_pose2sim_writes() {
             compared += usize::from(c == 2 && x > 0.0);
         }
         assert!(compared > 500, "{layout}: {compared} detections");
-        let (opts, notice) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
+        // Without the keypoint calibration, whose hip offsets would replace it.
+        let off = ehm_gpu::fit::FitOptions {
+            keypoint_calibration: ehm_gpu::fit::Calibration::Off,
+            ..Default::default()
+        };
+        let (opts, notice) = ehm_gpu::pipeline::options_for_take(&off, &take);
         let notice = notice.unwrap_or_default();
         assert!(opts.hip_adjust, "{layout}: COCO hips");
         assert!(notice.contains(take.body_layout.name()), "{notice}");
@@ -305,11 +310,10 @@ fn triangulation_agrees_with_pose2sim() {
 fn leave_one_out_on_the_real_capture() {
     let (_d, dir) = take_dir();
     let take = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
+    // 12 frames: the keypoint calibration runs by default, and its hip offsets replace the
+    // hip adjustment that BODY_25B's COCO hips would otherwise get.
     let (opts, notice) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
-    assert!(
-        notice.is_some() && opts.hip_adjust,
-        "BODY_25B turns the hip adjustment on"
-    );
+    assert!(opts.calibrates(take.frames) && !opts.hip_adjust && notice.is_none());
     let tri_opts = ehm_gpu::triangulate::TriOptions::default();
     let r = ehm_gpu::holdout::leave_one_out(
         &CpuBackend::new(),

@@ -204,7 +204,7 @@ pub struct FitArgs {
     #[arg(long)]
     pub hip_adjust: bool,
     /// Keypoint calibration: per-take offsets of every keypoint in its joint's frame, estimated
-    /// with the body (auto: for takes of at least 20 frames, fit option
+    /// with the body (auto: for takes of at least 10 frames, fit option
     /// `calibration_min_frames`).
     #[arg(long, value_enum)]
     pub keypoint_calibration: Option<ehm_gpu::fit::Calibration>,

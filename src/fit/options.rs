@@ -263,7 +263,7 @@ impl Default for FitOptions {
             sigma_limits: 0.1,
             sigma_betas: 1.0,
             keypoint_calibration: Calibration::Auto,
-            calibration_min_frames: 20,
+            calibration_min_frames: 10,
             calibration_rounds: 3,
             calibration_iters: 10,
             offset_selection: true,
