@@ -131,6 +131,43 @@ fn paper_k(cam: &Camera) -> ehm_gpu::geometry::camera::Intrinsics {
         .expect("new K")
 }
 
+/// A take written in each declared layout states it in take.json and opens as the Ego-Exo4D-HM
+/// take does on the points that layout has, the others missing.
+#[test]
+fn declared_layouts_open_as_the_same_take() {
+    use ehm_gpu::io::keypoint_layout::REMAPPED;
+    let s = generate(3, 3);
+    let (d67, _) = write(&s, &WriteOptions::default());
+    let want = ehm_gpu::pipeline::open_take(d67.path()).expect("open");
+    for l in REMAPPED {
+        let opts = WriteOptions {
+            layout: Layout::Declared(l),
+            ..WriteOptions::default()
+        };
+        let (dir, _) = write(&s, &opts);
+        let take = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
+        assert_eq!(take.body_layout, l);
+        let has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+        let mut seen = 0;
+        for v in 0..take.views.len() {
+            for t in 0..take.frames {
+                let (a, b) = (read_keypoints(&take, v, t), read_keypoints(&want, v, t));
+                for i in 0..a.len() {
+                    let expect = if has.contains(&i) { b[i] } else { [0.0; 3] };
+                    assert!(
+                        (0..3).all(|c| (a[i][c] - expect[c]).abs() <= 1e-3),
+                        "{}: view {v} frame {t} point {i}: {:?} against {expect:?}",
+                        l.name(),
+                        a[i]
+                    );
+                    seen += usize::from(a[i][2] > 0.0);
+                }
+            }
+        }
+        assert!(seen > 1000, "{}: {seen} points", l.name());
+    }
+}
+
 #[test]
 fn ground_truth_reprojects_in_both_spaces() {
     let s = generate(2, 3);

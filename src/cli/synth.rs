@@ -2,7 +2,7 @@
 
 use clap::ValueEnum;
 use ehm_gpu::io::manifest::SpaceSpec;
-use ehm_gpu::io::openpose::Layout;
+use ehm_gpu::io::openpose::{BodyLayout, Layout};
 use ehm_gpu::model::SmplhModel;
 use ehm_gpu::synth::{self, DetectOptions, MotionOptions, SynthOptions, WriteOptions};
 use ehm_gpu::Result;
@@ -25,6 +25,14 @@ enum LayoutArg {
     Hm67,
     /// Standard OpenPose: BODY_25 plus hand_left / hand_right arrays.
     Standard,
+    /// OpenPose BODY_25B (no neck, mid-hip or hands), declared in take.json.
+    Body25b,
+    /// HALPE_26 (AlphaPose, RTMPose; no hands), declared in take.json.
+    Halpe26,
+    /// COCO-17 (no neck, mid-hip, feet or hands), declared in take.json.
+    Coco17,
+    /// COCO-WholeBody's 133 points (the hands in the pose array), declared in take.json.
+    Coco133,
 }
 
 /// Arguments of `synth`.
@@ -170,6 +178,10 @@ pub fn run(a: &SynthArgs) -> Result<()> {
             layout: match a.layout {
                 LayoutArg::Hm67 => Layout::Hm67,
                 LayoutArg::Standard => Layout::Standard,
+                LayoutArg::Body25b => Layout::Declared(BodyLayout::Body25b),
+                LayoutArg::Halpe26 => Layout::Declared(BodyLayout::Halpe26),
+                LayoutArg::Coco17 => Layout::Declared(BodyLayout::Coco17),
+                LayoutArg::Coco133 => Layout::Declared(BodyLayout::Coco133),
             },
             space: match a.space {
                 Space::Raw => SpaceSpec::Raw,

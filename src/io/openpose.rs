@@ -64,6 +64,10 @@ pub enum Layout {
     Standard,
     /// All 67 points in `pose_keypoints_2d`.
     Hm67,
+    /// A declared body layout's pose array ([`BodyLayout::to_67`]) with only the points that
+    /// layout has, as its detector writes them: COCO-WholeBody's hands in the pose array, no
+    /// hand arrays for the others (BODY_25 is [`Layout::Standard`]).
+    Declared(BodyLayout),
 }
 
 /// Why a block of values cannot be used.
@@ -455,13 +459,28 @@ pub fn to_json(people: &[Keypoints67], layout: Layout) -> Value {
         .iter()
         .map(|k| match layout {
             Layout::Hm67 => json!({ "person_id": [-1], "pose_keypoints_2d": flat(k) }),
-            Layout::Standard => json!({
+            Layout::Standard | Layout::Declared(BodyLayout::Body25) => json!({
                 "person_id": [-1],
                 "pose_keypoints_2d": flat(&k[..25]),
                 "face_keypoints_2d": [],
                 "hand_left_keypoints_2d": flat(&k[kp::LEFT_HAND..kp::LEFT_HAND + 21]),
                 "hand_right_keypoints_2d": flat(&k[kp::RIGHT_HAND..kp::RIGHT_HAND + 21]),
             }),
+            Layout::Declared(l) => {
+                let pose: Vec<[f64; 3]> = l
+                    .to_67()
+                    .expect("a remapped layout")
+                    .iter()
+                    .map(|to| to.map_or([0.0; 3], |i| k[i]))
+                    .collect();
+                json!({
+                    "person_id": [-1],
+                    "pose_keypoints_2d": flat(&pose),
+                    "face_keypoints_2d": [],
+                    "hand_left_keypoints_2d": [],
+                    "hand_right_keypoints_2d": [],
+                })
+            }
         })
         .collect();
     json!({ "version": 1.3, "people": people })
@@ -614,6 +633,25 @@ mod tests {
         assert_eq!(p[0][kp::LEFT_HAND][0], 91.0);
         let (p, _) = parse_people_as(&with_hands(26), "f", BodyLayout::Halpe26).unwrap();
         assert_eq!(p[0][kp::LEFT_HAND][0], 1000.0);
+    }
+
+    /// Each declared layout's writer and reader round-trip the points it has; the others read
+    /// back missing.
+    #[test]
+    fn declared_layouts_round_trip() {
+        let mut k = EMPTY;
+        for (i, p) in k.iter_mut().enumerate() {
+            *p = [3.0 * i as f64, 1000.0 - i as f64, 0.5 + 0.005 * i as f64];
+        }
+        for l in crate::io::keypoint_layout::REMAPPED {
+            let text = to_json(&[k], Layout::Declared(l)).to_string();
+            let (back, _) = parse_people_as(&text, "f", l).unwrap();
+            let has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+            for (i, p) in back[0].iter().enumerate() {
+                let want = if has.contains(&i) { k[i] } else { [0.0; 3] };
+                assert_eq!(*p, want, "{} point {i}", l.name());
+            }
+        }
     }
 
     /// An undeclared layout's count is refused with the declaration to make; a declared layout's

@@ -57,7 +57,8 @@ const GRAVITY: [f64; 3] = [0.0, 0.0, -9.81];
 pub struct WriteOptions {
     /// Take name (default `synth-s<seed>`).
     pub name: Option<String>,
-    /// OpenPose layout (default Ego-Exo4D-HM, 67 points in `pose_keypoints_2d`).
+    /// OpenPose layout (default Ego-Exo4D-HM, 67 points in `pose_keypoints_2d`); a declared
+    /// layout is also written to take.json's `keypoint_layout`.
     pub layout: Layout,
     /// Keypoint space (default raw).
     pub space: SpaceSpec,
@@ -356,6 +357,10 @@ fn manifest(take: &SynthTake, opts: &WriteOptions, name: String, frames: usize) 
             aria: Some(ARIA.to_string()),
             start_idx: TIMESYNC_START_IDX,
         }),
+        keypoint_layout: match opts.layout {
+            Layout::Declared(l) => Some(l),
+            Layout::Standard | Layout::Hm67 => None,
+        },
         ..TakeManifest::default()
     }
 }
