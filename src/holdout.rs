@@ -4,7 +4,10 @@
 //! triangulation and of a plain confidence-weighted DLT over the same views. Reported per view,
 //! overall (every held-out sample pooled), per keypoint group and per keypoint (every view
 //! pooled): the median distance in the view's keypoint pixels and the coverage (the share of those
-//! detections whose 3D point exists and projects).
+//! detections whose 3D point exists and projects). Beside them, the median distance to the plain
+//! DLT of every view, the held-out one included (in sample): how far the views disagree among
+//! themselves even when the view's own detections are used, what the held-out medians are read
+//! against (not a strict bound: a fit can hold a view out lower).
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
@@ -45,7 +48,16 @@ pub struct HoldoutStats {
     pub tri_px_common: Option<f64>,
     /// The DLT's.
     pub dlt_px_common: Option<f64>,
+    /// Median distance to the plain DLT of every view, the held-out view included (in sample),
+    /// over the samples with such a point.
+    pub dlt_in_sample_px: Option<f64>,
 }
+
+/// One sample's distances: the fit's, the triangulation's, the DLT's (all held out) and the
+/// in-sample DLT's.
+type Distances = [Option<f64>; 4];
+/// The in-sample DLT's place in [`Distances`].
+const IN_SAMPLE: usize = 3;
 
 /// One held-out view's errors.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -137,6 +149,17 @@ impl HoldoutReport {
             s.push_str(&row(&v.view, &v.stats));
         }
         s.push_str(&row("overall", &self.overall));
+        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+        let floor: Vec<String> = self
+            .views
+            .iter()
+            .map(|v| format!("{} {}", v.view, f(v.stats.dlt_in_sample_px)))
+            .chain([format!("overall {}", f(self.overall.dlt_in_sample_px))])
+            .collect();
+        s.push_str(&format!(
+            "  in sample (the DLT of every view, the held-out one's detections included): {}\n",
+            floor.join(", ")
+        ));
         s.push_str(&header("group"));
         for g in &self.groups {
             s.push_str(&row(&g.group, &g.stats));
@@ -178,8 +201,8 @@ fn distances(
         .collect()
 }
 
-/// The statistics of one set of samples' distances (fit, tri, dlt).
-fn stats(d: &[[Option<f64>; 3]]) -> HoldoutStats {
+/// The statistics of one set of samples' distances.
+fn stats(d: &[Distances]) -> HoldoutStats {
     let col = |i: usize| -> (Option<f64>, f64) {
         let v: Vec<f64> = d.iter().filter_map(|x| x[i]).collect();
         let cov = if d.is_empty() {
@@ -209,18 +232,17 @@ fn stats(d: &[[Option<f64>; 3]]) -> HoldoutStats {
         fit_px_common: common_median(0),
         tri_px_common: common_median(1),
         dlt_px_common: common_median(2),
+        dlt_in_sample_px: col(IN_SAMPLE).0,
     }
 }
 
 /// The per-group and per-keypoint rows of the samples' distances, `per_keypoint[k]` those of
 /// keypoint `k` of the 67 (every view pooled); groups and keypoints without samples are left out.
-fn keypoint_tables(
-    per_keypoint: &[Vec<[Option<f64>; 3]>],
-) -> (Vec<GroupStats>, Vec<KeypointStats>) {
+fn keypoint_tables(per_keypoint: &[Vec<Distances>]) -> (Vec<GroupStats>, Vec<KeypointStats>) {
     let groups = KEYPOINT_GROUPS
         .iter()
         .filter_map(|&g| {
-            let d: Vec<[Option<f64>; 3]> = (0..per_keypoint.len())
+            let d: Vec<Distances> = (0..per_keypoint.len())
                 .filter(|&k| keypoint_group(k) == g)
                 .flat_map(|k| per_keypoint[k].iter().copied())
                 .collect();
@@ -273,7 +295,17 @@ pub fn leave_one_out(
     }
     let k_n = take.keypoints.shape()[2];
     let mut views = Vec::with_capacity(v_n);
-    let mut per_keypoint: Vec<Vec<[Option<f64>; 3]>> = vec![Vec::new(); k_n];
+    let mut per_keypoint: Vec<Vec<Distances>> = vec![Vec::new(); k_n];
+    // The in-sample DLT: every view's detections, the held-out one's included.
+    let all_cams = pipeline::camera_table(take);
+    let dlt_every = baselines::dlt_all(
+        &TriInput {
+            cameras: &all_cams,
+            keypoints: take.keypoints.view(),
+        },
+        tri_opts,
+    )
+    .mapv(f64::from);
     for h in 0..v_n {
         let sub = take.without_view(h);
         let cams = pipeline::camera_table(&sub);
@@ -313,7 +345,10 @@ pub fn leave_one_out(
         let a = distances(&samples, |t, k| point(&fit_k, t, k), cam);
         let b = distances(&samples, |t, k| point(&tri_p.view(), t, k), cam);
         let c = distances(&samples, |t, k| point(&dlt_p.view(), t, k), cam);
-        let d: Vec<[Option<f64>; 3]> = (0..samples.len()).map(|i| [a[i], b[i], c[i]]).collect();
+        let e = distances(&samples, |t, k| point(&dlt_every.view(), t, k), cam);
+        let d: Vec<Distances> = (0..samples.len())
+            .map(|i| [a[i], b[i], c[i], e[i]])
+            .collect();
         for (s, x) in samples.iter().zip(&d) {
             per_keypoint[s.1].push(*x);
         }
@@ -342,10 +377,10 @@ mod tests {
     #[test]
     fn medians_per_method_and_where_all_three_exist() {
         let d = [
-            [Some(1.0), Some(2.0), Some(3.0)],
-            [Some(10.0), None, Some(5.0)],
-            [Some(4.0), Some(1.0), Some(1.0)],
-            [None, None, Some(7.0)],
+            [Some(1.0), Some(2.0), Some(3.0), Some(1.0)],
+            [Some(10.0), None, Some(5.0), Some(2.0)],
+            [Some(4.0), Some(1.0), Some(1.0), None],
+            [None, None, Some(7.0), Some(6.0)],
         ];
         let s = stats(&d);
         assert_eq!((s.samples, s.common_samples), (4, 2));
@@ -361,14 +396,16 @@ mod tests {
             (s.fit_px_common, s.tri_px_common, s.dlt_px_common),
             (Some(2.5), Some(1.5), Some(2.0))
         );
+        // The in-sample DLT over its own points, outside the like-for-like set.
+        assert_eq!(s.dlt_in_sample_px, Some(2.0));
     }
 
     #[test]
     fn keypoints_and_groups_pool_their_samples() {
         let mut per = vec![Vec::new(); crate::model::NUM_KEYPOINTS];
-        per[crate::model::kp::L_HIP] = vec![[Some(2.0), None, Some(4.0)]];
-        per[crate::model::kp::NECK] = vec![[Some(4.0), Some(1.0), Some(2.0)]];
-        per[crate::model::kp::NOSE] = vec![[Some(9.0), Some(9.0), None]; 3];
+        per[crate::model::kp::L_HIP] = vec![[Some(2.0), None, Some(4.0), Some(1.0)]];
+        per[crate::model::kp::NECK] = vec![[Some(4.0), Some(1.0), Some(2.0), Some(1.0)]];
+        per[crate::model::kp::NOSE] = vec![[Some(9.0), Some(9.0), None, None]; 3];
         let (groups, keypoints) = keypoint_tables(&per);
         let names: Vec<&str> = keypoints.iter().map(|k| k.keypoint.as_str()).collect();
         assert_eq!(names, ["Nose", "Neck", "LHip"]);

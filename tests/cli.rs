@@ -297,6 +297,27 @@ fn eval_leave_one_out_reports_views_groups_and_keypoints() {
         let px = g["fit_px"].as_f64().unwrap();
         assert!(px.is_finite() && px < 30.0, "{g}");
     }
+    // Every row has the in-sample DLT, the held-out view's own detections included, and a view
+    // is reprojected closer by the DLT that uses it than by the one that does not.
+    for v in views
+        .iter()
+        .chain(&groups)
+        .chain(&keypoints)
+        .chain([&r["overall"]])
+    {
+        assert!(
+            v["dlt_in_sample_px"].as_f64().is_some_and(f64::is_finite),
+            "{v}"
+        );
+    }
+    for v in &views {
+        let (inside, held) = (
+            v["dlt_in_sample_px"].as_f64().unwrap(),
+            v["dlt_px"].as_f64().unwrap(),
+        );
+        assert!(inside < held, "{v}");
+    }
+    assert!(text.contains("in sample"), "{text}");
 }
 
 fn synth_triangulate_fit_eval(backend: &str) {

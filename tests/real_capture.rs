@@ -339,7 +339,12 @@ fn leave_one_out_on_the_real_capture() {
             s.fit_px.unwrap() < 40.0 && s.dlt_px.unwrap() < 40.0,
             "{v:?}"
         );
+        // The views' own disagreement, the view included (README: 14.6, 7.3, 12.5 and 6.9 px),
+        // under what the DLT leaves holding it out.
+        let floor = s.dlt_in_sample_px.unwrap();
+        assert!(floor > 3.0 && floor < s.dlt_px.unwrap(), "{v:?}");
     }
+    assert!(r.text().contains("in sample"), "{}", r.text());
     // The mean of the views' medians, not the pooled median: two views are held out at 6-12 px
     // and two at 21-25 px by every method, so the pooled median of 912 detections falls in the
     // gap between them and jumps with a few detections (fit 19.6, DLT 18.3 px pooled).
