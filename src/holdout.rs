@@ -108,24 +108,28 @@ pub struct HoldoutReport {
     pub overall: HoldoutStats,
 }
 
+/// A median in pixels to one decimal, `-` where there is none.
+fn px(x: Option<f64>) -> String {
+    x.map_or("-".to_string(), |v| format!("{v:.1}"))
+}
+
 /// One table row: a label, the samples, each method's median and coverage, and the like-for-like
 /// medians.
 fn row(label: &str, r: &HoldoutStats) -> String {
-    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
     format!(
         "  {:<13} {:>8} {:>8} ({:>4.0}%) {:>8} ({:>4.0}%) {:>8} ({:>4.0}%)   {:>6} {:>6} / {:>5} / {:>5}\n",
         label,
         r.samples,
-        f(r.fit_px),
+        px(r.fit_px),
         100.0 * r.fit_coverage,
-        f(r.tri_px),
+        px(r.tri_px),
         100.0 * r.tri_coverage,
-        f(r.dlt_px),
+        px(r.dlt_px),
         100.0 * r.dlt_coverage,
         r.common_samples,
-        f(r.fit_px_common),
-        f(r.tri_px_common),
-        f(r.dlt_px_common)
+        px(r.fit_px_common),
+        px(r.tri_px_common),
+        px(r.dlt_px_common)
     )
 }
 
@@ -149,12 +153,11 @@ impl HoldoutReport {
             s.push_str(&row(&v.view, &v.stats));
         }
         s.push_str(&row("overall", &self.overall));
-        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
         let floor: Vec<String> = self
             .views
             .iter()
-            .map(|v| format!("{} {}", v.view, f(v.stats.dlt_in_sample_px)))
-            .chain([format!("overall {}", f(self.overall.dlt_in_sample_px))])
+            .map(|v| format!("{} {}", v.view, px(v.stats.dlt_in_sample_px)))
+            .chain([format!("overall {}", px(self.overall.dlt_in_sample_px))])
             .collect();
         s.push_str(&format!(
             "  in sample (the DLT of every view, the held-out one's detections included): {}\n",
