@@ -5,7 +5,8 @@
 //! ```text
 //! take.json                               optional manifest (crate::io::manifest)
 //! trajectory/gopro_calibs.csv             cameras (KB4, quality 1 only) ... or
-//! cameras.npz                             ... cameras (Ego-Exo4D-HM layout)
+//! cameras.npz                             ... cameras (Ego-Exo4D-HM layout) ... or
+//! [calibration/]Calib*.toml, *.qca.txt    ... cameras (Pose2Sim; Qualisys, as Pose2Sim reads it)
 //! keypoints2d/<view>/%06d_keypoints.json  OpenPose JSON per frame (0-based), one folder per view
 //! trajectory/closed_loop_trajectory.csv   optional Aria trajectory -> head track
 //! timesync.csv                            optional, used when take.json names a timesync mapping
@@ -415,10 +416,12 @@ fn gopro_sources(path: &Path, warnings: &mut Vec<String>) -> Result<(Vec<Source>
     Ok((sources, g.skipped))
 }
 
-/// The one `Calib*.toml` in `dir` or `dir/calibration` (Pose2Sim's places), if any; several
-/// are an error (take.json `calibration` picks one).
-fn find_calib_toml(dir: &Path) -> Result<Option<PathBuf>> {
-    let mut found = vec![];
+/// The Pose2Sim calibration in `dir` or `dir/calibration` (Pose2Sim's places), if any: the one
+/// `Calib*.toml`, else the one Qualisys export `*.qca.txt` (Pose2Sim's demos ship one; its
+/// calibration step writes the TOML beside it and reads only that afterwards). Several of the
+/// kind chosen are an error (take.json `calibration` picks one).
+fn find_pose2sim_calib(dir: &Path) -> Result<Option<PathBuf>> {
+    let (mut tomls, mut qcas) = (vec![], vec![]);
     for d in [dir.to_path_buf(), dir.join("calibration")] {
         let Ok(rd) = std::fs::read_dir(&d) else {
             continue;
@@ -426,10 +429,17 @@ fn find_calib_toml(dir: &Path) -> Result<Option<PathBuf>> {
         for e in rd.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
             if name.starts_with("Calib") && name.to_ascii_lowercase().ends_with(".toml") {
-                found.push(e.path());
+                tomls.push(e.path());
+            } else if crate::io::qualisys_calib::is_qca(&e.path()) {
+                qcas.push(e.path());
             }
         }
     }
+    let (mut found, kind) = if tomls.is_empty() {
+        (qcas, "*.qca.txt")
+    } else {
+        (tomls, "Calib*.toml")
+    };
     found.sort();
     match found.len() {
         0 => Ok(None),
@@ -438,7 +448,7 @@ fn find_calib_toml(dir: &Path) -> Result<Option<PathBuf>> {
             dir.display(),
             "cameras",
             format!(
-                "one Calib*.toml (take.json `calibration` picks one), found {}",
+                "one {kind} (take.json `calibration` picks one), found {}",
                 found
                     .iter()
                     .map(|p| p.display().to_string())
@@ -477,15 +487,16 @@ fn camera_sources(
         ));
     }
     let ext = |p: &Path, e: &str| p.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+    let pose2sim = |p: &Path| ext(p, "toml") || crate::io::qualisys_calib::is_qca(p);
     if let Some(p) = named
         .as_ref()
-        .filter(|p| !["toml", "csv", "npz"].iter().any(|e| ext(p, e)))
+        .filter(|p| !(pose2sim(p) || ext(p, "csv") || ext(p, "npz")))
     {
         return Err(Error::invalid(
             "take.json",
             "calibration",
             format!(
-                "a .toml (Pose2Sim), .csv (gopro_calibs) or .npz (cameras) file, found {}",
+                "a .toml (Pose2Sim), .qca.txt (Qualisys), .csv (gopro_calibs) or .npz (cameras) file, found {}",
                 p.display()
             ),
         ));
@@ -499,10 +510,10 @@ fn camera_sources(
         .filter(|p| ext(p, "npz"))
         .unwrap_or_else(|| dir.join("cameras.npz"));
     let toml = match &named {
-        Some(p) if ext(p, "toml") => Some(p.clone()),
+        Some(p) if pose2sim(p) => Some(p.clone()),
         Some(_) => None,
         None if calib_csv.is_file() || npz.is_file() => None,
-        None => find_calib_toml(dir)?,
+        None => find_pose2sim_calib(dir)?,
     };
     let found = if let Some(t) = toml {
         (pose2sim_sources(&t, kp_names, warnings)?, vec![], None)
@@ -523,7 +534,7 @@ fn camera_sources(
         return Err(Error::invalid(
             dir.display(),
             "cameras",
-            "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml (or take.json `calibration`)",
+            "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml or Qualisys *.qca.txt there or in calibration/ (or take.json `calibration`)",
         ));
     };
     Ok(found)
@@ -537,7 +548,8 @@ pub fn calibrated_cameras(dir: &Path, manifest: &TakeManifest) -> Result<Vec<(St
     Ok(sources.into_iter().map(|s| (s.name, s.calib)).collect())
 }
 
-/// Views from a Pose2Sim calibration: each camera named after the keypoint folder it matches
+/// Views from a Pose2Sim calibration (its TOML, or the Qualisys export it converts): each camera
+/// named after the keypoint folder it matches
 /// ([`view_key`]); when names do not match but the counts do, in sorted order (as Pose2Sim
 /// pairs them), with a warning.
 fn pose2sim_sources(
@@ -545,7 +557,11 @@ fn pose2sim_sources(
     kp_names: &[String],
     warnings: &mut Vec<String>,
 ) -> Result<Vec<Source>> {
-    let cams = crate::io::pose2sim_calib::read_pose2sim_calib(path)?;
+    let cams = if crate::io::qualisys_calib::is_qca(path) {
+        crate::io::qualisys_calib::read_qualisys_calib(path)?
+    } else {
+        crate::io::pose2sim_calib::read_pose2sim_calib(path)?
+    };
     let matched: Vec<Option<&String>> = cams
         .iter()
         .map(|(n, _)| {

@@ -459,10 +459,12 @@ fn a_body_without_hand_points_gets_hands_from_palms() {
 }
 
 /// A second real capture: Pose2Sim's walking demo (100 frames, the same 4 cameras as the static
-/// trial, from the pose2sim wheel), with the static trial's calibration: `detect` finds the
-/// person in every view-frame, the detections triangulate through the calibration (nearly every
-/// body point, a few pixels of reprojection), the person walks (the hips move), the fit of all
-/// four views passes the paper's quality filter where the triangulation alone fails it, cam03's
+/// trial, from the pose2sim wheel), with the calibration the demo ships (its Qualisys export,
+/// `calibration/Calib.qca.txt`): `detect` finds the
+/// person in every view-frame (cam02 searched again where its person disagreed with the other
+/// views'), the detections triangulate through the calibration (nearly every body point, a few
+/// pixels of reprojection), the person walks (the hips move), the fit of all four views passes
+/// the paper's quality filter with fewer detections off than the triangulation alone, cam03's
 /// clock is found 1-3.5 frames behind the others', and leave one camera out the fit covers every
 /// held-out detection at an error clearly below the plain DLT's.
 fn detects_and_evaluates_the_walking_demo() {
@@ -474,15 +476,19 @@ fn detects_and_evaluates_the_walking_demo() {
         let f = format!("cam0{c}.mp4");
         std::fs::copy(src.join(&f), take.join("videos").join(&f)).unwrap();
     }
+    std::fs::create_dir_all(take.join("calibration")).unwrap();
     std::fs::copy(
-        common::shared_path(DATA).join("Calib_qualisys.toml"),
-        take.join("Calib_qualisys.toml"),
+        src.join("../calibration/Calib.qca.txt"),
+        take.join("calibration/Calib.qca.txt"),
     )
     .unwrap();
     let r = detect::detect_take(&take, None, &options(), &Progress::hidden()).unwrap();
     for v in &r.views {
         assert_eq!((v.frames, v.detected), (100, 100), "{v:?}");
     }
+    // README: cam02's person disagrees with the other three views' in 17 frames (another
+    // reading of the same walker), and the search again from their person agrees every time.
+    assert!(r.views[1].consensus_seeds > 0, "{:?}", r.views);
     let tk = ehm_gpu::pipeline::open_take_inputs(&take).unwrap();
     // README: cam03's frames run 2.4 frames (40 ms) behind the other three views', found from the
     // detections (sync auto); the others keep theirs.
@@ -522,11 +528,9 @@ fn detects_and_evaluates_the_walking_demo() {
         err.len()
     );
     assert!(moved > 0.4, "{moved} m");
-    let model = ehm_gpu::model::synth::model(0);
-    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), &tk);
     let run = common::fit_real_take(&tk, &tri);
     let (q, tq) = (&run.quality, &run.triangulation_quality);
-    // README: 6.8% of the detections off for the fit, 14.1% for the triangulation (missing
+    // README: 1.2% of the detections off for the fit, 8.6% for the triangulation (missing
     // points fail their detections).
     assert!(q.passed, "{}", q.text());
     assert!(
@@ -535,29 +539,16 @@ fn detects_and_evaluates_the_walking_demo() {
         q.text(),
         tq.text()
     );
-    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
-    let rep = ehm_gpu::holdout::leave_one_out(
-        &CpuBackend::new(),
-        &model,
-        &tk,
-        &tri_opts,
-        &opts,
-        None,
-        tri_opts.min_conf,
-        &Progress::hidden(),
-    )
-    .unwrap();
-    eprintln!("{}", rep.text());
+    let rep = common::hold_out(&tk);
     let o = &rep.overall;
     assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 1.0, "{o:?}");
-    // README: 17.5 against 23.2 px (25% lower), like for like 18.5 against 22.0 (16% lower).
-    assert!(o.fit_px.unwrap() <= 0.88 * o.dlt_px.unwrap(), "{o:?}");
-    assert!(
-        o.fit_px_common.unwrap() <= 0.86 * o.dlt_px_common.unwrap(),
-        "{o:?}"
-    );
-    // By group (README: the fit covers every hand detection, the DLT 61%; where all three have a
-    // point the body is held out at 21.0 against 23.9 px, the hands at 13.0 against 16.0).
+    // README: 16.8 against 18.6 px (10% lower), like for like 17.4 against 18.6 (6% lower);
+    // before the views kept to one person (`--no-consensus`) 17.5 against 23.2 and 18.5 against
+    // 22.0.
+    assert!(o.fit_px.unwrap() <= 0.93 * o.dlt_px.unwrap(), "{o:?}");
+    assert!(o.fit_px_common.unwrap() < o.dlt_px_common.unwrap(), "{o:?}");
+    // By group (README: the fit covers every hand detection, the DLT 63%; where all three have a
+    // point the body is held out at 20.7 against 22.5 px, the hands level, 13.4 against 13.2).
     eprintln!("{}", rep.keypoints_text());
     let group = |g: &str| &rep.groups.iter().find(|r| r.group == g).unwrap().stats;
     let (body, hands) = (group("body"), group("hands"));
@@ -565,9 +556,14 @@ fn detects_and_evaluates_the_walking_demo() {
         hands.fit_coverage == 1.0 && hands.dlt_coverage < 0.8,
         "{hands:?}"
     );
-    for s in [body, hands] {
-        assert!(s.fit_px_common.unwrap() < s.dlt_px_common.unwrap(), "{s:?}");
-    }
+    assert!(
+        body.fit_px_common.unwrap() < body.dlt_px_common.unwrap(),
+        "{body:?}"
+    );
+    assert!(
+        hands.fit_px_common.unwrap() < 1.05 * hands.dlt_px_common.unwrap(),
+        "{hands:?}"
+    );
 }
 
 /// Errors a user meets, each naming what is wrong.
@@ -1077,6 +1073,88 @@ fn crop_warp_samples_where_the_crop_maps(b: &dyn ehm_gpu::backend::Backend) {
     }
 }
 
+/// The share of frames, of those where three or more views have a person, in which every view's
+/// person is the one the views agree on (`consensus::find` without a previous frame: its members
+/// are all the views with a person), from the keypoint files `detect` wrote.
+fn agreeing_share(take: &Path, frames: usize) -> f64 {
+    let tk = ehm_gpu::pipeline::open_take_inputs(take).unwrap();
+    let (mut with3, mut agree) = (0usize, 0usize);
+    for t in 0..frames {
+        let people: Vec<Option<ehm_gpu::io::openpose::Keypoints67>> = tk
+            .views
+            .iter()
+            .map(|v| {
+                read_people(&take.join("keypoints2d").join(&v.name), t)
+                    .first()
+                    .copied()
+            })
+            .collect();
+        let views: Vec<Option<ehm_gpu::detect::consensus::View>> = tk
+            .views
+            .iter()
+            .zip(&people)
+            .map(|(v, p)| {
+                p.as_ref().map(|p| ehm_gpu::detect::consensus::View {
+                    cam: &v.calib,
+                    long_side: v.calib.intrinsics.long_side() as f64,
+                    points: &p[..],
+                })
+            })
+            .collect();
+        let n = views.iter().flatten().count();
+        if n < 3 {
+            continue;
+        }
+        with3 += 1;
+        let c = ehm_gpu::detect::consensus::find(&views, None);
+        agree += usize::from(c.is_some_and(|c| c.members.len() == n));
+    }
+    agree as f64 / with3.max(1) as f64
+}
+
+/// Pose2Sim's two-person demo (100 frames at 60 fps, the rig of the static trial, its Qualisys
+/// calibration; a man and a woman on the force plates, a third person in the background, the
+/// two crossing in front of each other in some views): left to itself each view follows whom
+/// MediaPipe finds first, and the views split between the two people; with the consensus (the
+/// default) the views stay on one person. Leave one camera out, the fit then covers every
+/// held-out detection below the plain DLT's error.
+fn keeps_the_views_on_one_person_among_two() {
+    let src = PathBuf::from(std::env::var_os("EHM_POSE2SIM_MULTI").unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let mut shares = vec![];
+    for (name, consensus) in [("off", false), ("on", true)] {
+        let take = dir.path().join(name);
+        std::fs::create_dir_all(take.join("videos")).unwrap();
+        std::fs::create_dir_all(take.join("calibration")).unwrap();
+        for c in 1..=4 {
+            let f = format!("videos/cam0{c}.mp4");
+            std::fs::copy(src.join(&f), take.join(&f)).unwrap();
+        }
+        let f = "calibration/Calib.qca.txt";
+        std::fs::copy(src.join(f), take.join(f)).unwrap();
+        let opts = DetectOptions {
+            consensus,
+            ..options()
+        };
+        let r = detect::detect_take(&take, None, &opts, &Progress::hidden()).unwrap();
+        let seeds: usize = r.views.iter().map(|v| v.consensus_seeds).sum();
+        let share = agreeing_share(&take, 100);
+        eprintln!("two-person demo, consensus {name}: the views agree in {:.0}% of the frames; {seeds} consensus seeds; {:?}", 100.0 * share, r.views.iter().map(|v| v.detected).collect::<Vec<_>>());
+        assert_eq!(seeds > 0, consensus, "{:?}", r.views);
+        shares.push(share);
+        if consensus {
+            let tk = ehm_gpu::pipeline::open_take_inputs(&take).unwrap();
+            let rep = common::hold_out(&tk);
+            let o = &rep.overall;
+            assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 0.8, "{o:?}");
+            assert!(o.fit_px.unwrap() < o.dlt_px.unwrap(), "{o:?}");
+            assert!(o.fit_px_common.unwrap() < o.dlt_px_common.unwrap(), "{o:?}");
+        }
+    }
+    // README (Stage 1): 0-100 agree.
+    assert!(shares[0] < 0.6 && shares[1] > 0.9, "{shares:?}");
+}
+
 fn main() {
     let ort = [Need::Ort, Need::Shared(MODELS), Need::Shared(ASTRONAUT)];
     let video = [
@@ -1148,6 +1226,16 @@ fn main() {
                 Need::Pose2simWalk,
             ],
             detects_and_evaluates_the_walking_demo,
+        ),
+        common::trial(
+            "detect_keeps_the_views_on_one_person_among_two",
+            &[
+                Need::Ort,
+                Need::Shared(MODELS),
+                Need::Ffmpeg,
+                Need::Pose2simMulti,
+            ],
+            keeps_the_views_on_one_person_among_two,
         ),
         common::trial(
             "detect_heatmap_and_simcc_models_decode_to_sub_pixel_accuracy",

@@ -212,6 +212,24 @@ fn readers_survive_mutated_inputs() {
          translation = [ 0.5, 1.0, 3.0]\nfisheye = true\n\n[metadata]\nadjusted = false\nerror = 0.0\n",
     )
     .unwrap();
+    // A Qualisys calibration export (a video camera and a marker camera), as Pose2Sim's demos ship.
+    let qca = root.join("Calib.qca.txt");
+    std::fs::write(
+        &qca,
+        "<?xml version='1.0' encoding='ASCII'?>\n<calibration type=\"regular\">\n<cameras>\n\
+         <camera active=\"1\" model=\"none\" serial=\"cam01\" viewrotation=\"0\">\n\
+         <fov_video bottom=\"1919\" left=\"0\" right=\"1087\" top=\"0\"/>\n\
+         <transform r11=\"0.5536380477336265\" r12=\"0.8046719867383512\" r13=\"0.2144479094331626\" \
+         r21=\"-0.4345300743838753\" r22=\"0.05946489349975602\" r23=\"0.8986921279821063\" \
+         r31=\"0.7104002579937896\" r32=\"-0.5907342212870501\" r33=\"0.3825762057979294\" \
+         x=\"1460.23\" y=\"-1909.16\" z=\"1896.51\"/>\n\
+         <intrinsic centerPointU=\"34110.3\" centerPointV=\"60680.8\" focalLengthU=\"107599.7\" \
+         focalLengthV=\"107588.8\" radialDistortion1=\"-0.046\" radialDistortion2=\"0.14\" \
+         radialDistortion3=\"0\" skew=\"0\" tangentalDistortion1=\"0.0006\" tangentalDistortion2=\"0.0007\"/>\n\
+         </camera>\n<camera model=\"Miqus M3\" serial=\"m1\"/>\n</cameras>\n</calibration>\n",
+    )
+    .unwrap();
+    assert!(io::qualisys_calib::read_qualisys_calib(&qca).is_ok());
     let pca = root.join("hand_pca.npz");
     {
         let mut out = io::npz::NpzOut::create(&pca).unwrap();
@@ -253,6 +271,11 @@ fn readers_survive_mutated_inputs() {
             "pose2sim_calib",
             toml,
             Box::new(|p| io::pose2sim_calib::read_pose2sim_calib(p).is_ok()),
+        ),
+        (
+            "qualisys_calib",
+            qca,
+            Box::new(|p| io::qualisys_calib::read_qualisys_calib(p).is_ok()),
         ),
         (
             "keypoint_offsets",

@@ -7,7 +7,6 @@ mod common;
 
 use common::Need;
 use ehm_gpu::backend::CpuBackend;
-use ehm_gpu::model::synth;
 use ehm_gpu::progress::Progress;
 use std::path::{Path, PathBuf};
 
@@ -314,19 +313,7 @@ fn leave_one_out_on_the_real_capture() {
     // hip adjustment that BODY_25B's COCO hips would otherwise get.
     let (opts, notice) = ehm_gpu::pipeline::options_for_take(&Default::default(), &take);
     assert!(opts.calibrates(take.frames) && !opts.hip_adjust && notice.is_none());
-    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
-    let r = ehm_gpu::holdout::leave_one_out(
-        &CpuBackend::new(),
-        &synth::model(0),
-        &take,
-        &tri_opts,
-        &opts,
-        None,
-        tri_opts.min_conf,
-        &Progress::hidden(),
-    )
-    .unwrap();
-    eprintln!("{}", r.text());
+    let r = common::hold_out(&take);
     assert_eq!(r.views.len(), 4);
     assert_eq!(
         r.overall.samples,
@@ -396,6 +383,72 @@ fn fit_passes_where_the_triangulation_does() {
     assert!(q.failures <= tq.failures, "{}\n{}", q.text(), tq.text());
 }
 
+/// The Qualisys export the Pose2Sim demos ship for this rig (`calibration/Calib.qca.txt` in the
+/// pose2sim wheel; `EHM_POSE2SIM_WALK` names the walking demo's videos beside it) gives the
+/// cameras of Pose2Sim's own conversion, the capture's `Calib_qualisys.toml`; a take folder with
+/// only the export opens as the one with the TOML, and with both the TOML is read.
+fn qualisys_export_gives_pose2sims_cameras() {
+    let qca = PathBuf::from(std::env::var_os("EHM_POSE2SIM_WALK").unwrap())
+        .join("../calibration/Calib.qca.txt");
+    let from_qca = ehm_gpu::io::qualisys_calib::read_qualisys_calib(&qca).unwrap();
+    let from_toml = ehm_gpu::io::pose2sim_calib::read_pose2sim_calib(
+        common::shared_path(DATA).join("Calib_qualisys.toml"),
+    )
+    .unwrap();
+    assert_eq!(from_qca.len(), 4);
+    let same = |a: &ehm_gpu::geometry::camera::Camera, b: &ehm_gpu::geometry::camera::Camera| {
+        let (i, j) = (&a.intrinsics, &b.intrinsics);
+        assert_eq!((i.width, i.height), (j.width, j.height));
+        for (x, y) in [(i.fx, j.fx), (i.fy, j.fy), (i.cx, j.cx), (i.cy, j.cy)] {
+            assert!((x - y).abs() < 1e-6, "{x} {y}");
+        }
+        assert_eq!(
+            format!("{:.10?}", i.distortion),
+            format!("{:.10?}", j.distortion)
+        );
+        // The TOML prints the Rodrigues vector and translation to about 8 digits.
+        assert!(
+            (a.pose.r - b.pose.r).abs().max() < 1e-7,
+            "{} {}",
+            a.pose.r,
+            b.pose.r
+        );
+        assert!(
+            (a.pose.t - b.pose.t).norm() < 1e-7,
+            "{} {}",
+            a.pose.t,
+            b.pose.t
+        );
+    };
+    for ((qn, q), (tn, t)) in from_qca.iter().zip(&from_toml) {
+        assert_eq!(qn.replace('_', ""), tn.replace('_', ""), "cam01 is cam_01");
+        same(q, t);
+    }
+    let (_d, dir) = take_dir();
+    let with_toml = ehm_gpu::pipeline::open_take(&dir).unwrap();
+    std::fs::create_dir_all(dir.join("calibration")).unwrap();
+    std::fs::copy(&qca, dir.join("calibration/Calib.qca.txt")).unwrap();
+    let both = ehm_gpu::pipeline::open_take(&dir).unwrap();
+    std::fs::remove_file(dir.join("Calib_qualisys.toml")).unwrap();
+    let with_qca = ehm_gpu::pipeline::open_take(&dir).unwrap();
+    for take in [&both, &with_qca] {
+        assert_eq!(take.views.len(), 4);
+        for (a, b) in take.views.iter().zip(&with_toml.views) {
+            assert_eq!(
+                a.name, b.name,
+                "the export's cam01 matched the cam01_json folder"
+            );
+            same(&a.calib, &b.calib);
+        }
+    }
+    for (a, b) in both.views.iter().zip(&with_toml.views) {
+        assert_eq!(
+            a.calib.pose.t, b.calib.pose.t,
+            "with both files the TOML is read"
+        );
+    }
+}
+
 fn main() {
     let needs = [Need::Shared(DATA), Need::Ffmpeg];
     common::run(vec![
@@ -423,6 +476,11 @@ fn main() {
             "real_capture_leave_one_out",
             &needs,
             leave_one_out_on_the_real_capture,
+        ),
+        common::trial(
+            "real_capture_qualisys_export_gives_pose2sims_cameras",
+            &[Need::Shared(DATA), Need::Ffmpeg, Need::Pose2simWalk],
+            qualisys_export_gives_pose2sims_cameras,
         ),
     ])
 }

@@ -61,6 +61,10 @@ pub struct DetectArgs {
     /// Presence score under which a view has lost the person and searches again.
     #[arg(long, default_value_t = 0.5)]
     min_presence: f64,
+    /// Let each view follow its own person: no search again where a calibrated view's person is
+    /// not the one most views see (see the README, Stage 1).
+    #[arg(long)]
+    no_consensus: bool,
 }
 
 pub fn run(a: &DetectArgs) -> Result<()> {
@@ -97,6 +101,7 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         min_presence: a.min_presence,
         start_passes: a.start_passes,
         dump_crops: a.dump_crops.clone(),
+        consensus: !a.no_consensus,
         crop_backend: match a.crop_on {
             CropOn::Cpu => Arc::new(ehm_gpu::backend::CpuBackend::new()),
             CropOn::Gpu => {
@@ -124,7 +129,7 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         r.out.display()
     );
     println!(
-        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15} {:>11}  source",
+        "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>16} {:>15} {:>11}  source",
         "view",
         "frames",
         "detected",
@@ -132,12 +137,13 @@ pub fn run(a: &DetectArgs) -> Result<()> {
         "restarts",
         "head seeds",
         "view seeds",
+        "consensus seeds",
         "detector seeds",
         "palm seeds"
     );
     for v in &r.views {
         println!(
-            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>15} {:>11}  {}",
+            "{:<12} {:>7} {:>9} {:>7} {:>9} {:>11} {:>11} {:>16} {:>15} {:>11}  {}",
             v.name,
             v.frames,
             v.detected,
@@ -145,6 +151,7 @@ pub fn run(a: &DetectArgs) -> Result<()> {
             v.restarts,
             v.head_seeds,
             v.view_seeds,
+            v.consensus_seeds,
             v.detector_seeds,
             v.palm_seeds,
             v.source

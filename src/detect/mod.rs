@@ -6,7 +6,12 @@
 //! the whole frame when a view starts or has lost the person, then tracked frame to frame; a
 //! view whose presence score falls below the threshold starts again from the whole frame, seeded
 //! where it can be by the other views (the person's keypoints triangulated from the views that
-//! still track it, projected into this one). With a heatmap or SimCC model the crop is the
+//! still track it, projected into this one). Where several people are in sight, the views are
+//! kept on one: a calibrated view whose person is not the one most views see (without a
+//! majority, the one followed in the previous frame; [`consensus`]) searches again from that
+//! person's points projected into it, and has no person in that frame where it finds none who
+//! agrees (not with an Aria head track, which decides who the wearer is). With a heatmap or
+//! SimCC model the crop is the
 //! previous frame's keypoint box, else the whole frame. Hands: a square from the body's wrist
 //! and hand points (BlazePose), else, or where the hand model sees no hand there, from the palm
 //! a palm detector finds about the wrist (when configured, for any body with elbows and
@@ -19,6 +24,7 @@
 //! person), one person per view and frame where the model sees one, none where it does not.
 
 pub mod config;
+pub mod consensus;
 pub mod crop;
 pub mod decode;
 pub mod palm;
@@ -69,6 +75,8 @@ pub struct DetectOptions {
     pub min_presence: f64,
     /// Writes every crop as the model sees it (`%06d.png`, in run order) to this folder.
     pub dump_crops: Option<PathBuf>,
+    /// Keep the calibrated views on the person most of them see ([`consensus`]).
+    pub consensus: bool,
     /// Where the crop warp runs (default the CPU: with ONNX Runtime reading host memory, the GPU
     /// warp adds an upload of the frame and a read-back of the crops; see the README).
     pub crop_backend: std::sync::Arc<dyn crate::backend::Backend>,
@@ -86,6 +94,7 @@ impl Default for DetectOptions {
             start_passes: 3,
             min_presence: 0.5,
             dump_crops: None,
+            consensus: true,
             crop_backend: std::sync::Arc::new(crate::backend::CpuBackend::new()),
         }
     }
@@ -123,6 +132,9 @@ pub struct ViewReport {
     pub head_seeds: usize,
     /// Searches started from the other views' keypoints.
     pub view_seeds: usize,
+    /// Searches started again from the person most views see ([`consensus`]), where this view
+    /// followed another one.
+    pub consensus_seeds: usize,
     /// Searches started from a person detector's box (its best, or the one refining the
     /// wearer's proposal).
     pub detector_seeds: usize,
@@ -430,6 +442,7 @@ pub fn detect_take(
                 restarts: 0,
                 head_seeds: 0,
                 view_seeds: 0,
+                consensus_seeds: 0,
                 detector_seeds: 0,
                 other_people: 0,
                 palm_seeds: 0,
@@ -489,6 +502,8 @@ pub fn detect_take(
     let mut times = StageTimes::default();
     let (mut runs, mut crops) = (0usize, [0usize; 2]);
     let mut t = 0usize;
+    // The person the views agreed on in the previous frame.
+    let mut followed = None;
     loop {
         // Decode this frame of every view.
         let t0 = Instant::now();
@@ -536,6 +551,7 @@ pub fn detect_take(
             &mut states,
             &imgs,
             head,
+            &mut followed,
             opts,
             &mut times,
             &mut runs,
@@ -701,6 +717,7 @@ fn body_frame(
     states: &mut [ViewState],
     imgs: &[Option<RgbImage>],
     head: Option<[f64; 3]>,
+    memory: &mut Option<consensus::Consensus>,
     opts: &DetectOptions,
     times: &mut StageTimes,
     runs: &mut usize,
@@ -778,7 +795,114 @@ fn body_frame(
         result[v] = Some(to_frame_points(&s.space, &work));
         s.last = Some(work);
     }
+    // The head track, where there is one, says who the wearer is; else the views agree on one.
+    if head.is_none() && opts.consensus {
+        follow_the_consensus(
+            model,
+            states,
+            imgs,
+            &mut result,
+            memory,
+            opts,
+            times,
+            runs,
+            crops,
+        )?;
+    } else {
+        *memory = None;
+    }
     Ok(result)
+}
+
+/// A view's person (frame pixels) for [`consensus`], where the view has a camera.
+fn consensus_view<'a>(
+    s: &'a ViewState,
+    points: Option<&'a [[f64; 3]]>,
+) -> Option<consensus::View<'a>> {
+    Some(consensus::View {
+        cam: s.camera.as_ref()?,
+        long_side: s.size.0.max(s.size.1) as f64,
+        points: points?,
+    })
+}
+
+/// Views whose person is not the one most views see ([`consensus::find`]; without a majority,
+/// the one `memory` followed in the previous frame) search again from that person's keypoints
+/// projected into them; where the search finds a person who does not agree
+/// with the others either, the view has no person in this frame (and is seeded from the others
+/// in the next, [`seed_lost_views`]).
+#[allow(clippy::too_many_arguments)]
+fn follow_the_consensus(
+    model: &mut Model,
+    states: &mut [ViewState],
+    imgs: &[Option<RgbImage>],
+    result: &mut [Option<Vec<[f64; 3]>>],
+    memory: &mut Option<consensus::Consensus>,
+    opts: &DetectOptions,
+    times: &mut StageTimes,
+    runs: &mut usize,
+    crops: &mut usize,
+) -> Result<()> {
+    let (found, others) = {
+        let views: Vec<Option<consensus::View>> = states
+            .iter()
+            .zip(result.iter())
+            .map(|(s, r)| consensus_view(s, r.as_deref()))
+            .collect();
+        let Some(c) = consensus::find(&views, memory.as_ref()) else {
+            *memory = None;
+            return Ok(());
+        };
+        let others: Vec<usize> = (0..views.len())
+            .filter(|&v| views[v].is_some() && !c.members.contains(&v))
+            .collect();
+        (c, others)
+    };
+    *memory = Some(found.clone());
+    if others.is_empty() {
+        return Ok(());
+    }
+    // One pass: the crop is placed from the person's own 3D points already, and further
+    // passes, placed from the landmarks, drift to whoever stands in front of them.
+    let passes = usize::from(matches!(model.cfg.crop, CropRule::Mediapipe));
+    let mut starts = vec![];
+    for &v in &others {
+        let s = &mut states[v];
+        let seed = s
+            .camera
+            .as_ref()
+            .and_then(|cam| roi_around(cam, &s.space, found.points.iter().flatten()));
+        match seed {
+            Some(r) => starts.push((v, r, passes)),
+            None => {
+                result[v] = None;
+                (s.last, s.roi) = (None, None);
+            }
+        }
+    }
+    let again = body_passes(model, states, imgs, &starts, opts, times, runs, crops)?;
+    for (&(v, _, _), f) in starts.iter().zip(again) {
+        let s = &mut states[v];
+        s.report.consensus_seeds += 1;
+        let agrees = f.and_then(|(work, follow)| {
+            let pts = to_frame_points(&s.space, &work);
+            let d = consensus_view(s, Some(&pts))
+                .and_then(|w| consensus::disagreement(&w, &found.points));
+            d.filter(|&d| d < consensus::AGREE_PX)
+                .map(|_| (pts, work, follow))
+        });
+        match agrees {
+            Some((pts, work, follow)) => {
+                result[v] = Some(pts);
+                (s.last, s.roi) = (Some(work), follow);
+            }
+            None => {
+                result[v] = None;
+                (s.last, s.roi) = (None, None);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Working-space keypoints to frame pixels; a point the camera cannot see, or that a model gave
@@ -1026,7 +1150,7 @@ fn seed_lost_views(states: &[ViewState], imgs: &[Option<RgbImage>]) -> Vec<Optio
         let Some(cam) = states[v].camera else {
             continue;
         };
-        let mut projected = vec![];
+        let mut points = vec![];
         let count = states[tracked[0]].last.as_ref().map_or(0, Vec::len).min(33);
         for k in 0..count {
             let obs: Vec<crate::triangulate::cpu::Obs> = tracked
@@ -1054,24 +1178,31 @@ fn seed_lost_views(states: &[ViewState], imgs: &[Option<RgbImage>]) -> Vec<Optio
                 continue;
             }
             let r = crate::triangulate::cpu::point(&obs, false, &[], &tri_opts);
-            if r.status != crate::triangulate::Status::Valid {
-                continue;
-            }
-            if let Some(uv) = cam
-                .project(&r.x)
-                .and_then(|q| states[v].space.from_frame(q))
-            {
-                projected.push([uv.x, uv.y, 1.0]);
+            if r.status == crate::triangulate::Status::Valid {
+                points.push(r.x);
             }
         }
-        if let Some(b) = track::keypoint_box(&projected, 0.5) {
-            let side = (b[2] - b[0]).max(b[3] - b[1]) * 1.25;
-            let centre = Vector2::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
-            let r = Roi::square_up(centre, side.max(16.0), Vector2::new(0.0, -1.0));
-            seeds[v] = r.is_valid().then_some(r);
-        }
+        seeds[v] = roi_around(&cam, &states[v].space, points.iter());
     }
     seeds
+}
+
+/// A first crop around world points projected into a view: their box, 1.25 x its longer side,
+/// upright (working space); `None` where fewer than two project.
+fn roi_around<'a>(
+    cam: &Camera,
+    space: &PixelSpace,
+    points: impl Iterator<Item = &'a nalgebra::Vector3<f64>>,
+) -> Option<Roi> {
+    let projected: Vec<[f64; 3]> = points
+        .filter_map(|x| cam.project(x).and_then(|q| space.from_frame(q)))
+        .map(|uv| [uv.x, uv.y, 1.0])
+        .collect();
+    let b = track::keypoint_box(&projected, 0.5)?;
+    let side = (b[2] - b[0]).max(b[3] - b[1]) * 1.25;
+    let centre = Vector2::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let r = Roi::square_up(centre, side.max(16.0), Vector2::new(0.0, -1.0));
+    r.is_valid().then_some(r)
 }
 
 /// The elbow and wrist of the person's left and right arm in a body model's keypoint order

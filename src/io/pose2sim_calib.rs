@@ -27,13 +27,8 @@ const MAX_SIDE: f64 = 65536.0;
 /// key).
 pub fn read_pose2sim_calib(path: impl AsRef<Path>) -> Result<Vec<(String, Camera)>> {
     let path = path.as_ref();
-    let file = path.display().to_string();
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    if meta.len() > 64 << 20 {
-        return Err(Error::invalid(&file, "file", "a calibration under 64 MB"));
-    }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    parse(&text, &file)
+    let text = super::read_text(path, 64 << 20, "a calibration")?;
+    parse(&text, &path.display().to_string())
 }
 
 /// Parses the text of a calibration; `file` names it in errors.
@@ -54,16 +49,22 @@ pub fn parse(text: &str, file: &str) -> Result<Vec<(String, Camera)>> {
     if out.is_empty() {
         return Err(Error::invalid(file, "cameras", "at least one camera table"));
     }
-    let mut names: Vec<&str> = out.iter().map(|(n, _)| n.as_str()).collect();
-    names.sort_unstable();
-    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
-        return Err(Error::invalid(
-            file,
-            "name",
-            format!("unique camera names, {:?} twice", w[0]),
-        ));
-    }
+    unique_names(&out, file, "name")?;
     Ok(out)
+}
+
+/// Refuses a calibration naming a camera twice (`field` names the names' field in the error).
+pub fn unique_names(cams: &[(String, Camera)], file: &str, field: &str) -> Result<()> {
+    let mut names: Vec<&str> = cams.iter().map(|(n, _)| n.as_str()).collect();
+    names.sort_unstable();
+    match names.windows(2).find(|w| w[0] == w[1]) {
+        Some(w) => Err(Error::invalid(
+            file,
+            field,
+            format!("unique camera names, {:?} twice", w[0]),
+        )),
+        None => Ok(()),
+    }
 }
 
 fn numbers(t: &toml::Table, key: &str, field: &str, file: &str, n: &[usize]) -> Result<Vec<f64>> {

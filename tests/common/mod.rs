@@ -63,8 +63,13 @@ pub enum Need {
     /// The ONNX Runtime library at `ORT_DYLIB_PATH` (CI downloads the onnxruntime wheel's).
     Ort,
     /// Pose2Sim's walking demo videos (`cam01.mp4` .. `cam04.mp4`) in the folder
-    /// `EHM_POSE2SIM_WALK` (CI unpacks them from the pose2sim wheel on PyPI).
+    /// `EHM_POSE2SIM_WALK`, and the demo's calibration `../calibration/Calib.qca.txt` beside it
+    /// (CI unpacks both from the pose2sim wheel on PyPI).
     Pose2simWalk,
+    /// Pose2Sim's two-person demo (`videos/cam01.mp4` .. `cam04.mp4` and
+    /// `calibration/Calib.qca.txt`) in the folder `EHM_POSE2SIM_MULTI` (CI unpacks it from the
+    /// pose2sim wheel on PyPI).
+    Pose2simMulti,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -114,15 +119,25 @@ fn missing(needs: &[Need]) -> Option<String> {
             }
             Need::Pose2simWalk => {
                 let ok = std::env::var_os("EHM_POSE2SIM_WALK").is_some_and(|p| {
-                    (1..=4).all(|c| {
-                        std::path::Path::new(&p)
-                            .join(format!("cam0{c}.mp4"))
-                            .is_file()
-                    })
+                    let p = std::path::Path::new(&p);
+                    (1..=4).all(|c| p.join(format!("cam0{c}.mp4")).is_file())
+                        && p.join("../calibration/Calib.qca.txt").is_file()
                 });
                 if !ok {
                     return Some(
-                        "EHM_POSE2SIM_WALK does not name a folder with cam01.mp4 .. cam04.mp4 (.ci/run unpacks Pose2Sim's walking demo from the pose2sim wheel)".into(),
+                        "EHM_POSE2SIM_WALK does not name a folder with cam01.mp4 .. cam04.mp4 and ../calibration/Calib.qca.txt (.ci/run unpacks Pose2Sim's walking demo from the pose2sim wheel)".into(),
+                    );
+                }
+            }
+            Need::Pose2simMulti => {
+                let ok = std::env::var_os("EHM_POSE2SIM_MULTI").is_some_and(|p| {
+                    let p = std::path::Path::new(&p);
+                    (1..=4).all(|c| p.join(format!("videos/cam0{c}.mp4")).is_file())
+                        && p.join("calibration/Calib.qca.txt").is_file()
+                });
+                if !ok {
+                    return Some(
+                        "EHM_POSE2SIM_MULTI does not name a folder with videos/cam01.mp4 .. cam04.mp4 and calibration/Calib.qca.txt (.ci/run unpacks Pose2Sim's two-person demo from the pose2sim wheel)".into(),
                     );
                 }
             }
@@ -491,4 +506,25 @@ pub fn fit_real_take(
         run.triangulation_quality.text()
     );
     run
+}
+
+/// `eval --leave-one-out` on a real take with its default options (the synthetic model, the
+/// CPU backend), its report printed.
+#[allow(dead_code)]
+pub fn hold_out(take: &ehm_gpu::take::Take) -> ehm_gpu::holdout::HoldoutReport {
+    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), take);
+    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
+    let rep = ehm_gpu::holdout::leave_one_out(
+        &ehm_gpu::backend::CpuBackend::new(),
+        &ehm_gpu::model::synth::model(0),
+        take,
+        &tri_opts,
+        &opts,
+        None,
+        tri_opts.min_conf,
+        &ehm_gpu::progress::Progress::hidden(),
+    )
+    .unwrap();
+    eprintln!("{}", rep.text());
+    rep
 }
