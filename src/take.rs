@@ -509,13 +509,13 @@ fn camera_sources(
         .clone()
         .filter(|p| ext(p, "npz"))
         .unwrap_or_else(|| dir.join("cameras.npz"));
-    let toml = match &named {
+    let pose2sim_file = match &named {
         Some(p) if pose2sim(p) => Some(p.clone()),
         Some(_) => None,
         None if calib_csv.is_file() || npz.is_file() => None,
         None => find_pose2sim_calib(dir)?,
     };
-    let found = if let Some(t) = toml {
+    let found = if let Some(t) = pose2sim_file {
         (pose2sim_sources(&t, kp_names, warnings)?, vec![], None)
     } else if calib_csv.is_file() && named.as_ref().is_none_or(|n| *n == calib_csv) {
         if npz.is_file() {

@@ -151,9 +151,14 @@ pub fn find(views: &[Option<View>], previous: Option<&Consensus>) -> Option<Cons
     }
     let majority = |m: &[usize]| m.len() >= 3 && 2 * m.len() > with.len();
     let settle = |m: &[usize], need: &dyn Fn(&[usize]) -> bool| {
-        let (members, _) = agreeing(views, &points3d(views, m));
+        let points = points3d(views, m);
+        let (members, _) = agreeing(views, &points);
         need(&members).then(|| Consensus {
-            points: points3d(views, &members),
+            points: if members == m {
+                points
+            } else {
+                points3d(views, &members)
+            },
             members,
             age: 0,
         })

@@ -858,7 +858,7 @@ fn follow_the_consensus(
             .collect();
         (c, others)
     };
-    *memory = Some(found.clone());
+    let found: &consensus::Consensus = memory.insert(found);
     if others.is_empty() {
         return Ok(());
     }
