@@ -7,7 +7,10 @@
 //! detections whose 3D point exists and projects). Beside them, the median distance to the plain
 //! DLT of every view, the held-out one included (in sample): how far the views disagree among
 //! themselves even when the view's own detections are used, what the held-out medians are read
-//! against (not a strict bound: a fit can hold a view out lower).
+//! against (not a strict bound: a fit can hold a view out lower); and the frame-to-frame part of
+//! that disagreement ([`frame_to_frame`]): the share of it that is white noise, which temporal
+//! context can average, where the rest (detector biases that last, the calibration, clocks) is
+//! the same from one frame to the next and no smoothing removes it.
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
@@ -51,13 +54,23 @@ pub struct HoldoutStats {
     /// Median distance to the plain DLT of every view, the held-out view included (in sample),
     /// over the samples with such a point.
     pub dlt_in_sample_px: Option<f64>,
+    /// The frame-to-frame part of the in-sample distances ([`frame_to_frame`]): the median of
+    /// |r(t+1) - 2 r(t) + r(t-1)| / sqrt 6 over the samples whose keypoint has an in-sample
+    /// residual r in the frames before and after too. For residuals that are white noise it is
+    /// `dlt_in_sample_px`; for residuals that stay the same over frames, 0.
+    pub dlt_in_sample_jitter_px: Option<f64>,
 }
 
-/// One sample's distances: the fit's, the triangulation's, the DLT's (all held out) and the
-/// in-sample DLT's.
-type Distances = [Option<f64>; 4];
+/// A frame-to-frame part below this (pixels) says the detections do not change between frames.
+pub const REPEATED_PX: f64 = 0.01;
+
+/// One sample's distances: the fit's, the triangulation's, the DLT's (all held out), the
+/// in-sample DLT's and that residual's frame-to-frame part ([`frame_to_frame`]).
+type Distances = [Option<f64>; 5];
 /// The in-sample DLT's place in [`Distances`].
 const IN_SAMPLE: usize = 3;
+/// The frame-to-frame part's place in [`Distances`].
+const JITTER: usize = 4;
 
 /// One held-out view's errors.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -163,6 +176,28 @@ impl HoldoutReport {
             "  in sample (the DLT of every view, the held-out one's detections included): {}\n",
             floor.join(", ")
         ));
+        let jitter: Vec<String> = self
+            .views
+            .iter()
+            .map(|v| format!("{} {}", v.view, px(v.stats.dlt_in_sample_jitter_px)))
+            .chain([format!(
+                "overall {}",
+                px(self.overall.dlt_in_sample_jitter_px)
+            )])
+            .collect();
+        s.push_str(&format!(
+            "  of which frame to frame (white noise, what temporal context can average): {}\n",
+            jitter.join(", ")
+        ));
+        if self
+            .overall
+            .dlt_in_sample_jitter_px
+            .is_some_and(|j| j < REPEATED_PX)
+        {
+            s.push_str(
+                "  (the detections are the same in consecutive frames: the take holds one frame's detections repeated, with no temporal context)\n",
+            );
+        }
         s.push_str(&header("group"));
         for g in &self.groups {
             s.push_str(&row(&g.group, &g.stats));
@@ -236,7 +271,35 @@ fn stats(d: &[Distances]) -> HoldoutStats {
         tri_px_common: common_median(1),
         dlt_px_common: common_median(2),
         dlt_in_sample_px: col(IN_SAMPLE).0,
+        dlt_in_sample_jitter_px: col(JITTER).0,
     }
+}
+
+/// Per sample `(t, k, uv)`, the frame-to-frame part of its residual r(t) = projection - uv
+/// (`residual(i)` for sample i, None without a point): |r(t+1) - 2 r(t) + r(t-1)| / sqrt 6 where
+/// keypoint k has a sample with a residual in frames t - 1 and t + 1 too, else None. The second
+/// difference removes whatever stays the same or changes linearly over three frames (a detector
+/// bias that lasts, a calibration error, a clock offset on steady motion); for white noise of
+/// sigma per coordinate it is distributed as |r| is, scaled by sqrt 6, so its median over sqrt 6
+/// is the median |r| of white residuals.
+fn frame_to_frame(
+    samples: &[(usize, usize, Vector2<f64>)],
+    residual: impl Fn(usize) -> Option<Vector2<f64>>,
+) -> Vec<Option<f64>> {
+    let at: std::collections::HashMap<(usize, usize), Vector2<f64>> = samples
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &(t, k, _))| Some(((t, k), residual(i)?)))
+        .collect();
+    samples
+        .iter()
+        .map(|&(t, k, _)| {
+            let r = at.get(&(t, k))?;
+            let before = at.get(&(t.checked_sub(1)?, k))?;
+            let after = at.get(&(t + 1, k))?;
+            Some((after - 2.0 * r + before).norm() / 6f64.sqrt())
+        })
+        .collect()
 }
 
 /// The per-group and per-keypoint rows of the samples' distances, `per_keypoint[k]` those of
@@ -349,8 +412,12 @@ pub fn leave_one_out(
         let b = distances(&samples, |t, k| point(&tri_p.view(), t, k), cam);
         let c = distances(&samples, |t, k| point(&dlt_p.view(), t, k), cam);
         let e = distances(&samples, |t, k| point(&dlt_every.view(), t, k), cam);
+        let j = frame_to_frame(&samples, |i| {
+            let (t, k, uv) = samples[i];
+            Some(cam(t).project(&point(&dlt_every.view(), t, k)?)? - uv)
+        });
         let d: Vec<Distances> = (0..samples.len())
-            .map(|i| [a[i], b[i], c[i], e[i]])
+            .map(|i| [a[i], b[i], c[i], e[i], j[i]])
             .collect();
         for (s, x) in samples.iter().zip(&d) {
             per_keypoint[s.1].push(*x);
@@ -380,10 +447,10 @@ mod tests {
     #[test]
     fn medians_per_method_and_where_all_three_exist() {
         let d = [
-            [Some(1.0), Some(2.0), Some(3.0), Some(1.0)],
-            [Some(10.0), None, Some(5.0), Some(2.0)],
-            [Some(4.0), Some(1.0), Some(1.0), None],
-            [None, None, Some(7.0), Some(6.0)],
+            [Some(1.0), Some(2.0), Some(3.0), Some(1.0), None],
+            [Some(10.0), None, Some(5.0), Some(2.0), Some(0.5)],
+            [Some(4.0), Some(1.0), Some(1.0), None, None],
+            [None, None, Some(7.0), Some(6.0), Some(1.5)],
         ];
         let s = stats(&d);
         assert_eq!((s.samples, s.common_samples), (4, 2));
@@ -399,16 +466,72 @@ mod tests {
             (s.fit_px_common, s.tri_px_common, s.dlt_px_common),
             (Some(2.5), Some(1.5), Some(2.0))
         );
-        // The in-sample DLT over its own points, outside the like-for-like set.
+        // The in-sample DLT over its own points, outside the like-for-like set, and its
+        // frame-to-frame part over the samples that have one.
         assert_eq!(s.dlt_in_sample_px, Some(2.0));
+        assert_eq!(s.dlt_in_sample_jitter_px, Some(1.0));
+    }
+
+    /// Residuals that stay the same or move steadily over frames have no frame-to-frame part;
+    /// residuals that flip sign every frame have all of it; a keypoint without a residual in the
+    /// frame before or after has none; white noise has its own median.
+    #[test]
+    fn the_frame_to_frame_part_keeps_only_what_changes_between_frames() {
+        let samples: Vec<(usize, usize, Vector2<f64>)> = (0..6)
+            .flat_map(|t| (0..4).map(move |k| (t, k, Vector2::zeros())))
+            .collect();
+        let r = |t: usize, k: usize| -> Option<Vector2<f64>> {
+            let t = t as f64;
+            match k {
+                0 => Some(Vector2::new(3.0, -4.0)),
+                1 => Some(Vector2::new(1.0 + 2.0 * t, 0.5 * t)),
+                2 => Some(Vector2::new(
+                    if t as usize % 2 == 0 { 1.0 } else { -1.0 },
+                    0.0,
+                )),
+                _ => (t as usize != 3).then_some(Vector2::new(t * t, 0.0)),
+            }
+        };
+        let j = frame_to_frame(&samples, |i| r(samples[i].0, samples[i].1));
+        for (&(t, k, _), v) in samples.iter().zip(&j) {
+            let inner = t > 0 && t < 5;
+            match k {
+                0 | 1 if inner => assert!(v.unwrap().abs() < 1e-12, "t {t} k {k}: {v:?}"),
+                2 if inner => assert!((v.unwrap() - 4.0 / 6f64.sqrt()).abs() < 1e-12),
+                // A constant second difference (2) where frames 2..4 are all there: none is.
+                3 if inner && ![2, 3, 4].contains(&t) => {
+                    assert!((v.unwrap() - 2.0 / 6f64.sqrt()).abs() < 1e-12)
+                }
+                _ => assert_eq!(*v, None, "t {t} k {k}"),
+            }
+        }
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = rand_distr::Normal::new(0.0, 5.0).unwrap();
+        let white: Vec<Vector2<f64>> = (0..20_000)
+            .map(|_| Vector2::new(n.sample(&mut rng), n.sample(&mut rng)))
+            .collect();
+        let samples: Vec<(usize, usize, Vector2<f64>)> =
+            (0..white.len()).map(|t| (t, 0, Vector2::zeros())).collect();
+        let j: Vec<f64> = frame_to_frame(&samples, |i| Some(white[i]))
+            .into_iter()
+            .flatten()
+            .collect();
+        let m = crate::eval::median(&j).unwrap();
+        let direct = crate::eval::median(&white.iter().map(|w| w.norm()).collect::<Vec<_>>());
+        assert!(
+            (m / direct.unwrap() - 1.0).abs() < 0.03,
+            "{m} against {direct:?}"
+        );
     }
 
     #[test]
     fn keypoints_and_groups_pool_their_samples() {
         let mut per = vec![Vec::new(); crate::model::NUM_KEYPOINTS];
-        per[crate::model::kp::L_HIP] = vec![[Some(2.0), None, Some(4.0), Some(1.0)]];
-        per[crate::model::kp::NECK] = vec![[Some(4.0), Some(1.0), Some(2.0), Some(1.0)]];
-        per[crate::model::kp::NOSE] = vec![[Some(9.0), Some(9.0), None, None]; 3];
+        per[crate::model::kp::L_HIP] = vec![[Some(2.0), None, Some(4.0), Some(1.0), None]];
+        per[crate::model::kp::NECK] = vec![[Some(4.0), Some(1.0), Some(2.0), Some(1.0), None]];
+        per[crate::model::kp::NOSE] = vec![[Some(9.0), Some(9.0), None, None, None]; 3];
         let (groups, keypoints) = keypoint_tables(&per);
         let names: Vec<&str> = keypoints.iter().map(|k| k.keypoint.as_str()).collect();
         assert_eq!(names, ["Nose", "Neck", "LHip"]);

@@ -316,8 +316,17 @@ fn eval_leave_one_out_reports_views_groups_and_keypoints() {
             v["dlt_px"].as_f64().unwrap(),
         );
         assert!(inside < held, "{v}");
+        // The synthetic detections' noise is drawn anew every frame: its frame-to-frame part is
+        // about all of it (more, with the outliers: a second difference spreads each over three
+        // frames), where a real capture's is a quarter (README, Real captures).
+        let jitter = v["dlt_in_sample_jitter_px"].as_f64().unwrap();
+        assert!(jitter > 0.8 * inside && jitter < 2.0 * inside, "{v}");
     }
-    assert!(text.contains("in sample"), "{text}");
+    assert!(
+        text.contains("in sample") && text.contains("frame to frame"),
+        "{text}"
+    );
+    assert!(!text.contains("one frame's detections repeated"), "{text}");
 }
 
 fn synth_triangulate_fit_eval(backend: &str) {

@@ -547,6 +547,13 @@ fn detects_and_evaluates_the_walking_demo() {
     // 22.0.
     assert!(o.fit_px.unwrap() <= 0.93 * o.dlt_px.unwrap(), "{o:?}");
     assert!(o.fit_px_common.unwrap() < o.dlt_px_common.unwrap(), "{o:?}");
+    // The views' disagreement is mostly systematic over frames (README: 2.1 of 8.9 px frame to
+    // frame in sample), what bounds the fit's gain from the temporal context.
+    let (inside, jitter) = (
+        o.dlt_in_sample_px.unwrap(),
+        o.dlt_in_sample_jitter_px.unwrap(),
+    );
+    assert!(jitter > 0.5 && jitter < 0.4 * inside, "{o:?}");
     // By group (README: the fit covers every hand detection, the DLT 63%; where all three have a
     // point the body is held out at 20.7 against 22.5 px, the hands level, 13.4 against 13.2).
     eprintln!("{}", rep.keypoints_text());

@@ -330,8 +330,19 @@ fn leave_one_out_on_the_real_capture() {
         // under what the DLT leaves holding it out.
         let floor = s.dlt_in_sample_px.unwrap();
         assert!(floor > 3.0 && floor < s.dlt_px.unwrap(), "{v:?}");
+        // Pose2Sim's static trial ships one frame's OpenPose detections twelve times: nothing
+        // changes between frames.
+        assert!(
+            s.dlt_in_sample_jitter_px.unwrap() < ehm_gpu::holdout::REPEATED_PX,
+            "{v:?}"
+        );
     }
     assert!(r.text().contains("in sample"), "{}", r.text());
+    assert!(
+        r.text().contains("one frame's detections repeated"),
+        "{}",
+        r.text()
+    );
     // The mean of the views' medians, not the pooled median: two views are held out at 6-12 px
     // and two at 21-25 px by every method, so the pooled median of 912 detections falls in the
     // gap between them and jumps with a few detections (fit 19.6, DLT 18.3 px pooled).

@@ -59,7 +59,8 @@ fn triangulate(views: &[Option<View>], members: &[usize], k: usize) -> Option<Ve
         .filter_map(|&v| {
             let w = views[v].as_ref()?;
             let p = w.points.get(k)?;
-            if !(p[2] >= MIN_CONF) {
+            // A NaN confidence is no observation either.
+            if p[2].is_nan() || p[2] < MIN_CONF {
                 return None;
             }
             match prepare(v, w.cam, [p[0] as f32, p[1] as f32, 1.0], &opts) {
