@@ -65,6 +65,7 @@ pub fn open_egoexo_take(
 /// The person selection, then the clocks.
 fn prepare(mut take: Take, sync: Option<SyncMode>) -> Result<Take> {
     crate::select::select_people(&mut take)?;
+    take.warn_repeated_frames();
     crate::sync::synchronize(&mut take, sync)?;
     Ok(take)
 }

@@ -1220,6 +1220,40 @@ impl Take {
         })
     }
 
+    /// Adds a warning naming the views whose detections are the same in every frame of a take
+    /// of three or more frames: one frame's detections repeated (Pose2Sim's static demo ships
+    /// its OpenPose files so). Such a take has nothing that moves, so the fit has no temporal
+    /// context, whatever its frame count says (the keypoint calibration's default, for one,
+    /// counts frames). Call it once the people are selected.
+    pub fn warn_repeated_frames(&mut self) {
+        let t_n = self.frames;
+        if t_n < 3 {
+            return;
+        }
+        let same = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
+        let kp = &self.keypoints;
+        let repeated: Vec<&str> = (0..self.views.len())
+            .filter(|&v| {
+                let seen = kp.slice(ndarray::s![v, .., .., 2]).iter().any(|&c| c > 0.0);
+                seen && (1..t_n).all(|t| {
+                    let (a, b) = (
+                        kp.slice(ndarray::s![v, t, .., ..]),
+                        kp.slice(ndarray::s![v, t - 1, .., ..]),
+                    );
+                    a.iter().zip(b.iter()).all(|(&x, &y)| same(x, y))
+                })
+            })
+            .map(|v| self.views[v].name.as_str())
+            .collect();
+        if !repeated.is_empty() {
+            let w = format!(
+                "{}: the detections are the same in all {t_n} frames (one frame's, repeated): nothing moves, so the fit has no temporal context",
+                repeated.join(", ")
+            );
+            self.warnings.push(w);
+        }
+    }
+
     /// This take without view `h` (its camera, keypoints and people), for holding it out.
     pub fn without_view(&self, h: usize) -> Take {
         let keep: Vec<usize> = (0..self.views.len()).filter(|&v| v != h).collect();

@@ -195,6 +195,13 @@ fn detects_triangulates_and_fits_the_real_videos() {
     );
     let tk = ehm_gpu::pipeline::open_take_inputs(&take).unwrap();
     assert_eq!((tk.views.len(), tk.frames), (4, 11));
+    // Detected frame by frame from the videos, unlike the shipped detections (one frame's,
+    // repeated: tests/real_capture.rs).
+    assert!(
+        !tk.warnings.iter().any(|w| w.contains("the same in all")),
+        "{:?}",
+        tk.warnings
+    );
     for (v, view) in tk.views.iter().enumerate() {
         let dir = take.join("keypoints2d").join(&view.name);
         let (mut hands, mut hand_frames) = (0usize, 0usize);

@@ -190,6 +190,18 @@ fn opens_in_its_own_formats() {
     assert_eq!((k[1], k[8]), (0.0, 0.0));
     // A held pose tells no clock apart: the views keep their frames (sync auto finds nothing).
     assert_eq!(take.time_offsets, vec![0.0; 4]);
+    // Its twelve detection files per view hold one frame's detections: the take says so, every
+    // view named.
+    let w: Vec<&String> = take
+        .warnings
+        .iter()
+        .filter(|w| w.contains("the same in all 12 frames"))
+        .collect();
+    assert_eq!(w.len(), 1, "{:?}", take.warnings);
+    assert!(
+        (1..=4).all(|c| w[0].contains(&format!("cam0{c}_json"))),
+        "{w:?}"
+    );
 }
 
 /// Triangulated from the same detections, ehm-gpu's points and Pose2Sim's (its raw .trc) agree
