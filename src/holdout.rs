@@ -411,13 +411,14 @@ pub fn leave_one_out(
         let a = distances(&samples, |t, k| point(&fit_k, t, k), cam);
         let b = distances(&samples, |t, k| point(&tri_p.view(), t, k), cam);
         let c = distances(&samples, |t, k| point(&dlt_p.view(), t, k), cam);
-        let e = distances(&samples, |t, k| point(&dlt_every.view(), t, k), cam);
-        let j = frame_to_frame(&samples, |i| {
-            let (t, k, uv) = samples[i];
-            Some(cam(t).project(&point(&dlt_every.view(), t, k)?)? - uv)
-        });
+        // The in-sample residuals, for their distances and their frame-to-frame part.
+        let inside: Vec<Option<Vector2<f64>>> = samples
+            .iter()
+            .map(|&(t, k, uv)| Some(cam(t).project(&point(&dlt_every.view(), t, k)?)? - uv))
+            .collect();
+        let j = frame_to_frame(&samples, |i| inside[i]);
         let d: Vec<Distances> = (0..samples.len())
-            .map(|i| [a[i], b[i], c[i], e[i], j[i]])
+            .map(|i| [a[i], b[i], c[i], inside[i].map(|r| r.norm()), j[i]])
             .collect();
         for (s, x) in samples.iter().zip(&d) {
             per_keypoint[s.1].push(*x);
