@@ -20,18 +20,23 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
+/// The four views' OpenPose folders `from/cam0N_json` into the take's `keypoints2d`.
+fn copy_views(from: &Path, take: &Path) {
+    for c in 1..=4 {
+        copy_dir(
+            &from.join(format!("cam0{c}_json")),
+            &take.join(format!("keypoints2d/cam0{c}_json")),
+        );
+    }
+}
+
 /// A take folder made of the capture's files as Pose2Sim lays them out, plus a take.json that
 /// declares the BODY_25B layout (the frame rate comes from the videos).
 fn take_dir() -> (tempfile::TempDir, PathBuf) {
     let src = common::shared_path(DATA);
     let dir = tempfile::tempdir().unwrap();
     let take = dir.path().join("static");
-    for c in 1..=4 {
-        copy_dir(
-            &src.join(format!("pose-associated/cam0{c}_json")),
-            &take.join(format!("keypoints2d/cam0{c}_json")),
-        );
-    }
+    copy_views(&src.join("pose-associated"), &take);
     copy_dir(&src.join("videos"), &take.join("videos"));
     std::fs::copy(
         src.join("Calib_qualisys.toml"),
@@ -472,6 +477,96 @@ fn qualisys_export_gives_pose2sims_cameras() {
     }
 }
 
+/// Pose2Sim's walking trial with the OpenPose BODY_25B detections Pose2Sim shipped for it (the
+/// pose2sim 0.6.1 wheel's `S00_P00_T01_BalancingTrial/pose`: 100 frames per view of the walking
+/// demo's videos, a bystander in cam01 and cam02; `EHM_POSE2SIM_OPENPOSE` names the folder), as
+/// a take folder with the rig's Qualisys export and take.json's `person` as given.
+fn openpose_walk_dir(person: &str) -> (tempfile::TempDir, PathBuf) {
+    let src = PathBuf::from(std::env::var_os("EHM_POSE2SIM_OPENPOSE").unwrap());
+    let qca = PathBuf::from(std::env::var_os("EHM_POSE2SIM_WALK").unwrap())
+        .join("../calibration/Calib.qca.txt");
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("walk_openpose");
+    copy_views(&src, &take);
+    std::fs::create_dir_all(take.join("calibration")).unwrap();
+    std::fs::copy(&qca, take.join("calibration/Calib.qca.txt")).unwrap();
+    std::fs::write(
+        take.join("take.json"),
+        format!(r#"{{"keypoint_layout": "body25b", "fps": 60, "person": {person}}}"#),
+    )
+    .unwrap();
+    (dir, take)
+}
+
+/// The person consensus on a real rig whose views disagree beyond the inlier threshold (the
+/// subject's held-out DLT error is a median 26-31 px in cam01 and cam03 at 1920 px): it keeps
+/// the subject in every view-frame (the bystander is never picked, no view-frame is dropped),
+/// as picking OpenPose's first person does here; then leave one camera out through the CLI:
+/// every view measured on all its detections, and the fit below the weighted DLT (README: the
+/// numbers).
+fn openpose_walk_consensus_and_leave_one_out() {
+    let (_d, dir) = openpose_walk_dir(r#""consensus""#);
+    // The picks as made: without the clock offsets, which are estimated from them and resample
+    // them (cam03's, by 2.3 frames).
+    let open = |d: &Path| {
+        ehm_gpu::pipeline::open_take_as(d, false, Some(ehm_gpu::io::manifest::SyncMode::Off))
+            .unwrap()
+    };
+    let take = open(&dir);
+    assert_eq!((take.views.len(), take.frames), (4, 100));
+    assert!(
+        !take.warnings.iter().any(|w| w.contains("person consensus")),
+        "nothing switched or dropped: {:?}",
+        take.warnings
+    );
+    let (_d0, dir0) = openpose_walk_dir(r#"{"index": 0}"#);
+    let first = open(&dir0);
+    // OpenPose's first person is the subject in every file but one (cam01's frame 37, where it
+    // splits the subject in two partial people): the same picks.
+    let mut differ = vec![];
+    for v in 0..4 {
+        for t in 0..take.frames {
+            let same = (0..ehm_gpu::model::NUM_KEYPOINTS).all(|k| {
+                let a = |c: usize| take.keypoints[[v, t, k, c]];
+                let b = |c: usize| first.keypoints[[v, t, k, c]];
+                let (a, b) = ([a(0), a(1), a(2)], [b(0), b(1), b(2)]);
+                a == b
+            });
+            if !same {
+                differ.push((v, t));
+            }
+        }
+    }
+    assert!(differ.len() <= 1, "{differ:?}");
+    let json = dir.join("loo.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ehm-gpu"))
+        .args(["eval", "--leave-one-out", "--backend", "cpu", "--take"])
+        .arg(&dir)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success());
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let px = |row: &serde_json::Value, key: &str| row[key].as_f64().unwrap();
+    let views = r["views"].as_array().unwrap();
+    assert_eq!(views.len(), 4);
+    for row in views {
+        // OpenPose's confidences: its thresholds (0.3) keep most detections of every view.
+        assert!(row["samples"].as_u64().unwrap() > 1500, "{row}");
+        assert_eq!(px(row, "fit_coverage"), 1.0, "{row}");
+    }
+    // The case: cam01 and cam03 lie beyond the 17.5 px inlier threshold from the others.
+    for name in ["cam01_json", "cam03_json"] {
+        let row = views.iter().find(|v| v["view"] == name).unwrap();
+        assert!(px(row, "dlt_px") > 17.5, "{row}");
+    }
+    let o = &r["overall"];
+    assert!(px(o, "fit_px") < px(o, "dlt_px"), "{o}");
+}
+
 fn main() {
     let needs = [Need::Shared(DATA), Need::Ffmpeg];
     common::run(vec![
@@ -504,6 +599,11 @@ fn main() {
             "real_capture_qualisys_export_gives_pose2sims_cameras",
             &[Need::Shared(DATA), Need::Ffmpeg, Need::Pose2simWalk],
             qualisys_export_gives_pose2sims_cameras,
+        ),
+        common::trial(
+            "real_capture_openpose_walk_consensus_and_leave_one_out",
+            &[Need::Pose2simWalk, Need::Pose2simOpenpose],
+            openpose_walk_consensus_and_leave_one_out,
         ),
     ])
 }

@@ -175,8 +175,15 @@ pub struct FitOptions {
     pub min_conf_body: f64,
     /// Hand observations need at least this confidence (the released code: 0.6).
     pub min_conf_hand: f64,
-    /// Drop 2D observations that triangulation rejected as outliers of a valid point.
+    /// Drop 2D observations that triangulation rejected as outliers of a valid point ...
     pub mask_tri_outliers: bool,
+    /// ... where they lie farther from that point's projection than this many times the view's
+    /// median distance to the triangulation (0: wherever rejected). A view whose calibration or
+    /// clock puts the person tens of pixels off has RANSAC reject much of it at the inlier
+    /// threshold: those observations are the person, seen off as that view sees everything,
+    /// and the fit keeps them (under its robust weights); an outlier proper lies far beyond the
+    /// view's usual distance.
+    pub tri_outlier_spread: f64,
     /// SLAHMR's hip adjustment of the model's hip keypoints (for COCO-style detections).
     pub hip_adjust: bool,
     /// Estimate a noise scale per view and keypoint group (body, hands) from the 2D residuals
@@ -246,6 +253,7 @@ impl Default for FitOptions {
             min_conf_body: 0.4,
             min_conf_hand: 0.6,
             mask_tri_outliers: true,
+            tri_outlier_spread: 12.0,
             hip_adjust: false,
             noise_scales: true,
             noise_level: true,
@@ -348,6 +356,12 @@ impl FitOptions {
                     "fit option {n} must be positive, got {v}"
                 )));
             }
+        }
+        if !(self.tri_outlier_spread >= 0.0 && self.tri_outlier_spread.is_finite()) {
+            return Err(Error::usage(format!(
+                "fit option tri_outlier_spread must be 0 or more, got {}",
+                self.tri_outlier_spread
+            )));
         }
         for (n, v) in [
             ("min_conf_body", self.min_conf_body),

@@ -84,6 +84,64 @@ pub struct FitProblem {
     pub prior: Option<PosePrior>,
 }
 
+/// Observation `k` of view `v` at frame `t` if the fit may use it: finite, with a confidence in
+/// [min, 1] (the body's or the hands' minimum).
+fn usable(
+    data: &FitData,
+    opts: &FitOptions,
+    v: usize,
+    t: usize,
+    k: usize,
+) -> Option<(f32, f32, f32)> {
+    let q = |c: usize| data.keypoints[[v, t, k, c]];
+    let (x, y, c) = (q(0), q(1), q(2));
+    let min = if is_hand_keypoint(k) {
+        opts.min_conf_hand
+    } else {
+        opts.min_conf_body
+    };
+    (c.is_finite() && (c as f64) >= min && c <= 1.0 && x.is_finite() && y.is_finite())
+        .then_some((x, y, c))
+}
+
+/// The pixel distance of observation `k` of view `v` at frame `t` from its triangulated point
+/// projected into the view (`None`: no valid point, or it does not project).
+fn tri_distance(data: &FitData, tr: &TriOutput, v: usize, t: usize, k: usize) -> Option<f64> {
+    if tr.status[[t, k]] != 0 {
+        return None;
+    }
+    let p = Vector3::from_fn(|c, _| tr.points[[t, k, c]] as f64);
+    let uv = data.cameras.get(v, t).project(&p)?;
+    let q = |c: usize| data.keypoints[[v, t, k, c]] as f64;
+    Some((uv - nalgebra::Vector2::new(q(0), q(1))).norm())
+}
+
+/// Per view, how far beyond its triangulated point an observation the triangulation rejected
+/// must lie to be dropped (`mask_tri_outliers`): `tri_outlier_spread` times the median distance
+/// of the view's usable observations from their valid points. Empty (nothing dropped) without
+/// the mask or a triangulation.
+fn outlier_distances(data: &FitData, opts: &FitOptions) -> Vec<f64> {
+    let Some(tr) = data.tri.filter(|_| opts.mask_tri_outliers) else {
+        return vec![];
+    };
+    let (v_n, t_n) = (data.keypoints.shape()[0], data.keypoints.shape()[1]);
+    (0..v_n)
+        .map(|v| {
+            let mut d: Vec<f64> = (0..t_n)
+                .flat_map(|t| (0..NUM_KEYPOINTS).map(move |k| (t, k)))
+                .filter(|&(t, k)| usable(data, opts, v, t, k).is_some())
+                .filter_map(|(t, k)| tri_distance(data, tr, v, t, k))
+                .collect();
+            if d.is_empty() {
+                return 0.0;
+            }
+            let mid = d.len() / 2;
+            d.select_nth_unstable_by(mid, f64::total_cmp);
+            opts.tri_outlier_spread * d[mid]
+        })
+        .collect()
+}
+
 impl FitProblem {
     /// Builds the problem from a take's data.
     pub fn new(
@@ -109,30 +167,22 @@ impl FitProblem {
                 data.fps
             )));
         }
+        let outlier_px = outlier_distances(data, opts);
         let mut obs = Array4::<f32>::zeros((v_n, t_n, NUM_KEYPOINTS, 3));
         for v in 0..v_n {
             for t in 0..t_n {
                 for k in 0..NUM_KEYPOINTS {
-                    let (x, y, c) = (
-                        data.keypoints[[v, t, k, 0]],
-                        data.keypoints[[v, t, k, 1]],
-                        data.keypoints[[v, t, k, 2]],
-                    );
-                    let min = if is_hand_keypoint(k) {
-                        opts.min_conf_hand
-                    } else {
-                        opts.min_conf_body
+                    let Some((x, y, c)) = usable(data, opts, v, t, k) else {
+                        continue;
                     };
-                    let ok = c.is_finite()
-                        && (c as f64) >= min
-                        && c <= 1.0
-                        && x.is_finite()
-                        && y.is_finite();
-                    let masked = opts.mask_tri_outliers
-                        && data
-                            .tri
-                            .is_some_and(|tr| tr.status[[t, k]] == 0 && tr.inliers[[t, k, v]] == 0);
-                    if ok && !masked {
+                    let masked = data.tri.is_some_and(|tr| {
+                        tr.status[[t, k]] == 0
+                            && tr.inliers[[t, k, v]] == 0
+                            && outlier_px.get(v).is_some_and(|&far| {
+                                tri_distance(data, tr, v, t, k).is_none_or(|d| d > far)
+                            })
+                    });
+                    if !masked {
                         obs[[v, t, k, 0]] = x;
                         obs[[v, t, k, 1]] = y;
                         obs[[v, t, k, 2]] = c * c;
@@ -361,5 +411,87 @@ impl PosePrior {
             factor,
             dim: n,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{self, SynthOptions};
+
+    /// The observations of the triangulation's points (the truth) in the 4 views of a
+    /// 2-frame synthetic take, each a few pixels off as detections are (a median of 4 px), and
+    /// view 0's observations of keypoint 5 at frame 0 moved `near` px and of keypoint 6 `far` px
+    /// and rejected by the triangulation; the fit problem's weights of those two with `opts`.
+    fn rejected_kept(opts: &FitOptions, near: f64, far: f64) -> (bool, bool) {
+        let model = synth::test_model();
+        let so = SynthOptions {
+            frames: 2,
+            views: 4,
+            bystander: false,
+            ..SynthOptions::default()
+        };
+        let take = synth::generate(model, &so).unwrap();
+        let cams: Vec<_> = take.cameras.iter().map(|(_, c)| *c).collect();
+        let table = CameraTable::fixed(cams.clone(), 2);
+        let mut kp = Array4::<f32>::zeros((4, 2, NUM_KEYPOINTS, 3));
+        let mut tri = TriOutput::empty(2, 4);
+        for t in 0..2 {
+            for k in 0..NUM_KEYPOINTS {
+                let x = Vector3::from_fn(|c, _| take.keypoints3d[[t, k, c]]);
+                tri.status[[t, k]] = 0;
+                for c in 0..3 {
+                    tri.points[[t, k, c]] = x[c] as f32;
+                }
+                for (v, cam) in cams.iter().enumerate() {
+                    tri.inliers[[t, k, v]] = 1;
+                    let uv = cam.project(&x).unwrap();
+                    let a = (k * 7 + v * 3 + t) as f64;
+                    let shift =
+                        |k2: usize, d: f64| if (t, v) == (0, 0) && k == k2 { d } else { 0.0 };
+                    kp[[v, t, k, 0]] =
+                        (uv.x + 4.0 * a.cos() + shift(5, near) + shift(6, far)) as f32;
+                    kp[[v, t, k, 1]] = (uv.y + 4.0 * a.sin()) as f32;
+                    kp[[v, t, k, 2]] = 0.9;
+                }
+            }
+        }
+        tri.inliers[[0, 5, 0]] = 0;
+        tri.inliers[[0, 6, 0]] = 0;
+        let data = FitData {
+            cameras: &table,
+            keypoints: kp.view(),
+            tri: Some(&tri),
+            head: None,
+            fps: 30.0,
+        };
+        let p = FitProblem::new(model, &data, opts, None).unwrap();
+        (p.obs[[0, 0, 5, 2]] > 0.0, p.obs[[0, 0, 6, 2]] > 0.0)
+    }
+
+    /// A rejected observation is dropped beyond `tri_outlier_spread` times its view's median
+    /// distance from the triangulation (4 px here, so 48 px at the default 12), kept within
+    /// it; at 0 every rejected one is dropped, and without the mask none.
+    #[test]
+    fn rejected_observations_are_dropped_beyond_the_views_spread() {
+        let o = FitOptions::default();
+        assert_eq!(o.tri_outlier_spread, 12.0);
+        assert_eq!(rejected_kept(&o, 30.0, 300.0), (true, false));
+        assert_eq!(rejected_kept(&o, 60.0, 300.0), (false, false));
+        let all = FitOptions {
+            tri_outlier_spread: 0.0,
+            ..FitOptions::default()
+        };
+        assert_eq!(rejected_kept(&all, 30.0, 300.0), (false, false));
+        let none = FitOptions {
+            mask_tri_outliers: false,
+            ..FitOptions::default()
+        };
+        assert_eq!(rejected_kept(&none, 30.0, 300.0), (true, true));
+        let bad = FitOptions {
+            tri_outlier_spread: -1.0,
+            ..FitOptions::default()
+        };
+        assert!(bad.validate().is_err());
     }
 }

@@ -27,9 +27,17 @@ const TEST_CONF: f64 = 0.3;
 const MIN_TESTED: usize = 5;
 /// A candidate agrees with the other views when this share of its tested keypoints does.
 const AGREE: f64 = 0.6;
-/// A pick agreeing on less than this share is dropped when no candidate agrees (and at least
-/// three other views make the consensus).
+/// A pick is dropped (when no candidate agrees, and at least three other views make the
+/// consensus) where less than this share of its tested keypoints lie within [`identity_px`] of
+/// the consensus: nowhere near it, so another person.
 const DISAGREE: f64 = 0.2;
+/// Whether a pick is the consensus' person at all is judged at this share of the pick's size in
+/// the image (its confident body keypoints' larger extent), never below the inlier threshold:
+/// another person stands a body width or more away, while a real rig's calibration and clock
+/// errors put the same person's keypoints tens of pixels off (Pose2Sim's walking trial with its
+/// OpenPose detections: a median 29-35 px in two of its four 1920 px views, so a fifth or less
+/// within the 17.5 px inlier threshold, and 89-93% within 10% of the person's size).
+const IDENTITY_SIZE_SHARE: f64 = 0.1;
 /// A consensus is the wearer if this share of its points lies within [`reach`] of the Aria head
 /// ...
 const REACH_SHARE: f64 = 0.9;
@@ -266,15 +274,17 @@ fn decide(
             let keep = match current {
                 // A lone candidate is only ever dropped, and only by three or more views.
                 Some(_) if ranked[v].len() == 1 && others.len() < 3 => return current,
+                Some(p) if ranked[v].len() == 1 => Some(Keep {
+                    candidate: &ranked[v][p],
+                    cam,
+                    thr: identity_px(&ranked[v][p], thr),
+                    share: DISAGREE,
+                }),
                 Some(p) => Some(Keep {
                     candidate: &ranked[v][p],
                     cam,
                     thr,
-                    share: if ranked[v].len() == 1 {
-                        DISAGREE
-                    } else {
-                        AGREE
-                    },
+                    share: AGREE,
                 }),
                 None => None,
             };
@@ -306,6 +316,8 @@ fn decide(
             _ => Some((i, s)),
         });
     let cur_score = current.and_then(|i| scores[i]);
+    // The share of a candidate's keypoints anywhere near the consensus (another person's are not).
+    let near = |i: usize| agreement(&ranked[v][i], points, cam, identity_px(&ranked[v][i], thr));
     match (current, best) {
         // Only a pick shown to disagree is replaced: one with too few keypoints to judge may
         // be the wearer, mostly occluded, with a bystander behind it that agrees in part.
@@ -315,8 +327,17 @@ fn decide(
         },
         (None, Some((b, _))) => Some(b),
         // Two views of different people can triangulate consistently (offsets along the
-        // epipolar lines), so only three or more views are trusted to drop a pick.
-        (Some(_), None) if others.len() >= 3 && cur_score.is_some_and(|s| s < DISAGREE) => None,
+        // epipolar lines), so only three or more views are trusted to drop a pick; one that is
+        // another person gives way to the candidate that is the consensus' person, if one is.
+        (Some(p), None) if others.len() >= 3 && near(p).is_some_and(|s| s < DISAGREE) => (0
+            ..ranked[v].len())
+            .filter(|&i| i != p)
+            .filter_map(|i| near(i).filter(|s| *s >= AGREE).map(|s| (i, s)))
+            .fold(None, |b: Option<(usize, f64)>, (i, s)| match b {
+                Some((_, bs)) if bs >= s => b,
+                _ => Some((i, s)),
+            })
+            .map(|(i, _)| i),
         _ => current,
     }
 }
@@ -491,6 +512,25 @@ fn support_picks(ranked: &[&Ranked], cams: &[Camera], opts: &TriOptions) -> Vec<
         .collect()
 }
 
+/// The distance within which candidate `c`'s keypoints count as near the consensus for the
+/// identity test: [`IDENTITY_SIZE_SHARE`] of the larger side of its confident body keypoints'
+/// box, at least the inlier threshold `thr`.
+fn identity_px(c: &Keypoints67, thr: f64) -> f64 {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for q in c[..kp::LEFT_HAND].iter().filter(|q| is_tested(q)) {
+        for a in 0..2 {
+            lo[a] = lo[a].min(q[a]);
+            hi[a] = hi[a].max(q[a]);
+        }
+    }
+    let size = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    if size.is_finite() {
+        thr.max(IDENTITY_SIZE_SHARE * size)
+    } else {
+        thr
+    }
+}
+
 /// Whether a candidate's keypoint `q` is tested against the consensus (confident and finite).
 fn is_tested(q: &[f64; 3]) -> bool {
     q[2] > TEST_CONF && q[2] <= 1.0 && q[0].is_finite() && q[1].is_finite()
@@ -637,6 +677,33 @@ mod tests {
         }
         let (pick, report) = run(&s, vec![few], Vector3::zeros());
         assert_eq!((pick, report.dropped), (Some(0), 0));
+    }
+
+    /// A real rig's calibration or clock puts the wearer a uniform offset off in one view, beyond
+    /// the inlier threshold but well within a tenth of its size: the lone pick stays, and a
+    /// bystander picked first gives way to it (with the inlier threshold as the only test, both
+    /// were dropped).
+    #[test]
+    fn a_wearer_seen_off_as_a_miscalibrated_view_sees_it_is_kept() {
+        let s = scene(4, 1.0, 0.4);
+        let thr = TriOptions::default().threshold_for(s.cams[0].intrinsics.long_side());
+        let mut off = seen(&s.cams[0], &s.wearer, false);
+        let shift = 0.7 * identity_px(&off, thr);
+        assert!(
+            shift > 1.4 * thr,
+            "{shift} px against the threshold's {thr}"
+        );
+        for q in off.iter_mut().filter(|q| q[2] > 0.0) {
+            q[0] += shift;
+        }
+        let (pick, report) = run(&s, vec![off], Vector3::zeros());
+        assert_eq!((pick, report.switched, report.dropped), (Some(0), 0, 0));
+        let by = seen(&s.cams[0], &s.bystander, false);
+        let (pick, report) = run(&s, vec![by, off], Vector3::zeros());
+        assert_eq!((pick, report.switched, report.dropped), (Some(1), 1, 0));
+        // The bystander alone is still another person.
+        let (pick, report) = run(&s, vec![by], Vector3::zeros());
+        assert_eq!((pick, report.dropped), (None, 1));
     }
 
     /// The early exit of [`consensus`] decides only where the whole consensus decides the same:

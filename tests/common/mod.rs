@@ -70,6 +70,10 @@ pub enum Need {
     /// `calibration/Calib.qca.txt`) in the folder `EHM_POSE2SIM_MULTI` (CI unpacks it from the
     /// pose2sim wheel on PyPI).
     Pose2simMulti,
+    /// The OpenPose BODY_25B detections Pose2Sim shipped for its walking trial
+    /// (`cam01_json` .. `cam04_json`, 100 files each) in the folder `EHM_POSE2SIM_OPENPOSE` (CI
+    /// unpacks them from the pose2sim 0.6.1 wheel on PyPI).
+    Pose2simOpenpose,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -138,6 +142,20 @@ fn missing(needs: &[Need]) -> Option<String> {
                 if !ok {
                     return Some(
                         "EHM_POSE2SIM_MULTI does not name a folder with videos/cam01.mp4 .. cam04.mp4 and calibration/Calib.qca.txt (.ci/run unpacks Pose2Sim's two-person demo from the pose2sim wheel)".into(),
+                    );
+                }
+            }
+            Need::Pose2simOpenpose => {
+                let ok = std::env::var_os("EHM_POSE2SIM_OPENPOSE").is_some_and(|p| {
+                    let p = std::path::Path::new(&p);
+                    (1..=4).all(|c| {
+                        std::fs::read_dir(p.join(format!("cam0{c}_json")))
+                            .is_ok_and(|d| d.count() == 100)
+                    })
+                });
+                if !ok {
+                    return Some(
+                        "EHM_POSE2SIM_OPENPOSE does not name a folder with cam01_json .. cam04_json of 100 files each (.ci/run unpacks the walking trial's OpenPose detections from the pose2sim 0.6.1 wheel)".into(),
                     );
                 }
             }
