@@ -177,12 +177,12 @@ pub struct FitOptions {
     pub min_conf_hand: f64,
     /// Drop 2D observations that triangulation rejected as outliers of a valid point ...
     pub mask_tri_outliers: bool,
-    /// ... where they lie farther from that point's projection than this many times the view's
-    /// median distance to the triangulation (0: wherever rejected). A view whose calibration or
-    /// clock puts the person tens of pixels off has RANSAC reject much of it at the inlier
-    /// threshold: those observations are the person, seen off as that view sees everything,
-    /// and the fit keeps them (under its robust weights); an outlier proper lies far beyond the
-    /// view's usual distance.
+    /// ... in a view off as a whole (its median distance to the triangulation over two 2D
+    /// sigmas), where they lie farther from that point's projection than this many times that
+    /// median (0: wherever rejected). A view whose calibration or clock puts the person tens of
+    /// pixels off has RANSAC reject much of it at the inlier threshold: those observations are
+    /// the person, seen off as that view sees everything, and the fit keeps them (under its
+    /// robust weights); an outlier proper lies far beyond the view's usual distance.
     pub tri_outlier_spread: f64,
     /// SLAHMR's hip adjustment of the model's hip keypoints (for COCO-style detections).
     pub hip_adjust: bool,

@@ -116,11 +116,20 @@ fn tri_distance(data: &FitData, tr: &TriOutput, v: usize, t: usize, k: usize) ->
     Some((uv - nalgebra::Vector2::new(q(0), q(1))).norm())
 }
 
+/// A view whose usable observations lie a median of more than this many 2D sigmas
+/// (`sigma_2d_px`) from their triangulated points is off as a whole (its calibration, its
+/// clock): the triangulation's rejections there are mostly the person, seen off, and only those
+/// beyond `tri_outlier_spread` times that median are dropped. Elsewhere every rejection is. On
+/// synthetic takes with the default noise the medians are 0.8-1.5 sigmas (4 to 31 views), on the
+/// real captures 1.8-9 (Pose2Sim's rig).
+const OFF_VIEW_SIGMAS: f64 = 2.0;
+
 /// Per view, how far beyond its triangulated point an observation the triangulation rejected
-/// must lie to be dropped (`mask_tri_outliers`): `tri_outlier_spread` times the median distance
-/// of the view's usable observations from their valid points. Empty (nothing dropped) without
-/// the mask or a triangulation.
-fn outlier_distances(data: &FitData, opts: &FitOptions) -> Vec<f64> {
+/// must lie to be dropped (`mask_tri_outliers`): 0 (every rejected one) where the view is not
+/// off as a whole ([`OFF_VIEW_SIGMAS`]), else `tri_outlier_spread` times the median distance of
+/// the view's usable observations from their valid points. Empty (nothing dropped) without the
+/// mask or a triangulation. `view_scale`: each view's long side over 1920.
+fn outlier_distances(data: &FitData, opts: &FitOptions, view_scale: &[f64]) -> Vec<f64> {
     let Some(tr) = data.tri.filter(|_| opts.mask_tri_outliers) else {
         return vec![];
     };
@@ -137,6 +146,9 @@ fn outlier_distances(data: &FitData, opts: &FitOptions) -> Vec<f64> {
             }
             let mid = d.len() / 2;
             d.select_nth_unstable_by(mid, f64::total_cmp);
+            if d[mid] <= OFF_VIEW_SIGMAS * opts.sigma_2d_px * view_scale[v] {
+                return 0.0;
+            }
             opts.tri_outlier_spread * d[mid]
         })
         .collect()
@@ -167,7 +179,10 @@ impl FitProblem {
                 data.fps
             )));
         }
-        let outlier_px = outlier_distances(data, opts);
+        let view_scale: Vec<f64> = (0..v_n)
+            .map(|v| data.cameras.get(v, 0).intrinsics.long_side() as f64 / 1920.0)
+            .collect();
+        let outlier_px = outlier_distances(data, opts, &view_scale);
         let mut obs = Array4::<f32>::zeros((v_n, t_n, NUM_KEYPOINTS, 3));
         for v in 0..v_n {
             for t in 0..t_n {
@@ -227,9 +242,7 @@ impl FitProblem {
             views: v_n,
             cameras: data.cameras.clone(),
             obs,
-            view_scale: (0..v_n)
-                .map(|v| data.cameras.get(v, 0).intrinsics.long_side() as f64 / 1920.0)
-                .collect(),
+            view_scale,
             tri,
             head,
             fps: data.fps,
@@ -419,11 +432,12 @@ mod tests {
     use super::*;
     use crate::synth::{self, SynthOptions};
 
-    /// The observations of the triangulation's points (the truth) in the 4 views of a
-    /// 2-frame synthetic take, each a few pixels off as detections are (a median of 4 px), and
-    /// view 0's observations of keypoint 5 at frame 0 moved `near` px and of keypoint 6 `far` px
-    /// and rejected by the triangulation; the fit problem's weights of those two with `opts`.
-    fn rejected_kept(opts: &FitOptions, near: f64, far: f64) -> (bool, bool) {
+    /// The observations of the triangulation's points (the truth) in the 4 views of a 2-frame
+    /// synthetic take (4K), each `off` px from them (a view seen off as a whole, or as the noise
+    /// of detections), and view 0's observations of keypoint 5 at frame 0 moved `near` px
+    /// further and of keypoint 6 `far` px, both rejected by the triangulation; whether the fit
+    /// problem keeps those two with `opts`.
+    fn rejected_kept(opts: &FitOptions, off: f64, near: f64, far: f64) -> (bool, bool) {
         let model = synth::test_model();
         let so = SynthOptions {
             frames: 2,
@@ -433,6 +447,7 @@ mod tests {
         };
         let take = synth::generate(model, &so).unwrap();
         let cams: Vec<_> = take.cameras.iter().map(|(_, c)| *c).collect();
+        assert_eq!(cams[0].intrinsics.long_side(), 3840);
         let table = CameraTable::fixed(cams.clone(), 2);
         let mut kp = Array4::<f32>::zeros((4, 2, NUM_KEYPOINTS, 3));
         let mut tri = TriOutput::empty(2, 4);
@@ -450,8 +465,8 @@ mod tests {
                     let shift =
                         |k2: usize, d: f64| if (t, v) == (0, 0) && k == k2 { d } else { 0.0 };
                     kp[[v, t, k, 0]] =
-                        (uv.x + 4.0 * a.cos() + shift(5, near) + shift(6, far)) as f32;
-                    kp[[v, t, k, 1]] = (uv.y + 4.0 * a.sin()) as f32;
+                        (uv.x + off * a.cos() + shift(5, near) + shift(6, far)) as f32;
+                    kp[[v, t, k, 1]] = (uv.y + off * a.sin()) as f32;
                     kp[[v, t, k, 2]] = 0.9;
                 }
             }
@@ -469,25 +484,28 @@ mod tests {
         (p.obs[[0, 0, 5, 2]] > 0.0, p.obs[[0, 0, 6, 2]] > 0.0)
     }
 
-    /// A rejected observation is dropped beyond `tri_outlier_spread` times its view's median
-    /// distance from the triangulation (4 px here, so 48 px at the default 12), kept within
-    /// it; at 0 every rejected one is dropped, and without the mask none.
+    /// In a view off as a whole (a median of 12 px from the triangulation at 4K, over two 2D
+    /// sigmas of 4 px there), a rejected observation is dropped beyond `tri_outlier_spread` times
+    /// that median (144 px at the default 12) and kept within it; in a view whose detections sit
+    /// on the triangulation as noise does (4 px), at 0, every rejected one is dropped, and
+    /// without the mask none.
     #[test]
     fn rejected_observations_are_dropped_beyond_the_views_spread() {
         let o = FitOptions::default();
         assert_eq!(o.tri_outlier_spread, 12.0);
-        assert_eq!(rejected_kept(&o, 30.0, 300.0), (true, false));
-        assert_eq!(rejected_kept(&o, 60.0, 300.0), (false, false));
+        assert_eq!(rejected_kept(&o, 12.0, 100.0, 300.0), (true, false));
+        assert_eq!(rejected_kept(&o, 12.0, 200.0, 300.0), (false, false));
+        assert_eq!(rejected_kept(&o, 4.0, 30.0, 300.0), (false, false));
         let all = FitOptions {
             tri_outlier_spread: 0.0,
             ..FitOptions::default()
         };
-        assert_eq!(rejected_kept(&all, 30.0, 300.0), (false, false));
+        assert_eq!(rejected_kept(&all, 12.0, 100.0, 300.0), (false, false));
         let none = FitOptions {
             mask_tri_outliers: false,
             ..FitOptions::default()
         };
-        assert_eq!(rejected_kept(&none, 30.0, 300.0), (true, true));
+        assert_eq!(rejected_kept(&none, 4.0, 30.0, 300.0), (true, true));
         let bad = FitOptions {
             tri_outlier_spread: -1.0,
             ..FitOptions::default()
