@@ -307,14 +307,7 @@ fn decide(
         .iter()
         .map(|c| agreement(c, points, cam, thr))
         .collect();
-    let best = scores
-        .iter()
-        .enumerate()
-        .filter_map(|(i, s)| s.filter(|s| *s >= AGREE).map(|s| (i, s)))
-        .fold(None, |b: Option<(usize, f64)>, (i, s)| match b {
-            Some((_, bs)) if bs >= s => b,
-            _ => Some((i, s)),
-        });
+    let best = best_agreeing(scores.iter().copied().enumerate());
     let cur_score = current.and_then(|i| scores[i]);
     // The share of a candidate's keypoints anywhere near the consensus (another person's are not).
     let near = |i: usize| agreement(&ranked[v][i], points, cam, identity_px(&ranked[v][i], thr));
@@ -329,15 +322,14 @@ fn decide(
         // Two views of different people can triangulate consistently (offsets along the
         // epipolar lines), so only three or more views are trusted to drop a pick; one that is
         // another person gives way to the candidate that is the consensus' person, if one is.
-        (Some(p), None) if others.len() >= 3 && near(p).is_some_and(|s| s < DISAGREE) => (0
-            ..ranked[v].len())
-            .filter(|&i| i != p)
-            .filter_map(|i| near(i).filter(|s| *s >= AGREE).map(|s| (i, s)))
-            .fold(None, |b: Option<(usize, f64)>, (i, s)| match b {
-                Some((_, bs)) if bs >= s => b,
-                _ => Some((i, s)),
-            })
-            .map(|(i, _)| i),
+        (Some(p), None) if others.len() >= 3 && near(p).is_some_and(|s| s < DISAGREE) => {
+            best_agreeing(
+                (0..ranked[v].len())
+                    .filter(|&i| i != p)
+                    .map(|i| (i, near(i))),
+            )
+            .map(|(i, _)| i)
+        }
         _ => current,
     }
 }
@@ -510,6 +502,17 @@ fn support_picks(ranked: &[&Ranked], cams: &[Camera], opts: &TriOptions) -> Vec<
             best.map(|(i, _)| i)
         })
         .collect()
+}
+
+/// The candidate with the highest agreement of at least [`AGREE`] among `(index, agreement)`
+/// pairs (the first of equals), with its agreement.
+fn best_agreeing(scores: impl Iterator<Item = (usize, Option<f64>)>) -> Option<(usize, f64)> {
+    scores
+        .filter_map(|(i, s)| s.filter(|s| *s >= AGREE).map(|s| (i, s)))
+        .fold(None, |b, (i, s)| match b {
+            Some((_, bs)) if bs >= s => b,
+            _ => Some((i, s)),
+        })
 }
 
 /// The distance within which candidate `c`'s keypoints count as near the consensus for the
