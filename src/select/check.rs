@@ -43,6 +43,14 @@ const IDENTITY_SIZE_SHARE: f64 = 0.1;
 const REACH_SHARE: f64 = 0.9;
 /// ... and one of them is an upper-body point (head, neck, shoulders, elbows) within reach.
 const UPPER_REACH_M: f64 = 0.75;
+/// A consensus can drop a pick only where at least this share of its points rests on three or
+/// more views (RANSAC inliers). Two views of different people can triangulate consistently
+/// (offsets along the epipolar lines), and where three other views disagree beyond the inlier
+/// threshold among themselves, every point rests on whichever pair RANSAC drew, which can lie far
+/// from the person every view sees (Pose2Sim 0.8.4's two-participant trial with its OpenPose
+/// files: its pairs predict the fourth view 8 to 31 px off, so a pick 31 px off was dropped in
+/// all 100 frames).
+const CORROBORATED: f64 = 0.5;
 /// Rounds of decisions per frame (a corrected view helps the others in the next round).
 const ROUNDS: usize = 2;
 /// Above this many views one consensus of every view's pick (RANSAC rejects a wrong pick among
@@ -197,7 +205,7 @@ fn check_frame(
         crate::triangulate::all_pairs(ranked.len())
     };
     for _ in 0..ROUNDS {
-        let shared = many.then(|| {
+        let shared: Option<Option<Agreed>> = many.then(|| {
             let all: Vec<&[Option<cpu::Obs>]> = (0..ranked.len())
                 .filter_map(|w| pick[w].map(|i| &prepared[w][i][..]))
                 .collect();
@@ -252,7 +260,7 @@ fn decide(
     head: Anchor,
     opts: &TriOptions,
     pairs: &[(usize, usize)],
-    shared: Option<&Option<Vec<Option<Vector3<f64>>>>>,
+    shared: Option<&Option<Agreed>>,
 ) -> Option<usize> {
     let current = pick[v];
     if ranked[v].is_empty() {
@@ -300,7 +308,11 @@ fn decide(
             }
         }
     };
-    let Some(points) = points else {
+    let Some(Agreed {
+        points,
+        corroborated,
+    }) = points
+    else {
         return current;
     };
     let scores: Vec<Option<f64>> = ranked[v]
@@ -320,16 +332,15 @@ fn decide(
         },
         (None, Some((b, _))) => Some(b),
         // Two views of different people can triangulate consistently (offsets along the
-        // epipolar lines), so only three or more views are trusted to drop a pick; one that is
-        // another person gives way to the candidate that is the consensus' person, if one is.
-        (Some(p), None) if others.len() >= 3 && near(p).is_some_and(|s| s < DISAGREE) => {
-            best_agreeing(
-                (0..ranked[v].len())
-                    .filter(|&i| i != p)
-                    .map(|i| (i, near(i))),
-            )
-            .map(|(i, _)| i)
-        }
+        // epipolar lines), so only a consensus that three or more views make ([`CORROBORATED`])
+        // is trusted to drop a pick; one that is another person gives way to the candidate that
+        // is the consensus' person, if one is.
+        (Some(p), None) if *corroborated && near(p).is_some_and(|s| s < DISAGREE) => best_agreeing(
+            (0..ranked[v].len())
+                .filter(|&i| i != p)
+                .map(|i| (i, near(i))),
+        )
+        .map(|(i, _)| i),
         _ => current,
     }
 }
@@ -343,10 +354,20 @@ struct Keep<'a> {
     share: f64,
 }
 
+/// The other views' consensus.
+#[derive(Debug, PartialEq)]
+struct Agreed {
+    /// Per keypoint, the triangulated point.
+    points: Vec<Option<Vector3<f64>>>,
+    /// Whether at least [`CORROBORATED`] of the points rest on three or more inlier views, so
+    /// that the consensus may drop a pick.
+    corroborated: bool,
+}
+
 /// What [`consensus`] found.
 enum Consensus {
-    /// The consensus points (`None`: the other views do not agree, or it is not the wearer).
-    Points(Option<Vec<Option<Vector3<f64>>>>),
+    /// The consensus (`None`: the other views do not agree, or it is not the wearer).
+    Points(Option<Agreed>),
     /// The [`Keep`] pick agrees with the points triangulated so far on at least its share of
     /// every keypoint it could be tested on, so the decision is made: it stays.
     Kept,
@@ -370,7 +391,7 @@ fn consensus(
     keep: Option<&Keep>,
 ) -> Consensus {
     let mut points = vec![None; NUM_KEYPOINTS];
-    let (mut attempted, mut valid) = (0usize, 0usize);
+    let (mut attempted, mut valid, mut three) = (0usize, 0usize, 0usize);
     let mut obs: Vec<cpu::Obs> = Vec::with_capacity(others.len());
     let seen_twice = |k: usize| others.iter().filter(|o| o[k].is_some()).count() >= 2;
     let bound = keep.map_or(0, |c| {
@@ -390,6 +411,7 @@ fn consensus(
         if r.status == Status::Valid {
             *p = Some(r.x);
             valid += 1;
+            three += usize::from(r.views.count_ones() >= 3);
             if let Some(c) = keep {
                 if agrees(&c.candidate[k], &r.x, c.cam, c.thr) == Some(true) {
                     agreeing += 1;
@@ -404,21 +426,25 @@ fn consensus(
     if attempted < MIN_TESTED || (valid as f64) < AGREE * attempted as f64 {
         return Consensus::Points(None);
     }
+    let agreed = Agreed {
+        points,
+        corroborated: three as f64 >= CORROBORATED * valid as f64,
+    };
     // Without a head (the consensus mode), agreement is all.
     let Some(head) = head else {
-        return Consensus::Points(Some(points));
+        return Consensus::Points(Some(agreed));
     };
     // The wearer's keypoints lie within reach of its head, and an upper-body one must be seen.
     let head = Vector3::from(head);
     let (mut within, mut upper) = (0usize, false);
-    for (k, p) in points.iter().enumerate() {
+    for (k, p) in agreed.points.iter().enumerate() {
         if let Some(p) = p {
             let r = reach(k);
             within += usize::from((p - head).norm() <= r);
             upper |= r <= UPPER_REACH_M && (p - head).norm() <= r;
         }
     }
-    Consensus::Points((upper && within as f64 >= REACH_SHARE * valid as f64).then_some(points))
+    Consensus::Points((upper && within as f64 >= REACH_SHARE * valid as f64).then_some(agreed))
 }
 
 /// A candidate's 67 keypoints in view `w` prepared for triangulation (`None` where unusable).
@@ -725,7 +751,10 @@ mod tests {
         let refs: Vec<&[Option<cpu::Obs>]> = prepared.iter().map(|p| &p[..]).collect();
         let eyes: [f64; 3] = ((s.wearer[kp::L_EYE] + s.wearer[kp::R_EYE]) / 2.0).into();
         let pairs = crate::triangulate::all_pairs(4);
-        let Consensus::Points(Some(full)) = consensus(&refs, Some(eyes), &opts, &pairs, None)
+        let Consensus::Points(Some(Agreed {
+            points: full,
+            corroborated: true,
+        })) = consensus(&refs, Some(eyes), &opts, &pairs, None)
         else {
             panic!("the other views see the wearer");
         };
@@ -756,7 +785,7 @@ mod tests {
                         kept += 1;
                     }
                     Consensus::Points(p) => {
-                        assert_eq!(p.as_ref(), Some(&full));
+                        assert_eq!(p.map(|a| a.points).as_ref(), Some(&full));
                         decided_late += 1;
                     }
                 }
@@ -765,6 +794,47 @@ mod tests {
                 kept > 0 && decided_late > 0,
                 "{share}: {kept} / {decided_late}"
             );
+        }
+    }
+
+    /// Where the three other views disagree among themselves beyond the inlier threshold (each
+    /// sees the wearer shifted its own way by one to three times the identity test's distance,
+    /// so no pair of them predicts the third), the consensus of any three rests on whichever
+    /// pair RANSAC drew, and nothing is dropped. When three other views with a pick sufficed
+    /// (before 2026-12-23's evening), 6 of these 9 frames dropped one to all four views.
+    #[test]
+    fn a_consensus_that_rests_on_pairs_drops_nothing() {
+        let s = scene(4, 1.0, 0.4);
+        let opts = TriOptions::default();
+        let wearer = seen(&s.cams[0], &s.wearer, false);
+        let reach = identity_px(
+            &wearer,
+            opts.threshold_for(s.cams[0].intrinsics.long_side()),
+        );
+        for shift in [1.0, 2.0, 3.0] {
+            for turn in [0.0, 1.0, 2.0] {
+                let shifted = |v: usize| {
+                    let angle = turn + 2.1 * (v - 1) as f64;
+                    let mut k = seen(&s.cams[v], &s.wearer, false);
+                    for q in k.iter_mut().filter(|q| q[2] > 0.0) {
+                        q[0] += shift * reach * angle.cos();
+                        q[1] += shift * reach * angle.sin();
+                    }
+                    k
+                };
+                let cands: Vec<Ranked> = vec![
+                    vec![wearer],
+                    vec![shifted(1)],
+                    vec![shifted(2)],
+                    vec![shifted(3)],
+                ];
+                let refs: Vec<&Ranked> = cands.iter().collect();
+                assert_eq!(
+                    check_frame_agreement(&refs, &s.cams, &opts),
+                    (vec![Some(0); 4], 0, 0),
+                    "shift {shift}, turn {turn}"
+                );
+            }
         }
     }
 
