@@ -195,7 +195,7 @@ impl HoldoutReport {
             .is_some_and(|j| j < REPEATED_PX)
         {
             s.push_str(
-                "  (the detections are the same in consecutive frames: the take holds one frame's detections repeated, with no temporal context)\n",
+                "  (the views' disagreement does not change from frame to frame, so temporal context has nothing to average: one frame's detections repeated, or keypoints made without frame-to-frame noise)\n",
             );
         }
         s.push_str(&header("group"));
