@@ -355,7 +355,6 @@ struct Keep<'a> {
 }
 
 /// The other views' consensus.
-#[derive(Debug, PartialEq)]
 struct Agreed {
     /// Per keypoint, the triangulated point.
     points: Vec<Option<Vector3<f64>>>,
