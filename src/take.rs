@@ -7,7 +7,9 @@
 //! trajectory/gopro_calibs.csv             cameras (KB4, quality 1 only) ... or
 //! cameras.npz                             ... cameras (Ego-Exo4D-HM layout) ... or
 //! [calibration/]Calib*.toml, *.qca.txt    ... cameras (Pose2Sim; Qualisys, as Pose2Sim reads it)
+//! camera_array.toml                       ... cameras (Caliscope's project calibration)
 //! keypoints2d/<view>/%06d_keypoints.json  OpenPose JSON per frame (0-based), one folder per view
+//!                                         (or take.json `keypoints`: a Caliscope xy_<TRACKER>.csv)
 //! trajectory/closed_loop_trajectory.csv   optional Aria trajectory -> head track
 //! timesync.csv                            optional, used when take.json names a timesync mapping
 //! annotations/body.json, hand.json        optional Ego-Exo4D pose annotations -> ground truth
@@ -417,7 +419,7 @@ fn gopro_sources(path: &Path, warnings: &mut Vec<String>) -> Result<(Vec<Source>
 }
 
 /// The Pose2Sim calibration in `dir` or `dir/calibration` (Pose2Sim's places), if any: the one
-/// `Calib*.toml`, else the one Qualisys export `*.qca.txt` (Pose2Sim's demos ship one; its
+/// `Calib*.toml` or Caliscope `camera_array.toml`, else the one Qualisys export `*.qca.txt` (Pose2Sim's demos ship one; its
 /// calibration step writes the TOML beside it and reads only that afterwards). Several of the
 /// kind chosen are an error (take.json `calibration` picks one).
 fn find_pose2sim_calib(dir: &Path) -> Result<Option<PathBuf>> {
@@ -428,7 +430,9 @@ fn find_pose2sim_calib(dir: &Path) -> Result<Option<PathBuf>> {
         };
         for e in rd.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with("Calib") && name.to_ascii_lowercase().ends_with(".toml") {
+            if (name.starts_with("Calib") && name.to_ascii_lowercase().ends_with(".toml"))
+                || name == "camera_array.toml"
+            {
                 tomls.push(e.path());
             } else if crate::io::qualisys_calib::is_qca(&e.path()) {
                 qcas.push(e.path());
@@ -438,7 +442,7 @@ fn find_pose2sim_calib(dir: &Path) -> Result<Option<PathBuf>> {
     let (mut found, kind) = if tomls.is_empty() {
         (qcas, "*.qca.txt")
     } else {
-        (tomls, "Calib*.toml")
+        (tomls, "Calib*.toml or camera_array.toml")
     };
     found.sort();
     match found.len() {
@@ -534,7 +538,7 @@ fn camera_sources(
         return Err(Error::invalid(
             dir.display(),
             "cameras",
-            "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml or Qualisys *.qca.txt there or in calibration/ (or take.json `calibration`)",
+            "trajectory/gopro_calibs.csv or cameras.npz in the take folder, or a Pose2Sim Calib*.toml, Caliscope camera_array.toml or Qualisys *.qca.txt there or in calibration/ (or take.json `calibration`)",
         ));
     };
     Ok(found)
@@ -891,12 +895,40 @@ impl Take {
             Some(p) => TakeManifest::read(p)?,
             None => TakeManifest::default(),
         };
+        let mut manifest = manifest;
         let mut warnings = vec![];
-        let kp_dir = dir.join("keypoints2d");
-        let kp_names = if kp_dir.is_dir() {
-            subdirs(&kp_dir)?
-        } else {
-            vec![]
+        let (kp_dir, given) = match &manifest.keypoints {
+            Some(f) => {
+                let path = dir.join(f);
+                if !path.is_file() {
+                    return Err(Error::invalid(
+                        "take.json",
+                        "keypoints",
+                        format!(
+                            "an existing Caliscope xy_<TRACKER>.csv, {} is none",
+                            path.display()
+                        ),
+                    ));
+                }
+                let layout = manifest.keypoint_layout.unwrap_or_default();
+                let points = crate::io::caliscope_points::read_caliscope_points(&path, layout)?;
+                if dir.join("keypoints2d").is_dir() {
+                    warnings.push(format!(
+                        "{}: keypoints2d/ is not read; take.json `keypoints` names {f}",
+                        dir.display()
+                    ));
+                }
+                if manifest.fps.is_none() {
+                    manifest.fps = points.fps.map(|r| (r * 100.0).round() / 100.0);
+                }
+                (path, Some(points.views))
+            }
+            None => (dir.join("keypoints2d"), None),
+        };
+        let kp_names = match &given {
+            Some(g) => g.keys().cloned().collect(),
+            None if kp_dir.is_dir() => subdirs(&kp_dir)?,
+            None => vec![],
         };
         let (sources, skipped, default_frames) =
             camera_sources(dir, &manifest, &kp_names, &mut warnings)?;
@@ -920,7 +952,7 @@ impl Take {
             skipped,
             camera_pose,
             keypoints_dir: kp_dir,
-            given: None,
+            given,
             strict: true,
             default_frames,
             trajectory: opt_path(dir.join("trajectory").join("closed_loop_trajectory.csv")),
@@ -1535,5 +1567,72 @@ mod tests {
         let xs: Vec<f64> = fill_poses(&m, 6).unwrap().iter().map(|p| p.t.x).collect();
         assert_eq!(xs, [2.0, 2.0, 2.0, 2.0, 4.0, 4.0]);
         assert!(fill_poses(&BTreeMap::new(), 3).is_none());
+    }
+
+    /// A Caliscope project opens as a take: its camera_array.toml found, its points CSV named by
+    /// take.json `keypoints`, the views `cam_<id>`, the frame rate from the clocks (take.json's
+    /// wins), keypoints2d/ beside it ignored with a warning, a missing CSV named.
+    #[test]
+    fn opens_a_caliscope_project() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let cam = |id: usize, tx: f64| {
+            format!(
+                "[cameras.{id}]\ncam_id = {id}\nsize = [1280, 720]\n\
+                 matrix = [[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], [0.0, 0.0, 1.0]]\n\
+                 distortions = [0.0, 0.0, 0.0, 0.0, 0.0]\ntranslation = [{tx}, 0.0, 3.0]\n\
+                 rotation = [0.0, 0.0, 0.0]\n\n"
+            )
+        };
+        std::fs::write(d.join("camera_array.toml"), cam(0, 0.5) + &cam(1, -0.5)).unwrap();
+        let mut xy =
+            String::from("sync_index,cam_id,frame_index,frame_time,point_id,img_loc_x,img_loc_y\n");
+        for f in 0..20 {
+            for c in 0..2 {
+                xy += &format!(
+                    "{f},{c},{f},{},0,{},300\n",
+                    5.0 + f as f64 / 25.0,
+                    600 + 10 * c
+                );
+            }
+        }
+        std::fs::create_dir_all(d.join("rec")).unwrap();
+        std::fs::write(d.join("rec/xy_POSE.csv"), xy).unwrap();
+        std::fs::create_dir_all(d.join("keypoints2d")).unwrap();
+        let manifest = |extra: &str| {
+            std::fs::write(
+                d.join("take.json"),
+                format!(
+                    r#"{{"keypoints": "rec/xy_POSE.csv", "keypoint_layout": "blazepose33"{extra}}}"#
+                ),
+            )
+            .unwrap()
+        };
+        manifest("");
+        let take = Take::open(d).unwrap();
+        let names: Vec<&str> = take.views.iter().map(|v| v.name.as_str()).collect();
+        assert_eq!(names, ["cam_0", "cam_1"]);
+        assert_eq!(take.frames, 20);
+        assert_eq!(take.fps, 25.0);
+        assert_eq!(take.people[1][3][0][kp::NOSE], [610.0, 300.0, 1.0]);
+        assert!(
+            take.warnings
+                .iter()
+                .any(|w| w.contains("keypoints2d/ is not read")),
+            "{:?}",
+            take.warnings
+        );
+        manifest(r#", "fps": 50"#);
+        assert_eq!(Take::open(d).unwrap().fps, 50.0);
+        std::fs::write(
+            d.join("take.json"),
+            r#"{"keypoints": "rec/xy_HOLISTIC.csv", "keypoint_layout": "blazepose33"}"#,
+        )
+        .unwrap();
+        let e = Take::open(d).unwrap_err().to_string();
+        assert!(
+            e.contains("keypoints") && e.contains("xy_HOLISTIC.csv"),
+            "{e}"
+        );
     }
 }

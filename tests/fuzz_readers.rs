@@ -212,6 +212,48 @@ fn readers_survive_mutated_inputs() {
          translation = [ 0.5, 1.0, 3.0]\nfisheye = true\n\n[metadata]\nadjusted = false\nerror = 0.0\n",
     )
     .unwrap();
+    // Caliscope's camera_array.toml (a 3 x 3 rotation, a Rodrigues vector, an ignored camera)
+    // and its tracked points (Holistic ids: body, a hand, the face).
+    let caliscope_toml = root.join("camera_array.toml");
+    std::fs::write(
+        &caliscope_toml,
+        "[cameras.0]\ncam_id = 0\nsize = [1280, 720]\n\
+         matrix = [[894.5, 0.0, 624.0], [0.0, 896.9, 361.3], [0.0, 0.0, 1.0]]\n\
+         distortions = [-0.338, 0.0967, -0.00135, 0.00316, -0.00375]\n\
+         translation = [-0.64, 0.26, 1.45]\n\
+         rotation = [[0.0284544582747, -0.820000519134, 0.571655046706], [-0.991577857717, -0.0954406312087, -0.0875467760628], [0.126347520311, -0.564349390479, -0.815810069549]]\n\n\
+         [cameras.1]\ncam_id = 1\nsize = [1280, 720]\n\
+         matrix = [[704.0, 0.0, 626.0], [0.0, 706.2, 348.9], [0.0, 0.0, 1.0]]\n\
+         distortions = [0.192, -0.256, 0.0028, -0.0052, 0.115]\ntranslation = [0.0, 0.0, 0.0]\n\
+         rotation = [0.1, -0.2, 0.3]\nfisheye = false\n\n[cameras.2]\ncam_id = 2\nignore = true\n",
+    )
+    .unwrap();
+    assert!(io::pose2sim_calib::read_pose2sim_calib(&caliscope_toml).is_ok());
+    let caliscope_xy = root.join("xy_HOLISTIC.csv");
+    let mut xy = String::from(
+        "sync_index,cam_id,frame_index,frame_time,point_id,img_loc_x,img_loc_y,obj_loc_x,obj_loc_y\n",
+    );
+    for f in 0..12 {
+        for (c, id) in [
+            (0, 0),
+            (0, 11),
+            (0, 23),
+            (1, 12),
+            (1, 105),
+            (1, 210),
+            (0, 600),
+        ] {
+            xy += &format!(
+                "{f},{c},{f},{},{id},{},{},,\n",
+                10.0 + f as f64 / 30.0,
+                500 + id,
+                200 + f
+            );
+        }
+    }
+    std::fs::write(&caliscope_xy, xy).unwrap();
+    let blazepose = io::keypoint_layout::BodyLayout::Blazepose33;
+    assert!(io::caliscope_points::read_caliscope_points(&caliscope_xy, blazepose).is_ok());
     // A Qualisys calibration export (a video camera and a marker camera), as Pose2Sim's demos ship.
     let qca = root.join("Calib.qca.txt");
     std::fs::write(
@@ -271,6 +313,16 @@ fn readers_survive_mutated_inputs() {
             "pose2sim_calib",
             toml,
             Box::new(|p| io::pose2sim_calib::read_pose2sim_calib(p).is_ok()),
+        ),
+        (
+            "caliscope_calib",
+            caliscope_toml,
+            Box::new(|p| io::pose2sim_calib::read_pose2sim_calib(p).is_ok()),
+        ),
+        (
+            "caliscope_points",
+            caliscope_xy,
+            Box::new(move |p| io::caliscope_points::read_caliscope_points(p, blazepose).is_ok()),
         ),
         (
             "qualisys_calib",

@@ -33,6 +33,9 @@ enum LayoutArg {
     Coco17,
     /// COCO-WholeBody's 133 points (the hands in the pose array), declared in take.json.
     Coco133,
+    /// BlazePose-33 with MediaPipe Holistic's hands (no neck, mid-hip or small toes), declared in
+    /// take.json.
+    Blazepose33,
 }
 
 /// Arguments of `synth`.
@@ -182,6 +185,7 @@ pub fn run(a: &SynthArgs) -> Result<()> {
                 LayoutArg::Halpe26 => Layout::Declared(BodyLayout::Halpe26),
                 LayoutArg::Coco17 => Layout::Declared(BodyLayout::Coco17),
                 LayoutArg::Coco133 => Layout::Declared(BodyLayout::Coco133),
+                LayoutArg::Blazepose33 => Layout::Declared(BodyLayout::Blazepose33),
             },
             space: match a.space {
                 Space::Raw => SpaceSpec::Raw,

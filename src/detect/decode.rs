@@ -4,6 +4,7 @@
 use super::config::{Order, OutputKind};
 use super::runtime::Output;
 use crate::error::{Error, Result};
+use crate::io::keypoint_layout::BodyLayout;
 use crate::model::skeleton::kp;
 use crate::model::skeleton::NUM_KEYPOINTS;
 
@@ -311,43 +312,21 @@ pub fn heatmap_peak(m: &[f32], w: usize, h: usize) -> (f64, f64, f32) {
 pub const COCO17_TO_BODY25: [usize; 17] =
     [0, 16, 15, 18, 17, 5, 2, 6, 3, 7, 4, 12, 9, 13, 10, 14, 11];
 
-/// BlazePose-33 index of each BODY_25 slot it fills (Neck and MidHip are midpoints; no small
-/// toes): nose 0, eyes 2/5, ears 7/8, shoulders 11/12, elbows 13/14, wrists 15/16, hips 23/24,
-/// knees 25/26, ankles 27/28, heels 29/30, big toes from the foot index 31/32.
-const BLAZEPOSE_TO_BODY25: [(usize, usize); 21] = [
-    (kp::NOSE, 0),
-    (2, 12),  // right shoulder
-    (3, 14),  // right elbow
-    (4, 16),  // right wrist
-    (5, 11),  // left shoulder
-    (6, 13),  // left elbow
-    (7, 15),  // left wrist
-    (9, 24),  // right hip
-    (10, 26), // right knee
-    (11, 28), // right ankle
-    (12, 23), // left hip
-    (13, 25), // left knee
-    (14, 27), // left ankle
-    (15, 5),  // right eye
-    (16, 2),  // left eye
-    (17, 8),  // right ear
-    (18, 7),  // left ear
-    (19, 31), // left big toe
-    (21, 29), // left heel
-    (22, 32), // right big toe
-    (24, 30), // right heel
-];
-
 /// A midpoint keypoint: the mean position, the lower confidence.
 fn midpoint(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0, a[2].min(b[2])]
 }
 
-/// The 67-point body of BlazePose-33 landmarks (frame pixels): hands empty.
+/// The 67-point body of BlazePose-33 landmarks (frame pixels) as take.json's `blazepose33`
+/// layout maps them ([`BodyLayout::Blazepose33`]: nose, eyes, ears, the limbs, heels, foot tips as
+/// big toes), plus Neck and MidHip as the midpoints of the shoulders and of the hips; hands empty.
 pub fn blazepose_to_67(p: &[[f64; 3]]) -> [[f64; 3]; NUM_KEYPOINTS] {
     let mut k = [[0.0; 3]; NUM_KEYPOINTS];
-    for &(slot, b) in &BLAZEPOSE_TO_BODY25 {
-        k[slot] = p[b];
+    let map = BodyLayout::Blazepose33.to_67().expect("a remapped layout");
+    for (b, slot) in map.iter().enumerate() {
+        if let Some(slot) = slot {
+            k[*slot] = p[b];
+        }
     }
     k[kp::NECK] = midpoint(p[11], p[12]);
     k[kp::MID_HIP] = midpoint(p[23], p[24]);

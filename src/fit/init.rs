@@ -1,7 +1,8 @@
 //! Initialisation from the triangulated points. Per frame: the rigid transform that best maps the
 //! model's rest torso (hips and shoulders) onto the triangulated torso (Procrustes) gives the root
-//! orientation and translation (frames without enough torso points take the nearest frame that has
-//! them); then, down the kinematic tree, each limb and finger joint gets the smallest rotation that
+//! orientation and translation; a frame with fewer than 3 torso points adds the head's (nose,
+//! eyes, ears: an upper-body capture at a desk sees no hips, and COCO-style layouts have no neck
+//! or mid-hip), and frames without 3 points of either take the nearest frame that has them; then, down the kinematic tree, each limb and finger joint gets the smallest rotation that
 //! turns its rest bone towards the triangulated child point (swing only, no twist), clamped to the
 //! joint limits. Shape starts at zero.
 
@@ -24,6 +25,9 @@ const TORSO: [usize; 6] = [
     kp::MID_HIP,
     kp::NECK,
 ];
+
+/// Head keypoints added to a frame's alignment when it has fewer than 3 torso points.
+const HEAD: [usize; 5] = [kp::NOSE, kp::L_EYE, kp::R_EYE, kp::L_EAR, kp::R_EAR];
 
 /// Weighted Kabsch: the rotation R and translation c minimising sum w |R a + c - b|^2.
 pub fn procrustes(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
@@ -58,24 +62,31 @@ pub fn initial_state(p: &FitProblem) -> Result<FitState> {
     let zero = vec![0.0; FRAME_DIM];
     let betas = [0.0; NUM_BETAS];
     let kin = FrameKin::new(&p.model, &zero, &betas);
-    let rest: Vec<Vector3<f64>> = TORSO.iter().map(|&k| point_position(p, &kin, k)).collect();
+    let point = |t: usize, k: usize| {
+        let x = Vector3::new(tri[[t, k, 0]], tri[[t, k, 1]], tri[[t, k, 2]]);
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    };
     let pelvis = kin.o[0];
     let mut found: Vec<Option<(Matrix3<f64>, Vector3<f64>)>> = Vec::with_capacity(p.frames);
     for t in 0..p.frames {
-        let mut a = Vec::new();
-        let mut b = Vec::new();
-        for (i, &k) in TORSO.iter().enumerate() {
-            let x = Vector3::new(tri[[t, k, 0]], tri[[t, k, 1]], tri[[t, k, 2]]);
-            if x.iter().all(|v| v.is_finite()) {
-                a.push(rest[i]);
-                b.push(x);
-            }
-        }
+        let torso: Vec<usize> = TORSO
+            .iter()
+            .copied()
+            .filter(|&k| point(t, k).is_some())
+            .collect();
+        let set = if torso.len() >= 3 {
+            torso
+        } else {
+            let head = HEAD.iter().copied().filter(|&k| point(t, k).is_some());
+            torso.into_iter().chain(head).collect()
+        };
+        let a: Vec<Vector3<f64>> = set.iter().map(|&k| point_position(p, &kin, k)).collect();
+        let b: Vec<Vector3<f64>> = set.iter().filter_map(|&k| point(t, k)).collect();
         found.push(procrustes(&a, &b));
     }
     if found.iter().all(|f| f.is_none()) {
         return Err(Error::Numerical(
-            "fit: no frame has 3 or more triangulated torso keypoints (hips, shoulders) to start from".into(),
+            "fit: no frame has 3 or more triangulated torso or head keypoints (hips, shoulders, nose, eyes, ears) to start from".into(),
         ));
     }
     let mut frames = Array2::zeros((p.frames, FRAME_DIM));
@@ -213,4 +224,87 @@ fn nearest(
         }
     }
     unreachable!("some frame has a transform")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::options::FitOptions;
+    use crate::fit::problem::FitData;
+    use crate::model::NUM_KEYPOINTS;
+    use crate::synth;
+    use crate::triangulate::TriOutput;
+    use ndarray::Array4;
+
+    /// A frame whose triangulation has the shoulders but no hips, neck or mid-hip (an upper-body
+    /// capture) starts from the shoulders and the head: its shoulders and nose land near the
+    /// triangulated points; without the head there would be no start at all.
+    #[test]
+    fn starts_from_the_shoulders_and_head_without_hips() {
+        let model = synth::test_model();
+        let (take, cams, table) = synth::test_take(2);
+        let mut kp = Array4::<f32>::zeros((4, 2, NUM_KEYPOINTS, 3));
+        let mut tri = TriOutput::empty(2, 4);
+        let kept = [
+            kp::R_SHOULDER,
+            kp::L_SHOULDER,
+            kp::NOSE,
+            kp::L_EYE,
+            kp::R_EYE,
+            kp::L_EAR,
+            kp::R_EAR,
+        ];
+        for t in 0..2 {
+            for &k in &kept {
+                let x = Vector3::from_fn(|c, _| take.keypoints3d[[t, k, c]]);
+                tri.status[[t, k]] = 0;
+                for c in 0..3 {
+                    tri.points[[t, k, c]] = x[c] as f32;
+                }
+                for (v, cam) in cams.iter().enumerate() {
+                    let uv = cam.project(&x).unwrap();
+                    kp[[v, t, k, 0]] = uv.x as f32;
+                    kp[[v, t, k, 1]] = uv.y as f32;
+                    kp[[v, t, k, 2]] = 0.9;
+                }
+            }
+        }
+        let data = FitData {
+            cameras: &table,
+            keypoints: kp.view(),
+            tri: Some(&tri),
+            head: None,
+            fps: 30.0,
+        };
+        let p = FitProblem::new(model, &data, &FitOptions::default(), None).unwrap();
+        let s = initial_state(&p).expect("a start from the shoulders and the head");
+        for t in 0..2 {
+            let frame: Vec<f64> = s.frames.row(t).to_vec();
+            let kin = FrameKin::new(&p.model, &frame, &s.betas);
+            for k in [kp::R_SHOULDER, kp::L_SHOULDER, kp::NOSE] {
+                let want = Vector3::from_fn(|c, _| take.keypoints3d[[t, k, c]]);
+                let d = (point_position(&p, &kin, k) - want).norm();
+                assert!(d < 0.1, "frame {t} keypoint {k}: {d} m off");
+            }
+        }
+        // Without the head's points only the two shoulders remain: no frame can start.
+        let mut shoulders = tri.clone();
+        for t in 0..2 {
+            for &k in &kept[2..] {
+                shoulders.status[[t, k]] = 1;
+                for c in 0..3 {
+                    shoulders.points[[t, k, c]] = f32::NAN;
+                }
+            }
+        }
+        let data = FitData {
+            tri: Some(&shoulders),
+            ..data
+        };
+        let p = FitProblem::new(model, &data, &FitOptions::default(), None).unwrap();
+        let e = initial_state(&p)
+            .expect_err("no start from two points")
+            .to_string();
+        assert!(e.contains("torso or head"), "{e}");
+    }
 }

@@ -430,7 +430,7 @@ impl PosePrior {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{self, SynthOptions};
+    use crate::synth;
 
     /// The observations of the triangulation's points (the truth) in the 4 views of a 2-frame
     /// synthetic take (4K), each `off` px from them (a view seen off as a whole, or as the noise
@@ -439,16 +439,8 @@ mod tests {
     /// problem keeps those two with `opts`.
     fn rejected_kept(opts: &FitOptions, off: f64, near: f64, far: f64) -> (bool, bool) {
         let model = synth::test_model();
-        let so = SynthOptions {
-            frames: 2,
-            views: 4,
-            bystander: false,
-            ..SynthOptions::default()
-        };
-        let take = synth::generate(model, &so).unwrap();
-        let cams: Vec<_> = take.cameras.iter().map(|(_, c)| *c).collect();
+        let (take, cams, table) = synth::test_take(2);
         assert_eq!(cams[0].intrinsics.long_side(), 3840);
-        let table = CameraTable::fixed(cams.clone(), 2);
         let mut kp = Array4::<f32>::zeros((4, 2, NUM_KEYPOINTS, 3));
         let mut tri = TriOutput::empty(2, 4);
         for t in 0..2 {

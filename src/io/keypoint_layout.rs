@@ -12,10 +12,14 @@
 //! - COCO-17 (ViTPose, RTMPose, YOLO-pose, OpenPifPaf): no neck, mid-hip or feet;
 //! - COCO-WholeBody's 133 (RTMPose whole-body: Pose2Sim's `Whole_body` and `Whole_body_wrist`):
 //!   COCO-17, the six foot points, 68 face points (not fitted), then the left and the right hand
-//!   in OpenPose's hand-21 order, all in `pose_keypoints_2d`.
+//!   in OpenPose's hand-21 order, all in `pose_keypoints_2d`;
+//! - BlazePose's 33 (MediaPipe Pose and Holistic: Pose2Sim's `BLAZEPOSE`, Caliscope's `POSE` and
+//!   `HOLISTIC` trackers): nose, the eyes' inner, centre and outer points, ears, mouth corners,
+//!   shoulders, elbows, wrists, three points per hand, hips, knees, ankles, heels and foot tips
+//!   (the big toes' place); MediaPipe's hands come in OpenPose's hand-21 order, in the hand arrays.
 //!
-//! The orders are those of the datasets (COCO, Halpe-FullBody, COCO-WholeBody), as Pose2Sim's
-//! `skeletons.py` lists them. Points without a counterpart among the 67 (UpperNeck, HeadTop,
+//! The orders are those of the datasets (COCO, Halpe-FullBody, COCO-WholeBody) and of MediaPipe's
+//! pose landmarker, as Pose2Sim's `skeletons.py` lists them. Points without a counterpart among the 67 (UpperNeck, HeadTop,
 //! HALPE's Head, the face) are dropped; the 67's points a layout lacks stay missing.
 
 use crate::model::skeleton::{keypoint_name, kp, BODY25_NAMES, HAND21_NAMES, NUM_KEYPOINTS};
@@ -37,14 +41,17 @@ pub enum BodyLayout {
     Coco17,
     /// COCO-WholeBody, 133 points: COCO-17, six feet, 68 face points, left hand, right hand.
     Coco133,
+    /// BlazePose-33 (MediaPipe Pose and Holistic): its own order, hands in the hand arrays.
+    Blazepose33,
 }
 
 /// The layouts other than BODY_25, whose arrays are remapped ([`BodyLayout::to_67`]).
-pub const REMAPPED: [BodyLayout; 4] = [
+pub const REMAPPED: [BodyLayout; 5] = [
     BodyLayout::Body25b,
     BodyLayout::Halpe26,
     BodyLayout::Coco17,
     BodyLayout::Coco133,
+    BodyLayout::Blazepose33,
 ];
 
 /// COCO-17's points, by their names among the 67 ([`keypoint_name`]).
@@ -85,13 +92,51 @@ const HALPE26_TAIL: [&str; 9] = [
 /// COCO-WholeBody's face points, none of which the fit uses.
 const COCO133_FACE: usize = 68;
 
+/// BlazePose-33's points by their names among the 67 where they have one (`""`: none; its foot
+/// index, the tip of the foot, takes the big toe's place, as OpenPose's toes are the foot's tip).
+const BLAZEPOSE33: [&str; 33] = [
+    "Nose",
+    "", // left eye inner
+    "LEye",
+    "", // left eye outer
+    "", // right eye inner
+    "REye",
+    "", // right eye outer
+    "LEar",
+    "REar",
+    "", // mouth left
+    "", // mouth right
+    "LShoulder",
+    "RShoulder",
+    "LElbow",
+    "RElbow",
+    "LWrist",
+    "RWrist",
+    "", // left pinky knuckle
+    "", // right pinky knuckle
+    "", // left index knuckle
+    "", // right index knuckle
+    "", // left thumb
+    "", // right thumb
+    "LHip",
+    "RHip",
+    "LKnee",
+    "RKnee",
+    "LAnkle",
+    "RAnkle",
+    "LHeel",
+    "RHeel",
+    "LBigToe",
+    "RBigToe",
+];
+
 /// The index among the 67 of the point named `name`, if any.
 fn index_67(name: &str) -> Option<usize> {
     (0..NUM_KEYPOINTS).find(|&i| keypoint_name(i) == name)
 }
 
 /// Each layout's points as their indices among the 67, in [`REMAPPED`]'s order.
-static MAPS: LazyLock<[Vec<Option<usize>>; 4]> = LazyLock::new(|| {
+static MAPS: LazyLock<[Vec<Option<usize>>; 5]> = LazyLock::new(|| {
     let names = |tail: &[&str]| -> Vec<Option<usize>> {
         COCO17.iter().chain(tail).map(|n| index_67(n)).collect()
     };
@@ -109,7 +154,14 @@ static MAPS: LazyLock<[Vec<Option<usize>>; 4]> = LazyLock::new(|| {
             index_67(&name)
         }));
     }
-    [names(&body25b), names(&HALPE26_TAIL), names(&[]), coco133]
+    let blazepose = BLAZEPOSE33.iter().map(|n| index_67(n)).collect();
+    [
+        names(&body25b),
+        names(&HALPE26_TAIL),
+        names(&[]),
+        coco133,
+        blazepose,
+    ]
 });
 
 impl BodyLayout {
@@ -121,6 +173,7 @@ impl BodyLayout {
             BodyLayout::Halpe26 => "HALPE_26",
             BodyLayout::Coco17 => "COCO_17",
             BodyLayout::Coco133 => "COCO_133",
+            BodyLayout::Blazepose33 => "BLAZEPOSE",
         }
     }
 
@@ -132,6 +185,7 @@ impl BodyLayout {
             BodyLayout::Halpe26 => "halpe26",
             BodyLayout::Coco17 => "coco17",
             BodyLayout::Coco133 => "coco133",
+            BodyLayout::Blazepose33 => "blazepose33",
         }
     }
 
@@ -143,6 +197,7 @@ impl BodyLayout {
             BodyLayout::Halpe26 => &[78],
             BodyLayout::Coco17 => &[51],
             BodyLayout::Coco133 => &[399],
+            BodyLayout::Blazepose33 => &[99],
         }
     }
 
@@ -158,8 +213,8 @@ impl BodyLayout {
         self == BodyLayout::Coco133 || values == 3 * NUM_KEYPOINTS
     }
 
-    /// Whether its hips sit where COCO's annotators put them (every layout trained on COCO's
-    /// hips: all but BODY_25), which the fit's hip adjustment or the keypoint calibration's hip
+    /// Whether its hips sit where COCO's annotators put them (every layout but BODY_25: those
+    /// trained on COCO's hips, and BlazePose's, which sit like them), which the fit's hip adjustment or the keypoint calibration's hip
     /// offsets correct.
     pub fn coco_hips(self) -> bool {
         self != BodyLayout::Body25
@@ -186,17 +241,20 @@ mod tests {
         let map = |l: BodyLayout| l.to_67().unwrap();
         for l in REMAPPED {
             assert_eq!(3 * map(l).len(), l.pose_lens()[0], "{}", l.name());
-            // COCO-17's order first in every remapped layout.
-            assert_eq!(map(l)[0], Some(kp::NOSE));
-            assert_eq!(map(l)[5], Some(kp::L_SHOULDER));
-            assert_eq!(map(l)[12], Some(kp::R_HIP));
-            assert_eq!(map(l)[16], Some(kp::R_ANKLE));
             // No point of the 67 twice.
             let mut seen: Vec<usize> = map(l).iter().flatten().copied().collect();
             let n = seen.len();
             seen.sort_unstable();
             seen.dedup();
             assert_eq!(seen.len(), n, "{}", l.name());
+            if l == BodyLayout::Blazepose33 {
+                continue;
+            }
+            // COCO-17's order first in every other remapped layout.
+            assert_eq!(map(l)[0], Some(kp::NOSE));
+            assert_eq!(map(l)[5], Some(kp::L_SHOULDER));
+            assert_eq!(map(l)[12], Some(kp::R_HIP));
+            assert_eq!(map(l)[16], Some(kp::R_ANKLE));
         }
         let b = map(BodyLayout::Body25b);
         assert_eq!(
@@ -229,6 +287,31 @@ mod tests {
         assert_eq!(w[132], Some(kp::RIGHT_HAND + 20));
         // COCO-WholeBody has every point of the 67 but BODY_25's Neck and MidHip.
         assert_eq!(w.iter().flatten().count(), NUM_KEYPOINTS - 2);
+        let b = map(BodyLayout::Blazepose33);
+        // Heels 29/30 and foot tips 31/32 are BODY_25's LHeel, RHeel, LBigToe, RBigToe.
+        for (i, k) in [
+            (0, kp::NOSE),
+            (2, kp::L_EYE),
+            (5, kp::R_EYE),
+            (7, kp::L_EAR),
+            (8, kp::R_EAR),
+            (11, kp::L_SHOULDER),
+            (12, kp::R_SHOULDER),
+            (15, kp::L_WRIST),
+            (16, kp::R_WRIST),
+            (23, kp::L_HIP),
+            (24, kp::R_HIP),
+            (27, kp::L_ANKLE),
+            (28, kp::R_ANKLE),
+            (29, kp::FEET + 2),
+            (30, kp::FEET + 5),
+            (31, kp::FEET),
+            (32, kp::FEET + 3),
+        ] {
+            assert_eq!(b[i], Some(k), "BlazePose {i}");
+        }
+        // The eyes' inner and outer points, the mouth and the three hand points have none.
+        assert_eq!(b.iter().flatten().count(), 21);
     }
 
     #[test]
@@ -240,6 +323,10 @@ mod tests {
         assert_eq!(BodyLayout::undeclared_for(78), Some(BodyLayout::Halpe26));
         assert_eq!(BodyLayout::undeclared_for(51), Some(BodyLayout::Coco17));
         assert_eq!(BodyLayout::undeclared_for(399), Some(BodyLayout::Coco133));
+        assert_eq!(
+            BodyLayout::undeclared_for(99),
+            Some(BodyLayout::Blazepose33)
+        );
         assert_eq!(
             BodyLayout::undeclared_for(75),
             None,

@@ -151,9 +151,13 @@ pub struct TakeManifest {
     /// How the views' clocks are aligned (default auto).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sync: Option<SyncSpec>,
+    /// The 2D keypoints as one Caliscope `xy_<TRACKER>.csv`, relative to the take folder, instead
+    /// of keypoints2d/ (crate::io::caliscope_points).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keypoints: Option<String>,
 }
 
-const KEYS: [&str; 14] = [
+const KEYS: [&str; 15] = [
     "name",
     "fps",
     "frames",
@@ -168,6 +172,7 @@ const KEYS: [&str; 14] = [
     "keypoint_layout",
     "calibration",
     "sync",
+    "keypoints",
 ];
 
 fn check_space(s: &SpaceSpec, at: &At) -> Result<()> {
@@ -266,6 +271,13 @@ impl TakeManifest {
                             a.err(format!("finite offsets in frames, found {o} for {view}"))
                         );
                     }
+                }
+                Ok(s)
+            })?,
+            keypoints: root.opt("keypoints", |a| {
+                let s: String = a.de()?;
+                if s.trim().is_empty() {
+                    return Err(a.wrong("a file name"));
                 }
                 Ok(s)
             })?,

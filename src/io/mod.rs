@@ -6,6 +6,7 @@
 
 pub mod atomic;
 pub mod bvh;
+pub mod caliscope_points;
 pub mod camera_pose;
 pub mod cameras_npz;
 pub mod ego_pose;

@@ -473,12 +473,17 @@ pub fn to_json(people: &[Keypoints67], layout: Layout) -> Value {
                     .iter()
                     .map(|to| to.map_or([0.0; 3], |i| k[i]))
                     .collect();
+                // MediaPipe Holistic gives BlazePose's hands; the other detectors none.
+                let hand = |first: usize| match l {
+                    BodyLayout::Blazepose33 => flat(&k[first..first + 21]),
+                    _ => vec![],
+                };
                 json!({
                     "person_id": [-1],
                     "pose_keypoints_2d": flat(&pose),
                     "face_keypoints_2d": [],
-                    "hand_left_keypoints_2d": [],
-                    "hand_right_keypoints_2d": [],
+                    "hand_left_keypoints_2d": hand(kp::LEFT_HAND),
+                    "hand_right_keypoints_2d": hand(kp::RIGHT_HAND),
                 })
             }
         })
@@ -635,6 +640,40 @@ mod tests {
         assert_eq!(p[0][kp::LEFT_HAND][0], 1000.0);
     }
 
+    /// BlazePose-33 lands on the 67 by name: eyes' centres, ears, limbs, heels, foot tips as big
+    /// toes; its other points dropped, no Neck or MidHip; hands from the hand arrays.
+    #[test]
+    fn blazepose_lands_on_its_names() {
+        let b = numbered(BodyLayout::Blazepose33);
+        let x = |i: usize| (b[i][2] > 0.0).then_some(b[i][0] as usize);
+        assert_eq!(
+            (
+                x(kp::NOSE),
+                x(kp::L_EYE),
+                x(kp::R_EYE),
+                x(kp::L_EAR),
+                x(kp::R_EAR)
+            ),
+            (Some(0), Some(2), Some(5), Some(7), Some(8))
+        );
+        assert_eq!(
+            (
+                x(kp::R_SHOULDER),
+                x(kp::L_ELBOW),
+                x(kp::R_WRIST),
+                x(kp::L_HIP),
+                x(kp::R_ANKLE)
+            ),
+            (Some(12), Some(13), Some(16), Some(23), Some(28))
+        );
+        // BODY_25's feet: LBigToe 31, LSmallToe none, LHeel 29, RBigToe 32, RSmallToe none,
+        // RHeel 30.
+        let feet: Vec<Option<usize>> = (kp::FEET..kp::FEET + 6).map(x).collect();
+        assert_eq!(feet, [Some(31), None, Some(29), Some(32), None, Some(30)]);
+        assert_eq!((x(kp::NECK), x(kp::MID_HIP)), (None, None));
+        assert_eq!(b.iter().filter(|p| p[2] > 0.0).count(), 21);
+    }
+
     /// Each declared layout's writer and reader round-trip the points it has; the others read
     /// back missing.
     #[test]
@@ -646,7 +685,11 @@ mod tests {
         for l in crate::io::keypoint_layout::REMAPPED {
             let text = to_json(&[k], Layout::Declared(l)).to_string();
             let (back, _) = parse_people_as(&text, "f", l).unwrap();
-            let has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+            let mut has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+            if l == BodyLayout::Blazepose33 {
+                // MediaPipe Holistic's hands, in the hand arrays.
+                has.extend(kp::LEFT_HAND..kp::RIGHT_HAND + 21);
+            }
             for (i, p) in back[0].iter().enumerate() {
                 let want = if has.contains(&i) { k[i] } else { [0.0; 3] };
                 assert_eq!(*p, want, "{} point {i}", l.name());

@@ -14,6 +14,13 @@
 //!
 //! and an optional `[metadata]` table (ignored). Every field is checked (shape, finiteness,
 //! ranges); errors name the file and `[table].field`.
+//!
+//! Caliscope's own `camera_array.toml` (its project's calibration) is read too: a `[cameras.N]`
+//! table per camera with the same `size`, `matrix`, `distortions`, `translation` and `fisheye`,
+//! `rotation` as a Rodrigues vector or (its earlier releases) a 3 x 3 matrix, both world to
+//! camera; the camera is named `cam_N`, as Caliscope names its recordings (`cam_N.mp4`);
+//! cameras marked `ignore = true` are left out. Its `rotation_count` only turns the preview:
+//! Caliscope calibrates and tracks in the sensor's orientation.
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::{Camera, Distortion, Intrinsics, Pose};
@@ -37,6 +44,9 @@ pub fn parse(text: &str, file: &str) -> Result<Vec<(String, Camera)>> {
         .parse()
         .map_err(|e: toml::de::Error| Error::invalid(file, "TOML", e.message().to_string()))?;
     let mut out = Vec::new();
+    if let Some(cams) = doc.get("cameras").and_then(|c| c.as_table()) {
+        return caliscope(cams, file);
+    }
     for (key, value) in &doc {
         if key == "metadata" {
             continue;
@@ -44,13 +54,124 @@ pub fn parse(text: &str, file: &str) -> Result<Vec<(String, Camera)>> {
         let Some(t) = value.as_table() else {
             return Err(Error::invalid(file, key, "a camera table ([cam_01] ...)"));
         };
-        out.push(camera(t, key, file)?);
+        out.push(camera(t, key, key, Rotation::Rodrigues, file)?);
     }
     if out.is_empty() {
         return Err(Error::invalid(file, "cameras", "at least one camera table"));
     }
     unique_names(&out, file, "name")?;
     Ok(out)
+}
+
+/// The cameras of Caliscope's `camera_array.toml` (the module docs), by camera id.
+fn caliscope(cams: &toml::Table, file: &str) -> Result<Vec<(String, Camera)>> {
+    let mut out = Vec::new();
+    for (id, value) in cams {
+        let key = format!("cameras.{id}");
+        let Some(t) = value.as_table() else {
+            return Err(Error::invalid(
+                file,
+                &key,
+                "a camera table ([cameras.0] ...)",
+            ));
+        };
+        let n: u32 = id
+            .parse()
+            .map_err(|_| Error::invalid(file, &key, "a camera id 0, 1, ... as the table's name"))?;
+        match t.get("ignore").map(|v| v.as_bool()) {
+            None | Some(Some(false)) => {}
+            Some(Some(true)) => continue,
+            Some(None) => {
+                return Err(Error::invalid(
+                    file,
+                    format!("[{key}].ignore"),
+                    "true or false",
+                ))
+            }
+        }
+        if !(t.contains_key("rotation") && t.contains_key("translation")) {
+            return Err(Error::invalid(
+                file,
+                &key,
+                "a rotation and a translation (run Caliscope's extrinsic calibration, or set ignore = true)",
+            ));
+        }
+        out.push(camera(
+            t,
+            &key,
+            &format!("cam_{n}"),
+            Rotation::RodriguesOrMatrix,
+            file,
+        )?);
+    }
+    if out.is_empty() {
+        return Err(Error::invalid(
+            file,
+            "cameras",
+            "at least one camera not ignored",
+        ));
+    }
+    unique_names(&out, file, "cameras")?;
+    Ok(out)
+}
+
+/// How a camera table writes its rotation (world to camera).
+#[derive(Clone, Copy, PartialEq)]
+enum Rotation {
+    /// A Rodrigues vector (Pose2Sim).
+    Rodrigues,
+    /// A Rodrigues vector or a 3 x 3 rotation matrix (Caliscope).
+    RodriguesOrMatrix,
+}
+
+/// A 3 x 3 array of finite numbers at `[key].field`.
+fn matrix3(t: &toml::Table, key: &str, field: &str, file: &str) -> Result<Matrix3<f64>> {
+    let at = format!("[{key}].{field}");
+    let rows = t
+        .get(field)
+        .ok_or_else(|| Error::invalid(file, &at, "present"))?
+        .as_array()
+        .filter(|r| r.len() == 3)
+        .ok_or_else(|| Error::invalid(file, &at, "3 rows"))?;
+    let mut m = Matrix3::zeros();
+    for (r, row) in rows.iter().enumerate() {
+        let row_table: toml::Table = [("row".to_string(), row.clone())].into_iter().collect();
+        let v = numbers(&row_table, key, "row", file, &[3])
+            .map_err(|_| Error::invalid(file, format!("{at}[{r}]"), "3 finite numbers"))?;
+        for c in 0..3 {
+            m[(r, c)] = v[c];
+        }
+    }
+    Ok(m)
+}
+
+/// The world-to-camera rotation of a camera table.
+fn rotation(t: &toml::Table, key: &str, form: Rotation, file: &str) -> Result<Matrix3<f64>> {
+    let is_matrix = t
+        .get("rotation")
+        .and_then(|v| v.as_array())
+        .is_some_and(|a| a.first().is_some_and(|r| r.is_array()));
+    if form == Rotation::RodriguesOrMatrix && is_matrix {
+        let r = matrix3(t, key, "rotation", file)?;
+        let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+        if off > 1e-6 || r.determinant() < 0.0 {
+            return Err(Error::invalid(
+                file,
+                format!("[{key}].rotation"),
+                format!("a rotation matrix (orthonormal to 1e-6, determinant +1); R^T R is {off:.1e} off the identity, det {:.6}", r.determinant()),
+            ));
+        }
+        return Ok(r);
+    }
+    let rv = numbers(t, key, "rotation", file, &[3])?;
+    if Vector3::new(rv[0], rv[1], rv[2]).norm() > 4.0 * std::f64::consts::PI {
+        return Err(Error::invalid(
+            file,
+            format!("[{key}].rotation"),
+            "a Rodrigues vector (angle at most 4 pi)",
+        ));
+    }
+    Ok(Rotation3::new(Vector3::new(rv[0], rv[1], rv[2])).into_inner())
 }
 
 /// Refuses a calibration naming a camera twice (`field` names the names' field in the error).
@@ -108,9 +229,15 @@ fn numbers(t: &toml::Table, key: &str, field: &str, file: &str, n: &[usize]) -> 
         .collect()
 }
 
-fn camera(t: &toml::Table, key: &str, file: &str) -> Result<(String, Camera)> {
+fn camera(
+    t: &toml::Table,
+    key: &str,
+    default_name: &str,
+    form: Rotation,
+    file: &str,
+) -> Result<(String, Camera)> {
     let name = match t.get("name") {
-        None => key.to_string(),
+        None => default_name.to_string(),
         Some(v) => v
             .as_str()
             .filter(|s| !s.trim().is_empty())
@@ -129,21 +256,7 @@ fn camera(t: &toml::Table, key: &str, file: &str) -> Result<(String, Camera)> {
         ));
     }
     let at = format!("[{key}].matrix");
-    let rows = t
-        .get("matrix")
-        .ok_or_else(|| Error::invalid(file, &at, "present"))?
-        .as_array()
-        .filter(|r| r.len() == 3)
-        .ok_or_else(|| Error::invalid(file, &at, "3 rows"))?;
-    let mut k = Matrix3::zeros();
-    for (r, row) in rows.iter().enumerate() {
-        let row_table: toml::Table = [("row".to_string(), row.clone())].into_iter().collect();
-        let v = numbers(&row_table, key, "row", file, &[3])
-            .map_err(|_| Error::invalid(file, format!("{at}[{r}]"), "3 finite numbers"))?;
-        for c in 0..3 {
-            k[(r, c)] = v[c];
-        }
-    }
+    let k = matrix3(t, key, "matrix", file)?;
     let (fx, fy, cx, cy) = (k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
     if !(fx > 0.0 && fy > 0.0)
         || k[(1, 0)] != 0.0
@@ -178,16 +291,8 @@ fn camera(t: &toml::Table, key: &str, file: &str) -> Result<(String, Camera)> {
     } else {
         Distortion::RadTan([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)])
     };
-    let rv = numbers(t, key, "rotation", file, &[3])?;
-    if Vector3::new(rv[0], rv[1], rv[2]).norm() > 4.0 * std::f64::consts::PI {
-        return Err(Error::invalid(
-            file,
-            format!("[{key}].rotation"),
-            "a Rodrigues vector (angle at most 4 pi)",
-        ));
-    }
+    let r = rotation(t, key, form, file)?;
     let tv = numbers(t, key, "translation", file, &[3])?;
-    let r = Rotation3::new(Vector3::new(rv[0], rv[1], rv[2])).into_inner();
     Ok((
         name,
         Camera {
@@ -291,5 +396,88 @@ error = 0.0
             .unwrap_err()
             .to_string();
         assert!(e.contains("at least one camera"), "{e}");
+    }
+
+    /// Caliscope's camera_array.toml, as its releases write it: cam 0 with a 3 x 3 rotation
+    /// (before 0.8), cam 1 a Rodrigues vector (later), cam 2 ignored.
+    const CALISCOPE: &str = r#"
+[cameras.0]
+cam_id = 0
+rotation_count = 0
+error = 0.19
+size = [1280, 720]
+matrix = [[894.5, 0.0, 624.0], [0.0, 896.9, 361.3], [0.0, 0.0, 1.0]]
+distortions = [-0.338, 0.0967, -0.00135, 0.00316, -0.00375]
+translation = [-0.6425, 0.2629, 1.4515]
+rotation = [[0.028454458274723926, -0.8200005191342249, 0.571655046705523], [-0.9915778577174362, -0.0954406312087065, -0.0875467760627629], [0.12634752031121108, -0.5643493904790591, -0.8158100695487417]]
+
+[cameras.1]
+cam_id = 1
+rotation_count = -1
+size = [1280, 720]
+matrix = [[704.0, 0.0, 626.0], [0.0, 706.2, 348.9], [0.0, 0.0, 1.0]]
+distortions = [0.192, -0.256, 0.0028, -0.0052, 0.115]
+translation = [0.0, 0.0, 0.0]
+rotation = [0.1, -0.2, 0.3]
+fisheye = false
+
+[cameras.2]
+cam_id = 2
+ignore = true
+size = [1280, 720]
+"#;
+
+    #[test]
+    fn reads_caliscopes_camera_array() {
+        let cams = parse(CALISCOPE, "camera_array.toml").unwrap();
+        let names: Vec<&str> = cams.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["cam_0", "cam_1"], "cam 2 is ignored");
+        let c0 = &cams[0].1;
+        assert_eq!((c0.intrinsics.width, c0.intrinsics.height), (1280, 720));
+        assert!(matches!(c0.intrinsics.distortion, Distortion::RadTan(d) if d[4] == -0.00375));
+        assert!(
+            (c0.pose.r[(1, 0)] + 0.9915778577174362).abs() < 1e-15,
+            "the matrix as written"
+        );
+        assert_eq!(c0.pose.t, Vector3::new(-0.6425, 0.2629, 1.4515));
+        let rv = Vector3::new(0.1, -0.2, 0.3);
+        assert!(
+            (cams[1].1.pose.r * rv - rv).norm() < 1e-12,
+            "a Rodrigues vector"
+        );
+        // Errors name the camera's table and field.
+        for (from, to, want) in [
+            (
+                "[0.12634752031121108, -0.5643493904790591, -0.8158100695487417]]",
+                "[0.2, -0.5643493904790591, -0.8158100695487417]]",
+                "[cameras.0].rotation",
+            ),
+            (
+                "translation = [0.0, 0.0, 0.0]\n",
+                "",
+                "extrinsic calibration",
+            ),
+            ("ignore = true", "ignore = 1", "[cameras.2].ignore"),
+            ("[cameras.1]", "[cameras.x]", "cameras.x"),
+            (
+                "size = [1280, 720]\nmatrix = [[704.0",
+                "size = [1280]\nmatrix = [[704.0",
+                "[cameras.1].size",
+            ),
+        ] {
+            assert!(CALISCOPE.contains(from), "{from}");
+            let e = parse(&CALISCOPE.replace(from, to), "camera_array.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(want) && e.contains("camera_array.toml"),
+                "{to}: {e}"
+            );
+        }
+        let none = CALISCOPE
+            .replace("cam_id = 0\n", "cam_id = 0\nignore = true\n")
+            .replace("cam_id = 1\n", "cam_id = 1\nignore = true\n");
+        let e = parse(&none, "camera_array.toml").unwrap_err().to_string();
+        assert!(e.contains("not ignored"), "{e}");
     }
 }

@@ -315,6 +315,28 @@ pub(crate) fn test_model() -> &'static SmplhModel {
     MODEL.get_or_init(|| crate::model::synth::model(3))
 }
 
+/// A 4-view synthetic take of `frames` frames on [`test_model`], without a bystander, and its
+/// fixed cameras, for the fit's unit tests.
+#[cfg(test)]
+pub(crate) fn test_take(
+    frames: usize,
+) -> (
+    SynthTake,
+    Vec<crate::geometry::camera::Camera>,
+    crate::geometry::camera::CameraTable,
+) {
+    let so = SynthOptions {
+        frames,
+        views: 4,
+        bystander: false,
+        ..SynthOptions::default()
+    };
+    let take = generate(test_model(), &so).unwrap();
+    let cams: Vec<_> = take.cameras.iter().map(|(_, c)| *c).collect();
+    let table = crate::geometry::camera::CameraTable::fixed(cams.clone(), frames);
+    (take, cams, table)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

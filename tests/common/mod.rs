@@ -74,6 +74,11 @@ pub enum Need {
     /// (`cam01_json` .. `cam04_json`, 100 files each) in the folder `EHM_POSE2SIM_OPENPOSE` (CI
     /// unpacks them from the pose2sim 0.6.1 wheel on PyPI).
     Pose2simOpenpose,
+    /// Caliscope's real 4-webcam test session `4_cam_recording` (`camera_array.toml`, MediaPipe
+    /// Holistic points `recordings/recording_1/HOLISTIC/xy_HOLISTIC.csv` and Caliscope's own
+    /// triangulation `xyz_HOLISTIC.csv` beside them) in the folder `EHM_CALISCOPE_SESSION` (CI
+    /// unpacks it from the caliscope 0.7.5 source archive on PyPI).
+    Caliscope,
 }
 
 /// Why a trial cannot run here, if it cannot.
@@ -156,6 +161,20 @@ fn missing(needs: &[Need]) -> Option<String> {
                 if !ok {
                     return Some(
                         "EHM_POSE2SIM_OPENPOSE does not name a folder with cam01_json .. cam04_json of 100 files each (.ci/run unpacks the walking trial's OpenPose detections from the pose2sim 0.6.1 wheel)".into(),
+                    );
+                }
+            }
+            Need::Caliscope => {
+                let ok = std::env::var_os("EHM_CALISCOPE_SESSION").is_some_and(|p| {
+                    let p = std::path::Path::new(&p);
+                    let h = p.join("recordings/recording_1/HOLISTIC");
+                    p.join("camera_array.toml").is_file()
+                        && h.join("xy_HOLISTIC.csv").is_file()
+                        && h.join("xyz_HOLISTIC.csv").is_file()
+                });
+                if !ok {
+                    return Some(
+                        "EHM_CALISCOPE_SESSION does not name Caliscope's 4_cam_recording session (camera_array.toml, recordings/recording_1/HOLISTIC/xy_HOLISTIC.csv and xyz_HOLISTIC.csv; .ci/run unpacks it from the caliscope 0.7.5 source archive)".into(),
                     );
                 }
             }

@@ -246,6 +246,7 @@ fn undistorted_take_folder_with_manifest() {
         sync: Some(ehm_gpu::io::manifest::SyncSpec::Mode(
             ehm_gpu::io::manifest::SyncMode::Off,
         )),
+        keypoints: None,
     };
     m.write(dir.join("take.json")).unwrap();
     assert_eq!(TakeManifest::read(dir.join("take.json")).unwrap(), m);
