@@ -132,7 +132,8 @@ fn paper_k(cam: &Camera) -> ehm_gpu::geometry::camera::Intrinsics {
 }
 
 /// A take written in each declared layout states it in take.json and opens as the Ego-Exo4D-HM
-/// take does on the points that layout has, the others missing.
+/// take does on the points that layout has (BlazePose's with Holistic's hands), the others
+/// missing.
 #[test]
 fn declared_layouts_open_as_the_same_take() {
     use ehm_gpu::io::keypoint_layout::REMAPPED;
@@ -147,7 +148,12 @@ fn declared_layouts_open_as_the_same_take() {
         let (dir, _) = write(&s, &opts);
         let take = ehm_gpu::pipeline::open_take(dir.path()).expect("open");
         assert_eq!(take.body_layout, l);
-        let has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+        let mut has: Vec<usize> = l.to_67().unwrap().iter().flatten().copied().collect();
+        if l == ehm_gpu::io::keypoint_layout::BodyLayout::Blazepose33 {
+            // MediaPipe Holistic's hands, in the hand arrays.
+            use ehm_gpu::model::skeleton::kp;
+            has.extend(kp::LEFT_HAND..kp::RIGHT_HAND + 21);
+        }
         let mut seen = 0;
         for v in 0..take.views.len() {
             for t in 0..take.frames {
