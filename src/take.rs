@@ -1056,6 +1056,13 @@ impl Take {
             Some(p) if matches!(source, KeypointSource::Dir(_)) => TakeManifest::read(p)?,
             _ => TakeManifest::default(),
         };
+        if let Some(f) = &manifest.keypoints {
+            return Err(Error::invalid(
+                kp_dir.join("take.json").display(),
+                "keypoints",
+                format!("no `keypoints` file ({f}) with --egoexo: the release take's keypoints are the folders of --keypoints"),
+            ));
+        }
         let mut warnings = vec![];
         let (sources, skipped) = gopro_sources(&calib, &mut warnings)?;
         let annotation = |kind: &str| {

@@ -537,4 +537,10 @@ fn egoexo_release_layout() {
         ehm_gpu::pipeline::open_egoexo_take(root, "missing", &kp),
         &["takes.json", "missing"],
     );
+    // A Caliscope points file is for take folders: refused beside --keypoints.
+    std::fs::write(kp.join("take.json"), r#"{"keypoints": "xy_POSE.csv"}"#).unwrap();
+    assert_err(
+        ehm_gpu::pipeline::open_egoexo_take(root, uid, &kp),
+        &["take.json", "keypoints", "xy_POSE.csv", "--egoexo"],
+    );
 }
