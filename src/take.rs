@@ -419,8 +419,9 @@ fn gopro_sources(path: &Path, warnings: &mut Vec<String>) -> Result<(Vec<Source>
 }
 
 /// The Pose2Sim calibration in `dir` or `dir/calibration` (Pose2Sim's places), if any: the one
-/// `Calib*.toml` or Caliscope `camera_array.toml`, else the one Qualisys export `*.qca.txt` (Pose2Sim's demos ship one; its
-/// calibration step writes the TOML beside it and reads only that afterwards). Several of the
+/// `Calib*.toml` or Caliscope `camera_array.toml`, else the one Qualisys export `*.qca.txt`
+/// (Pose2Sim's demos ship one; its calibration step writes the TOML beside it and reads only that
+/// afterwards). Several of the
 /// kind chosen are an error (take.json `calibration` picks one).
 fn find_pose2sim_calib(dir: &Path) -> Result<Option<PathBuf>> {
     let (mut tomls, mut qcas) = (vec![], vec![]);
@@ -891,11 +892,10 @@ impl Take {
                 std::io::Error::new(std::io::ErrorKind::NotFound, "no such take folder"),
             ));
         }
-        let manifest = match opt_path(dir.join("take.json")) {
+        let mut manifest = match opt_path(dir.join("take.json")) {
             Some(p) => TakeManifest::read(p)?,
             None => TakeManifest::default(),
         };
-        let mut manifest = manifest;
         let mut warnings = vec![];
         let (kp_dir, given) = match &manifest.keypoints {
             Some(f) => {

@@ -2,8 +2,9 @@
 //! model's rest torso (hips and shoulders) onto the triangulated torso (Procrustes) gives the root
 //! orientation and translation; a frame with fewer than 3 torso points adds the head's (nose,
 //! eyes, ears: an upper-body capture at a desk sees no hips, and COCO-style layouts have no neck
-//! or mid-hip), and frames without 3 points of either take the nearest frame that has them; then, down the kinematic tree, each limb and finger joint gets the smallest rotation that
-//! turns its rest bone towards the triangulated child point (swing only, no twist), clamped to the
+//! or mid-hip), and frames without 3 points of either take the nearest frame that has them; then,
+//! down the kinematic tree, each limb and finger joint gets the smallest rotation that turns its
+//! rest bone towards the triangulated child point (swing only, no twist), clamped to the
 //! joint limits. Shape starts at zero.
 
 use super::kinematics::FrameKin;
@@ -62,26 +63,29 @@ pub fn initial_state(p: &FitProblem) -> Result<FitState> {
     let zero = vec![0.0; FRAME_DIM];
     let betas = [0.0; NUM_BETAS];
     let kin = FrameKin::new(&p.model, &zero, &betas);
-    let point = |t: usize, k: usize| {
-        let x = Vector3::new(tri[[t, k, 0]], tri[[t, k, 1]], tri[[t, k, 2]]);
-        x.iter().all(|v| v.is_finite()).then_some(x)
+    // The rest positions of the alignment's points, once; per frame the triangulated ones.
+    let rest = |set: &[usize]| -> Vec<(usize, Vector3<f64>)> {
+        set.iter()
+            .map(|&k| (k, point_position(p, &kin, k)))
+            .collect()
     };
+    let (torso, head) = (rest(&TORSO), rest(&HEAD));
     let pelvis = kin.o[0];
     let mut found: Vec<Option<(Matrix3<f64>, Vector3<f64>)>> = Vec::with_capacity(p.frames);
     for t in 0..p.frames {
-        let torso: Vec<usize> = TORSO
-            .iter()
-            .copied()
-            .filter(|&k| point(t, k).is_some())
-            .collect();
-        let set = if torso.len() >= 3 {
-            torso
-        } else {
-            let head = HEAD.iter().copied().filter(|&k| point(t, k).is_some());
-            torso.into_iter().chain(head).collect()
+        let seen = |set: &[(usize, Vector3<f64>)]| {
+            set.iter()
+                .filter_map(|&(k, r)| {
+                    let x = Vector3::new(tri[[t, k, 0]], tri[[t, k, 1]], tri[[t, k, 2]]);
+                    x.iter().all(|v| v.is_finite()).then_some((r, x))
+                })
+                .collect::<Vec<_>>()
         };
-        let a: Vec<Vector3<f64>> = set.iter().map(|&k| point_position(p, &kin, k)).collect();
-        let b: Vec<Vector3<f64>> = set.iter().filter_map(|&k| point(t, k)).collect();
+        let mut pairs = seen(&torso);
+        if pairs.len() < 3 {
+            pairs.extend(seen(&head));
+        }
+        let (a, b): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
         found.push(procrustes(&a, &b));
     }
     if found.iter().all(|f| f.is_none()) {

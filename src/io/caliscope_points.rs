@@ -76,12 +76,15 @@ pub fn read_caliscope_points(
             return Err(row.err(&cam, format!("a camera id 0..={MAX_ID}")));
         }
         let o = match &object {
-            Some(col) => row.opt_i64(col)?.unwrap_or(0),
+            Some(col) => {
+                let o = row.opt_i64(col)?.unwrap_or(0);
+                if !(0..=MAX_ID).contains(&o) {
+                    return Err(row.err(col, format!("a person id 0..={MAX_ID}")));
+                }
+                o
+            }
             None => 0,
         };
-        if !(0..=MAX_ID).contains(&o) {
-            return Err(row.err(object.as_ref().expect("read"), format!("a person id 0..={MAX_ID}")));
-        }
         let id = row.i64(&point)?;
         let slot = match id {
             i if i >= FACE_ID => return Ok(()),
@@ -132,11 +135,9 @@ pub fn read_caliscope_points(
     }
     // The frame count (1 + the last frame) is bounded by the frames present, as for keypoint
     // folders, before anything is allocated for it.
-    let last = found.keys().map(|k| k.2).max().unwrap_or(0);
-    let mut distinct: Vec<usize> = found.keys().map(|k| k.2).collect();
-    distinct.sort_unstable();
-    distinct.dedup();
-    crate::take::check_frame_count(last + 1, Some(distinct.len()), &file, "sync_index")?;
+    let frames: std::collections::BTreeSet<usize> = found.keys().map(|k| k.2).collect();
+    let last = *frames.last().expect("a point was found");
+    crate::take::check_frame_count(last + 1, Some(frames.len()), &file, "sync_index")?;
     let mut views: BTreeMap<String, Vec<Vec<Keypoints67>>> = BTreeMap::new();
     for ((c, _, s), k) in found {
         let seq = views.entry(format!("cam_{c}")).or_default();

@@ -19,8 +19,9 @@
 //!   (the big toes' place); MediaPipe's hands come in OpenPose's hand-21 order, in the hand arrays.
 //!
 //! The orders are those of the datasets (COCO, Halpe-FullBody, COCO-WholeBody) and of MediaPipe's
-//! pose landmarker, as Pose2Sim's `skeletons.py` lists them. Points without a counterpart among the 67 (UpperNeck, HeadTop,
-//! HALPE's Head, the face) are dropped; the 67's points a layout lacks stay missing.
+//! pose landmarker, as Pose2Sim's `skeletons.py` lists them. Points without a counterpart among
+//! the 67 (UpperNeck, HeadTop, HALPE's Head, the face) are dropped; the 67's points a layout lacks
+//! stay missing.
 
 use crate::model::skeleton::{keypoint_name, kp, BODY25_NAMES, HAND21_NAMES, NUM_KEYPOINTS};
 use std::sync::LazyLock;

@@ -175,6 +175,15 @@ const KEYS: [&str; 15] = [
     "keypoints",
 ];
 
+/// A non-blank file name (relative to the take folder).
+fn file_name(a: At<'_>) -> Result<String> {
+    let s: String = a.de()?;
+    if s.trim().is_empty() {
+        return Err(a.wrong("a file name"));
+    }
+    Ok(s)
+}
+
 fn check_space(s: &SpaceSpec, at: &At) -> Result<()> {
     match s {
         SpaceSpec::Raw => Ok(()),
@@ -256,13 +265,7 @@ impl TakeManifest {
                 Ok(s)
             })?,
             keypoint_layout: root.opt("keypoint_layout", |a| a.de())?,
-            calibration: root.opt("calibration", |a| {
-                let s: String = a.de()?;
-                if s.trim().is_empty() {
-                    return Err(a.wrong("a file name"));
-                }
-                Ok(s)
-            })?,
+            calibration: root.opt("calibration", file_name)?,
             sync: root.opt("sync", |a| {
                 let s: SyncSpec = a.de()?;
                 if let SyncSpec::Offsets(m) = &s {
@@ -274,13 +277,7 @@ impl TakeManifest {
                 }
                 Ok(s)
             })?,
-            keypoints: root.opt("keypoints", |a| {
-                let s: String = a.de()?;
-                if s.trim().is_empty() {
-                    return Err(a.wrong("a file name"));
-                }
-                Ok(s)
-            })?,
+            keypoints: root.opt("keypoints", file_name)?,
         };
         if let Some(v) = &m.views {
             if let Some(d) = v.iter().enumerate().find(|(i, n)| v[..*i].contains(n)) {
