@@ -39,6 +39,21 @@ fn main() {
         the_calibration_rounds_hold_the_first_runs_noise_levels,
     ));
     trials.push(common::trial(
+        "the_joint_calibration_minimises_the_cost_on_the_cpu",
+        &[],
+        the_joint_calibration_minimises_the_cost_on_the_cpu,
+    ));
+    trials.push(common::trial(
+        "the_gpu_refuses_the_joint_calibration",
+        &[Need::Gpu],
+        || {
+            let (so, _) = offsets_take();
+            let e = try_fit_synth(common::gpu().unwrap().as_ref(), &so, &joint_options())
+                .expect_err("the GPU backend refuses calibration_solve \"joint\"");
+            assert!(e.to_string().contains("CPU backend only"), "{e}");
+        },
+    ));
+    trials.push(common::trial(
         "gpu_fit_agrees_with_the_cpu",
         &[Need::Gpu],
         gpu_fit_agrees_with_the_cpu,
@@ -96,6 +111,15 @@ fn fit_synth(
     so: &ehm_gpu::synth::SynthOptions,
     opts: &FitOptions,
 ) -> (FitRun, f64, f64) {
+    try_fit_synth(b, so, opts).unwrap()
+}
+
+/// [`fit_synth`], the fit's error returned.
+fn try_fit_synth(
+    b: &dyn Backend,
+    so: &ehm_gpu::synth::SynthOptions,
+    opts: &FitOptions,
+) -> ehm_gpu::Result<(FitRun, f64, f64)> {
     let model = synth::model(0);
     let dir = tempfile::tempdir().unwrap();
     let st = ehm_gpu::synth::generate(&model, so).unwrap();
@@ -115,13 +139,12 @@ fn fit_synth(
         None,
         &QualityOptions::default(),
         &hidden,
-    )
-    .unwrap();
+    )?;
     let report =
         ehm_gpu::eval::evaluate_take(&take, run.keypoints.view(), &Default::default()).unwrap();
     let body = report.body.unwrap().mpjpe.mean_mm.unwrap();
     let hands = report.hands.unwrap().mpjpe.mean_mm.unwrap();
-    (run, body, hands)
+    Ok((run, body, hands))
 }
 
 fn fit_and_check(b: &dyn Backend) -> (FitRun, f64, f64) {
@@ -375,9 +398,8 @@ fn the_calibration_rounds_hold_the_first_runs_noise_levels(b: &dyn Backend) {
     }
 }
 
-/// The calibrated and the uncalibrated fit of a take with COCO-like keypoint offsets on `b`:
-/// (calibrated run, its body MPJPE, the uncalibrated body MPJPE).
-fn calibrated_and_not(b: &dyn Backend) -> (FitRun, f64, f64) {
+/// The take of [`calibrated_and_not`] and its options.
+fn offsets_take() -> (ehm_gpu::synth::SynthOptions, FitOptions) {
     let so = ehm_gpu::synth::SynthOptions {
         frames: 24,
         views: 4,
@@ -385,6 +407,85 @@ fn calibrated_and_not(b: &dyn Backend) -> (FitRun, f64, f64) {
         keypoint_offsets: ehm_gpu::synth::offsets::OffsetProfile::Coco,
         ..Default::default()
     };
+    let opts = FitOptions {
+        keypoint_calibration: ehm_gpu::fit::Calibration::On,
+        ..FitOptions::default()
+    };
+    (so, opts)
+}
+
+/// The calibration with the offsets in the exact solve's border (`calibration_solve` joint).
+fn joint_options() -> FitOptions {
+    FitOptions {
+        calibration_solve: ehm_gpu::fit::CalibrationSolve::Joint,
+        ..offsets_take().1
+    }
+}
+
+/// The last stage's cost of a calibrated run plus its offsets' prior: the joint cost both
+/// calibrations minimise.
+fn joint_cost(run: &FitRun, opts: &FitOptions) -> f64 {
+    let prior: f64 = run
+        .keypoint_offsets
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let s = if ehm_gpu::model::is_hand_keypoint(k) {
+                opts.sigma_offset_hand
+            } else {
+                opts.sigma_offset_body
+            };
+            (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) / (s * s)
+        })
+        .sum();
+    let last = run.stages.last().unwrap();
+    // The joint run's costs include the prior already.
+    if last.scope == "pose+offsets" {
+        last.cost_end
+    } else {
+        last.cost_end + prior
+    }
+}
+
+/// On the CPU, the joint calibration (one run of the last stage with the supported offsets in the
+/// exact solve's border) ends at a joint cost no higher than the three alternating rounds', with
+/// offsets kept and a lower body MPJPE than without the calibration.
+fn the_joint_calibration_minimises_the_cost_on_the_cpu() {
+    let cpu = ehm_gpu::backend::CpuBackend::new();
+    let (so, alternate) = offsets_take();
+    let joint = joint_options();
+    let (j, j_body, _) = fit_synth(&cpu, &so, &joint);
+    let (a, a_body, _) = fit_synth(&cpu, &so, &alternate);
+    let off = FitOptions {
+        keypoint_calibration: ehm_gpu::fit::Calibration::Off,
+        ..FitOptions::default()
+    };
+    let (_, off_body, _) = fit_synth(&cpu, &so, &off);
+    let (jc, ac) = (joint_cost(&j, &joint), joint_cost(&a, &alternate));
+    println!(
+        "joint: cost {jc:.6e}, body {j_body:.2} mm; alternate: cost {ac:.6e}, body {a_body:.2} \
+         mm; off: body {off_body:.2} mm; stages {:?}",
+        j.stages
+            .iter()
+            .map(|s| (&s.scope, s.iterations))
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(j.stages.last().unwrap().scope, "pose+offsets");
+    assert!(
+        j.keypoint_offsets.iter().any(|o| o != &[0.0; 3]),
+        "no offset kept"
+    );
+    assert!(jc <= ac, "joint cost {jc} above the alternation's {ac}");
+    assert!(
+        j_body < off_body,
+        "joint {j_body} mm, uncalibrated {off_body} mm"
+    );
+}
+
+/// The calibrated and the uncalibrated fit of a take with COCO-like keypoint offsets on `b`:
+/// (calibrated run, its body MPJPE, the uncalibrated body MPJPE).
+fn calibrated_and_not(b: &dyn Backend) -> (FitRun, f64, f64) {
+    let (so, _) = offsets_take();
     let with = |c| FitOptions {
         keypoint_calibration: c,
         ..FitOptions::default()

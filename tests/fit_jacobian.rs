@@ -359,3 +359,120 @@ fn offsets_the_data_do_not_support_stay_at_their_prior() {
     );
     assert!(e.supported >= 61, "{} supported", e.supported);
 }
+
+/// The keypoint offsets as border unknowns of the exact solve (`fit::joint`): their gradient
+/// against finite differences of the cost (with the offsets' prior), and the bordered solve
+/// against a dense solve of the same damped system (frames, their smoothness coupling and the
+/// offsets' sparse coupling assembled densely).
+#[test]
+fn offsets_in_the_border_match_finite_differences_and_a_dense_solve() {
+    use ehm_gpu::fit::{joint, solve};
+    let model = synth::model(4);
+    let frames = 3;
+    let truth = common::limited_motion(frames, 8);
+    let (cams, kp, gt) = common::fit_scene(&model, &truth, 3, 3.0, 0.0, 2);
+    let tri = common::exact_triangulation(&gt, 3);
+    let mut problem = common::fit_problem(&model, &cams, &kp, &tri, None);
+    // Offsets on body and hand points; some of them free.
+    for k in 0..67 {
+        let f = k as f64;
+        problem.offsets[k] =
+            nalgebra::Vector3::new((1.3 * f).sin(), (0.7 * f).cos(), (2.1 * f + 1.0).sin()) * 0.02;
+    }
+    let points = [2usize, 4, 9, 14, 22, 30, 45, 60];
+    let mut state = FitState::from_motion(&truth);
+    for t in 0..frames {
+        for i in 0..FRAME_DIM {
+            state.frames[[t, i]] += 0.02 * ((t * 31 + i * 7) as f64).sin();
+        }
+    }
+    let terms = ehm_gpu::fit::Terms::full();
+    let active = Active::all(false);
+    let sys = system::build(&problem, &state, &active, terms);
+    let (w, prior) = joint::border(&problem, &state, &active, terms, &points);
+    assert_eq!(w.width, 3 * points.len());
+    let sigma = |k: usize| if k < 25 { 0.03 } else { 0.01 };
+    let total = |p: &FitProblem| {
+        system::cost(p, &state, terms)
+            + points
+                .iter()
+                .map(|&k| {
+                    (p.offsets[k] - p.offset_prior[k]).norm_squared() / sigma(k) * 1.0 / sigma(k)
+                })
+                .sum::<f64>()
+    };
+    assert!((total(&problem) - sys.cost - prior).abs() < 1e-9 * total(&problem));
+    let eps = 1e-7;
+    let mut worst: f64 = 0.0;
+    for (j, &k) in points.iter().enumerate() {
+        for c in 0..3 {
+            let mut p = problem.clone();
+            p.offsets[k][c] += eps;
+            let cp = total(&p);
+            p.offsets[k][c] -= 2.0 * eps;
+            let cm = total(&p);
+            let fd = (cp - cm) / (2.0 * eps);
+            let an = 2.0 * w.g[3 * j + c];
+            let rel = (fd - an).abs() / (1.0 + fd.abs());
+            worst = worst.max(rel);
+            assert!(rel < 1e-4, "offset {k} axis {c}: fd {fd} analytic {an}");
+        }
+    }
+    println!("worst relative offset gradient error {worst:.2e}");
+    // The bordered solve against a dense one.
+    let lambda = 0.01;
+    let (step, dw) =
+        solve::solve_bordered(&sys, &w, lambda, &mut solve::SolveBuffers::new(frames)).unwrap();
+    let fidx = active.frame_indices();
+    let nf = fidx.len();
+    let n = frames * nf + w.width;
+    let mut h = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut g = nalgebra::DVector::<f64>::zeros(n);
+    for t in 0..frames {
+        for (r, &ia) in fidx.iter().enumerate() {
+            g[t * nf + r] = sys.frames[t].g[ia];
+            for (c, &ib) in fidx.iter().enumerate() {
+                h[(t * nf + r, t * nf + c)] = sys.h(t, ia, ib);
+                if t + 1 < frames && ia / 3 == ib / 3 {
+                    let v = sys.off[t][ia / 3][(ia % 3, ib % 3)];
+                    h[(t * nf + r, (t + 1) * nf + c)] = v;
+                    h[((t + 1) * nf + c, t * nf + r)] = v;
+                }
+            }
+        }
+        for &(b, gj, ref m) in &w.coupling[t] {
+            for r in 0..3 {
+                for q in 0..3 {
+                    let (row, col) = (t * nf + 3 * b + r, frames * nf + 3 * gj + q);
+                    h[(row, col)] += m[(r, q)];
+                    h[(col, row)] += m[(r, q)];
+                }
+            }
+        }
+    }
+    for a in 0..w.width {
+        g[frames * nf + a] = w.g[a];
+        for c in 0..w.width {
+            h[(frames * nf + a, frames * nf + c)] = w.h[(a, c)];
+        }
+    }
+    for i in 0..n {
+        h[(i, i)] = h[(i, i)] * (1.0 + lambda) + 1e-9;
+    }
+    let x = h.lu().solve(&(-g)).unwrap();
+    let got = |r: usize| {
+        if r < frames * nf {
+            step[(r / nf) * FRAME_DIM + fidx[r % nf]]
+        } else {
+            dw[r - frames * nf]
+        }
+    };
+    let worst = (0..n)
+        .map(|r| (x[r] - got(r)).abs() / (1e-9 + x.amax()))
+        .fold(0.0, f64::max);
+    println!("bordered solve against dense: {worst:.2e} (relative)");
+    assert!(
+        worst < 1e-8,
+        "bordered solve differs by {worst:e} (relative)"
+    );
+}

@@ -18,11 +18,14 @@
 //! step lowers the cost, so the rounds descend it. Each estimate keeps only the offsets the data
 //! support (an information criterion, [`supported`]; `offset_selection`); where none moves the
 //! stage does not run again, so a take whose detections sit on the model's points keeps its
-//! uncalibrated fit.
+//! uncalibrated fit. With `calibration_solve` `joint` (CPU only) the offsets the first estimate
+//! keeps are instead freed beside the pose in one run of the last stage ([`super::joint`]); it
+//! reaches a lower joint cost, but along the trade between offsets and pose that the detections
+//! barely see, so the model's own joints come out worse (README, Stage 3).
 
 use super::engine::{FitBatch, FitJob, FitOutcome};
 use super::kinematics::FrameKin;
-use super::options::{StageScope, Terms};
+use super::options::{CalibrationSolve, StageScope, Terms};
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
 use super::system::point_info;
@@ -70,7 +73,7 @@ const MAX_STEPS: usize = 30;
 const STEP_TOL: f64 = 1e-7;
 
 /// The prior sigma of fit point `k`'s offset.
-fn sigma(p: &FitProblem, k: usize) -> f64 {
+pub(super) fn sigma(p: &FitProblem, k: usize) -> f64 {
     if is_hand_keypoint(k) {
         p.opts.sigma_offset_hand
     } else {
@@ -284,18 +287,63 @@ pub fn fit_batch(
     let mut fits: Vec<Result<FitOutcome>> = first.fits;
     let rounds = jobs
         .iter()
-        .filter(|j| j.problem.calibrates())
+        .filter(|j| {
+            j.problem.calibrates()
+                && j.problem.opts.calibration_solve == CalibrationSolve::Alternate
+        })
         .map(|j| j.problem.opts.calibration_rounds)
         .max()
         .unwrap_or(0);
     let trace = std::env::var_os("EHM_FIT_TRACE").is_some();
+    for (i, j) in jobs.iter().enumerate() {
+        let p = j.problem;
+        if !p.calibrates() || p.opts.calibration_solve != CalibrationSolve::Joint {
+            continue;
+        }
+        let Ok(prev) = &fits[i] else { continue };
+        // The last stage again in full, the shape and the first run's noise scales held.
+        let mut q = rerun_of_last_stage(p, &prev.noise_scales);
+        q.opts.stages[0].max_iters = p.opts.stages.last().expect("a stage").max_iters;
+        q.offsets.clone_from(&prev.offsets);
+        let Some(out) = super::joint::calibrate(&q, prev.state.clone()) else {
+            if trace {
+                eprintln!("fit trace: joint calibration: the data support no offset");
+            }
+            continue;
+        };
+        if trace {
+            eprintln!("fit trace: joint calibration: {} offsets free", out.free);
+        }
+        counters.lm_iterations += out.lm.linearizations as u64;
+        counters.lm_proposals += out.lm.solves as u64;
+        let prev = std::mem::replace(
+            &mut fits[i],
+            Err(crate::Error::Numerical("fit: take not fitted".into())),
+        )
+        .expect("fitted");
+        let mut lm = prev.lm;
+        lm.append(out.lm);
+        let mut stages = prev.stages;
+        stages.push(out.stage);
+        fits[i] = Ok(FitOutcome {
+            state: out.state,
+            stages,
+            lm,
+            noise_scales: prev.noise_scales,
+            offsets: out.offsets,
+            hip_adjusted: prev.hip_adjusted,
+        });
+    }
     for round in 0..rounds {
         let mut next = Vec::new();
         let mut idx = Vec::new();
         for (i, j) in jobs.iter().enumerate() {
             let p = j.problem;
             let Ok(prev) = &fits[i] else { continue };
-            if !p.calibrates() || round >= p.opts.calibration_rounds {
+            if !p.calibrates()
+                || p.opts.calibration_solve == CalibrationSolve::Joint
+                || round >= p.opts.calibration_rounds
+            {
                 continue;
             }
             // The terms of the last stage (its re-runs differ only in what they free).

@@ -13,6 +13,7 @@
 pub mod calibrate;
 pub mod engine;
 pub mod init;
+pub mod joint;
 pub mod kinematics;
 pub mod layout;
 pub mod lm;
@@ -25,7 +26,7 @@ pub mod solve;
 pub mod system;
 
 pub use engine::{Counters, FitBatch, FitJob, FitOutcome, StageLog};
-pub use options::{Calibration, FitOptions, PointSet, Stage, StageScope, Terms};
+pub use options::{Calibration, CalibrationSolve, FitOptions, PointSet, Stage, StageScope, Terms};
 pub use problem::{FitData, FitProblem, FitState, PosePrior};
 
 use crate::model::Motion;

@@ -84,6 +84,19 @@ pub enum Calibration {
     Off,
 }
 
+/// How the keypoint calibration minimises its joint cost ([`super::calibrate`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CalibrationSolve {
+    /// Alternating exact block minimisations: the offsets on the host with the pose fixed, then
+    /// the last stage with the offsets fixed, `calibration_rounds` times (either backend).
+    #[default]
+    Alternate,
+    /// The offsets the data support as border unknowns of the exact solve beside the pose, in
+    /// one run of the last stage ([`super::joint`]; the CPU backend only).
+    Joint,
+}
+
 /// What the data terms of a stage use: the robust scale multiplier, the points and the views'
 /// noise scales.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -228,6 +241,9 @@ pub struct FitOptions {
     /// Iterations of the last stage after the second and later estimates (the first runs it in
     /// full).
     pub calibration_iters: usize,
+    /// How the calibration minimises its cost: `alternate` (the default, either backend) or
+    /// `joint` (CPU only).
+    pub calibration_solve: CalibrationSolve,
     /// Keep only the offsets the data support (the Bayesian information criterion,
     /// [`super::calibrate`]); the others stay at their prior means.
     pub offset_selection: bool,
@@ -274,6 +290,7 @@ impl Default for FitOptions {
             calibration_min_frames: 10,
             calibration_rounds: 3,
             calibration_iters: 10,
+            calibration_solve: CalibrationSolve::Alternate,
             offset_selection: true,
             sigma_offset_body: 0.03,
             sigma_offset_hand: 0.01,

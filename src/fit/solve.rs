@@ -21,6 +21,11 @@
 //! unscaled at the end. F_t is kept packed (lower triangle, [`packed`]) and Z_t, X_t row-major
 //! n x 17, as on the GPU. A block that is not positive definite ends the solve with `None`:
 //! Levenberg-Marquardt treats that as a rejected step and raises the damping.
+//!
+//! [`solve_bordered`] solves the same system with a wider border of its own (the keypoint
+//! offsets of [`super::joint`], the betas held), coupled to each frame sparsely: it factors the
+//! frames once and eliminates the border's right-hand sides 15 columns per pass through the same
+//! factors, so its memory stays that of a plain solve (CPU only).
 
 use super::layout::{packed, Active, BETA_DIM, FRAME_DIM, PACKED_DIM, RHS_COLS};
 use super::system::System;
@@ -152,6 +157,12 @@ impl Damped<'_> {
                 }
             }
         }
+        self.absorb_rhs(&es, e, rhs);
+    }
+
+    /// R_t -= E^T Z_p for the couplings `es` (the blocks of E = H_{p,t}) of the eliminated
+    /// neighbour p.
+    fn absorb_rhs(&self, es: &[Matrix3<f64>], e: &Slot, rhs: &mut [f64]) {
         for (b, eb) in es.iter().enumerate() {
             for col in 0..RHS_COLS {
                 let zb = nalgebra::Vector3::from_fn(|r, _| e.z[(3 * b + r) * RHS_COLS + col]);
@@ -180,16 +191,50 @@ impl Damped<'_> {
         z.iter().all(|v| v.is_finite()).then_some(())
     }
 
+    /// Frame t after its eliminated neighbours `prev` (slot and frame), into `out`: with
+    /// [`Pass::Factor`] its damped block absorbs theirs and is factored and inverted (F_t) and
+    /// Z_t = F_t R_t; with [`Pass::Rhs`] only the right-hand sides are eliminated, through the F_t
+    /// a factoring pass left in `out`.
+    fn eliminate_after(
+        &self,
+        t: usize,
+        prev: &[(usize, &Slot)],
+        out: &mut Slot,
+        pass: &Pass,
+    ) -> Option<()> {
+        match pass {
+            Pass::Factor => {
+                let (mut d, mut rhs) = self.frame(t);
+                for &(p, e) in prev {
+                    self.absorb(t, p, e, &mut d, &mut rhs);
+                }
+                self.eliminate(&d, &rhs, out)
+            }
+            Pass::Rhs(rhs_of) => {
+                let n = self.n();
+                let mut rhs = vec![0.0; n * RHS_COLS];
+                rhs_of(t, &mut rhs);
+                for &(p, e) in prev {
+                    let es: Vec<Matrix3<f64>> = (0..self.active.blocks)
+                        .map(|b| self.coupling(p, t, b))
+                        .collect();
+                    self.absorb_rhs(&es, e, &mut rhs);
+                }
+                let z = &mut out.z[..n * RHS_COLS];
+                sym_mul(out.inv, n, &rhs, z);
+                z.iter().all(|v| v.is_finite()).then_some(())
+            }
+        }
+    }
+
     /// Eliminates frames in `order` into their `slots` (slot i for `order[i]`), each absorbing
     /// the one before it.
-    fn sweep(&self, order: &[usize], slots: &mut [Slot]) -> Option<()> {
+    fn sweep(&self, order: &[usize], slots: &mut [Slot], pass: &Pass) -> Option<()> {
         for (i, &t) in order.iter().enumerate() {
-            let (mut d, mut rhs) = self.frame(t);
             let (done, rest) = slots.split_at_mut(i);
-            if let Some(prev) = done.last() {
-                self.absorb(t, order[i - 1], prev, &mut d, &mut rhs);
-            }
-            self.eliminate(&d, &rhs, &mut rest[0])?;
+            let prev: Vec<(usize, &Slot)> =
+                done.last().map(|s| (order[i - 1], s)).into_iter().collect();
+            self.eliminate_after(t, &prev, &mut rest[0], pass)?;
         }
         Some(())
     }
@@ -258,6 +303,78 @@ fn sym_mul(a: &[f64], n: usize, x: &[f64], y: &mut [f64]) {
     }
 }
 
+/// What a pass of [`run`] eliminates: the frames' blocks with their right-hand sides
+/// ([`Damped::frame`]), or only right-hand sides (filled per frame by the function, n x 17
+/// scaled), through the factors a factoring pass left in the buffers.
+enum Pass<'a> {
+    Factor,
+    Rhs(&'a (dyn Fn(usize, &mut [f64]) + Sync)),
+}
+
+impl<'a> Damped<'a> {
+    /// The damped system of `sys` at `lambda` with its scales.
+    fn new(sys: &'a System, lambda: f64) -> Self {
+        let active = sys.active;
+        let n = active.n();
+        let diag_pairs: Vec<usize> = (0..active.blocks)
+            .map(|b| sys.pattern.pair(b, b).expect("diagonal blocks are stored"))
+            .collect();
+        let scale = sys
+            .frames
+            .iter()
+            .map(|fb| {
+                (0..n)
+                    .map(|i| damp(fb.h[9 * diag_pairs[i / 3] + 4 * (i % 3)], lambda).sqrt())
+                    .collect()
+            })
+            .collect();
+        let beta_scale = (0..active.nb())
+            .map(|a| damp(sys.hbb[(a, a)], lambda).sqrt())
+            .collect();
+        Damped {
+            sys,
+            active,
+            scale,
+            beta_scale,
+        }
+    }
+
+    /// One pass over the take's frames: both sweeps at once, the middle frame, and the
+    /// back-substitution, leaving X_t in each slot's Z (and, after [`Pass::Factor`], F_t).
+    fn run(&self, buf: &mut SolveBuffers, pass: &Pass) -> Option<()> {
+        let t_n = self.sys.frames.len();
+        let m = t_n / 2;
+        let top: Vec<usize> = (0..m).collect();
+        let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
+        // Slot t is frame t's; the bottom sweep's slots in its (descending) order.
+        let mut all = slots(&mut buf.inv[..t_n * PACKED_DIM], &mut buf.z[..t_n * Z_DIM]);
+        let mut bottom_slots = all.split_off(m + 1);
+        bottom_slots.reverse();
+        let mut mid = all.pop().expect("a take has a frame");
+        let mut top_slots = all;
+        let (up, down) = rayon::join(
+            || self.sweep(&top, &mut top_slots, pass),
+            || self.sweep(&bottom, &mut bottom_slots, pass),
+        );
+        up?;
+        down?;
+        let mut prev = Vec::new();
+        if let (Some(&p), Some(e)) = (top.last(), top_slots.last()) {
+            prev.push((p, e));
+        }
+        if let (Some(&p), Some(e)) = (bottom.last(), bottom_slots.last()) {
+            prev.push((p, e));
+        }
+        self.eliminate_after(m, &prev, &mut mid, pass)?;
+        let x_mid: &[f64] = mid.z;
+        rayon::join(
+            || self.back(&top, &mut top_slots, m, x_mid),
+            || self.back(&bottom, &mut bottom_slots, m, x_mid),
+        );
+        Some(())
+    }
+}
+
 /// Solves the damped system of `sys` (see the module docs) with buffers of its own; returns the
 /// full step (per frame 159, then 16 betas; inactive entries zero), or `None` when a block is not
 /// positive definite. A fit solving many times uses [`solve_in`].
@@ -265,68 +382,25 @@ pub fn solve(sys: &System, lambda: f64) -> Option<Vec<f64>> {
     solve_in(sys, lambda, &mut SolveBuffers::new(sys.frames.len()))
 }
 
-/// [`solve`] in `buf` (of at least the system's frame count).
-pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec<f64>> {
+/// Checks that `buf` holds the frames of `sys`, and runs the solve single-threaded inside faer.
+fn prepare(sys: &System, buf: &SolveBuffers) {
     // Frame blocks are small: faer's own threading only adds overhead here.
     faer::set_global_parallelism(faer::Par::Seq);
-    let active = sys.active;
-    let (n, nb) = (active.n(), active.nb());
     let t_n = sys.frames.len();
     assert!(
         buf.frames() >= t_n,
         "solve buffers for {} frames, system of {t_n}",
         buf.frames()
     );
-    let diag_pairs: Vec<usize> = (0..active.blocks)
-        .map(|b| sys.pattern.pair(b, b).expect("diagonal blocks are stored"))
-        .collect();
-    let scale = sys
-        .frames
-        .iter()
-        .map(|fb| {
-            (0..n)
-                .map(|i| damp(fb.h[9 * diag_pairs[i / 3] + 4 * (i % 3)], lambda).sqrt())
-                .collect()
-        })
-        .collect();
-    let beta_scale = (0..nb)
-        .map(|a| damp(sys.hbb[(a, a)], lambda).sqrt())
-        .collect();
-    let dmp = Damped {
-        sys,
-        active,
-        scale,
-        beta_scale,
-    };
-    let m = t_n / 2;
-    let top: Vec<usize> = (0..m).collect();
-    let bottom: Vec<usize> = (m + 1..t_n).rev().collect();
-    // Slot t is frame t's; the bottom sweep's slots in its (descending) order.
-    let mut all = slots(&mut buf.inv[..t_n * PACKED_DIM], &mut buf.z[..t_n * Z_DIM]);
-    let mut bottom_slots = all.split_off(m + 1);
-    bottom_slots.reverse();
-    let mut mid = all.pop().expect("a take has a frame");
-    let mut top_slots = all;
-    let (up, down) = rayon::join(
-        || dmp.sweep(&top, &mut top_slots),
-        || dmp.sweep(&bottom, &mut bottom_slots),
-    );
-    up?;
-    down?;
-    let (mut d, mut rhs) = dmp.frame(m);
-    if let (Some(&p), Some(e)) = (top.last(), top_slots.last()) {
-        dmp.absorb(m, p, e, &mut d, &mut rhs);
-    }
-    if let (Some(&p), Some(e)) = (bottom.last(), bottom_slots.last()) {
-        dmp.absorb(m, p, e, &mut d, &mut rhs);
-    }
-    dmp.eliminate(&d, &rhs, &mut mid)?;
-    let x_mid: &[f64] = mid.z;
-    rayon::join(
-        || dmp.back(&top, &mut top_slots, m, x_mid),
-        || dmp.back(&bottom, &mut bottom_slots, m, x_mid),
-    );
-    drop((top_slots, bottom_slots));
+}
+
+/// [`solve`] in `buf` (of at least the system's frame count).
+pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec<f64>> {
+    prepare(sys, buf);
+    let (n, nb) = (sys.active.n(), sys.active.nb());
+    let t_n = sys.frames.len();
+    let dmp = Damped::new(sys, lambda);
+    dmp.run(buf, &Pass::Factor)?;
     // X_t per frame: slot t's Z_t, now solved.
     let x = |t: usize| &buf.z[t * Z_DIM..t * Z_DIM + n * RHS_COLS];
     // Border (scaled): (H_bb + damp - B^T X) db = -g_b - B^T x_g; then frames x = x_g - X db.
@@ -375,4 +449,130 @@ pub fn solve_in(sys: &System, lambda: f64, buf: &mut SolveBuffers) -> Option<Vec
         step[t_n * FRAME_DIM + l] = db[l] / bs[l];
     }
     step.iter().all(|v| v.is_finite()).then_some(step)
+}
+
+/// Unknowns of a take beside its frames and betas, coupled to each frame sparsely: the keypoint
+/// offsets of [`super::joint`] (3 columns per offset). Their share of the normal equations:
+/// per frame the nonzero 3 x 3 blocks of H_{t,w} (frame block `b`, border columns
+/// `3 col .. 3 col + 3`), and per take H_ww (dense) and g_w.
+pub struct Border {
+    /// The border's unknowns.
+    pub width: usize,
+    /// Per frame, its coupling blocks.
+    pub coupling: Vec<Coupling>,
+    /// H_ww.
+    pub h: DMatrix<f64>,
+    /// g_w.
+    pub g: DVector<f64>,
+}
+
+/// A frame's nonzero blocks of H_{t,w}: (frame block, border column group, the 3 x 3 block).
+pub type Coupling = Vec<(usize, usize, Matrix3<f64>)>;
+
+/// Border columns per right-hand-side pass of [`solve_bordered`] (whole groups of 3 within the
+/// 16 border slots of a frame's right-hand sides).
+const PASS_COLS: usize = 15;
+
+/// Solves the damped system of `sys` (its betas inactive) with the extra border `w` exactly:
+/// the frames are factored once (with the gradient); then per pass of [`PASS_COLS`] border
+/// columns their right-hand sides H_{t,w} are eliminated through those factors and folded into
+/// the border's Schur complement S = H_ww + damping - sum_t H_{w,t} A^-1 H_{t,w} (the passes
+/// keep the memory of a plain solve: 17 columns per frame); S dw = -g_w - H_{w,t} x_g; and one
+/// last pass gives the frames' step x = x_g - A^-1 H_{t,w} dw. Returns the full step (as
+/// [`solve`]) and the border's, or `None` where a block is not positive definite.
+pub fn solve_bordered(
+    sys: &System,
+    w: &Border,
+    lambda: f64,
+    buf: &mut SolveBuffers,
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    assert!(!sys.active.betas, "a bordered solve holds the betas");
+    prepare(sys, buf);
+    let n = sys.active.n();
+    let t_n = sys.frames.len();
+    let dmp = Damped::new(sys, lambda);
+    dmp.run(buf, &Pass::Factor)?;
+    let ws: Vec<f64> = (0..w.width)
+        .map(|a| damp(w.h[(a, a)], lambda).sqrt())
+        .collect();
+    // The scaled H_{t,w} block (r, q) of frame t at frame block b and column group g.
+    let scaled = |t: usize, b: usize, g: usize, m: &Matrix3<f64>| {
+        let st = &dmp.scale[t];
+        Matrix3::from_fn(|r, q| m[(r, q)] / (st[3 * b + r] * ws[3 * g + q]))
+    };
+    let x_g: Vec<Vec<f64>> = (0..t_n)
+        .map(|t| {
+            (0..n)
+                .map(|i| buf.z[t * Z_DIM + i * RHS_COLS + BETA_DIM])
+                .collect()
+        })
+        .collect();
+    let mut s = DMatrix::from_fn(w.width, w.width, |a, c| {
+        if a == c {
+            1.0
+        } else {
+            w.h[(a, c)] / (ws[a] * ws[c])
+        }
+    });
+    let mut rw = DVector::from_fn(w.width, |a, _| -w.g[a] / ws[a]);
+    for (t, (coupling, xt)) in w.coupling.iter().zip(&x_g).enumerate() {
+        for &(b, g, ref m) in coupling {
+            let v =
+                scaled(t, b, g, m).transpose() * nalgebra::Vector3::from_fn(|r, _| xt[3 * b + r]);
+            for q in 0..3 {
+                rw[3 * g + q] -= v[q];
+            }
+        }
+    }
+    for c0 in (0..w.width).step_by(PASS_COLS) {
+        let cols = PASS_COLS.min(w.width - c0);
+        let fill = |t: usize, rhs: &mut [f64]| {
+            for &(b, g, ref m) in &w.coupling[t] {
+                if 3 * g < c0 || 3 * g >= c0 + cols {
+                    continue;
+                }
+                let sm = scaled(t, b, g, m);
+                for r in 0..3 {
+                    for q in 0..3 {
+                        rhs[(3 * b + r) * RHS_COLS + 3 * g + q - c0] = sm[(r, q)];
+                    }
+                }
+            }
+        };
+        dmp.run(buf, &Pass::Rhs(&fill))?;
+        for t in 0..t_n {
+            let xt = &buf.z[t * Z_DIM..t * Z_DIM + n * RHS_COLS];
+            for &(b, g, ref m) in &w.coupling[t] {
+                let sm = scaled(t, b, g, m);
+                for c in 0..cols {
+                    let xb = nalgebra::Vector3::from_fn(|r, _| xt[(3 * b + r) * RHS_COLS + c]);
+                    let v = sm.transpose() * xb;
+                    for q in 0..3 {
+                        s[(3 * g + q, c0 + c)] -= v[q];
+                    }
+                }
+            }
+        }
+    }
+    let s = DMatrix::from_fn(w.width, w.width, |a, c| 0.5 * (s[(a, c)] + s[(c, a)]));
+    let dw = s.cholesky()?.solve(&rw);
+    let push = |t: usize, rhs: &mut [f64]| {
+        for &(b, g, ref m) in &w.coupling[t] {
+            let v = scaled(t, b, g, m)
+                * nalgebra::Vector3::new(dw[3 * g], dw[3 * g + 1], dw[3 * g + 2]);
+            for r in 0..3 {
+                rhs[(3 * b + r) * RHS_COLS] += v[r];
+            }
+        }
+    };
+    dmp.run(buf, &Pass::Rhs(&push))?;
+    let mut step = vec![0.0; t_n * FRAME_DIM + BETA_DIM];
+    for t in 0..t_n {
+        for i in 0..n {
+            let y = buf.z[t * Z_DIM + i * RHS_COLS];
+            step[t * FRAME_DIM + i] = (x_g[t][i] - y) / dmp.scale[t][i];
+        }
+    }
+    let sw: Vec<f64> = (0..w.width).map(|a| dw[a] / ws[a]).collect();
+    (step.iter().chain(&sw).all(|v| v.is_finite())).then_some((step, sw))
 }

@@ -101,6 +101,15 @@ impl Backend for GpuBackend {
 
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
         self.ctx.alive()?;
+        if jobs.iter().any(|j| {
+            j.problem.calibrates()
+                && j.problem.opts.calibration_solve == crate::fit::CalibrationSolve::Joint
+        }) {
+            return Err(crate::error::Error::usage(
+                "fit option calibration_solve \"joint\" runs on the CPU backend only (--backend \
+                 cpu); the GPU backend calibrates with \"alternate\"",
+            ));
+        }
         let budget = self.memory_budget();
         crate::fit::calibrate::fit_batch(jobs, &mut |j| {
             fit::fit_batch(&self.ctx, j, budget, progress)
