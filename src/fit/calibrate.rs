@@ -277,7 +277,9 @@ fn chain(a: FitOutcome, b: FitOutcome) -> FitOutcome {
 
 /// Fits every job with `engine` (a backend's batch engine): every stage as given, then the
 /// calibration rounds for the problems that calibrate ([`FitProblem::calibrates`]), those of all
-/// takes in one engine batch per round. The counters of every engine run are summed.
+/// takes in one engine batch per round, or, for those with `calibration_solve` `joint`, the joint
+/// run on the host ([`super::joint::calibrate`]; the GPU backend refuses such jobs). The counters
+/// of every engine run (and the joint runs' iterations) are summed.
 pub fn fit_batch(
     jobs: &[FitJob],
     engine: &mut dyn FnMut(&[FitJob]) -> Result<FitBatch>,
@@ -314,25 +316,23 @@ pub fn fit_batch(
         if trace {
             eprintln!("fit trace: joint calibration: {} offsets free", out.free);
         }
+        // The joint run is host work of its own, outside the engine's counters.
         counters.lm_iterations += out.lm.linearizations as u64;
         counters.lm_proposals += out.lm.solves as u64;
+        let joint = FitOutcome {
+            state: out.state,
+            stages: vec![out.stage],
+            lm: out.lm,
+            noise_scales: prev.noise_scales.clone(),
+            offsets: out.offsets,
+            hip_adjusted: prev.hip_adjusted,
+        };
         let prev = std::mem::replace(
             &mut fits[i],
             Err(crate::Error::Numerical("fit: take not fitted".into())),
         )
         .expect("fitted");
-        let mut lm = prev.lm;
-        lm.append(out.lm);
-        let mut stages = prev.stages;
-        stages.push(out.stage);
-        fits[i] = Ok(FitOutcome {
-            state: out.state,
-            stages,
-            lm,
-            noise_scales: prev.noise_scales,
-            offsets: out.offsets,
-            hip_adjusted: prev.hip_adjusted,
-        });
+        fits[i] = Ok(chain(prev, joint));
     }
     for round in 0..rounds {
         let mut next = Vec::new();
