@@ -71,11 +71,9 @@ pub fn border(
         .collect();
     let mut hw = DMatrix::zeros(width, width);
     let mut gw = DVector::zeros(width);
-    let mut prior = 0.0;
     for (j, &k) in points.iter().enumerate() {
         let s2 = sigma(p, k).powi(2);
         let d = p.offsets[k] - p.offset_prior[k];
-        prior += d.norm_squared() / s2;
         for r in 0..3 {
             hw[(3 * j + r, 3 * j + r)] += 1.0 / s2;
             gw[3 * j + r] += d[r] / s2;
@@ -100,7 +98,7 @@ pub fn border(
             h: hw,
             g: gw,
         },
-        prior,
+        prior_cost(p, points),
     )
 }
 

@@ -495,11 +495,20 @@ pub fn solve_bordered(
     let ws: Vec<f64> = (0..w.width)
         .map(|a| damp(w.h[(a, a)], lambda).sqrt())
         .collect();
-    // The scaled H_{t,w} block (r, q) of frame t at frame block b and column group g.
-    let scaled = |t: usize, b: usize, g: usize, m: &Matrix3<f64>| {
-        let st = &dmp.scale[t];
-        Matrix3::from_fn(|r, q| m[(r, q)] / (st[3 * b + r] * ws[3 * g + q]))
-    };
+    // The scaled H_{t,w} blocks, once for every pass.
+    let coupling: Vec<Coupling> = w
+        .coupling
+        .iter()
+        .zip(&dmp.scale)
+        .map(|(c, st)| {
+            c.iter()
+                .map(|&(b, g, ref m)| {
+                    let sm = Matrix3::from_fn(|r, q| m[(r, q)] / (st[3 * b + r] * ws[3 * g + q]));
+                    (b, g, sm)
+                })
+                .collect()
+        })
+        .collect();
     let x_g: Vec<Vec<f64>> = (0..t_n)
         .map(|t| {
             (0..n)
@@ -515,10 +524,9 @@ pub fn solve_bordered(
         }
     });
     let mut rw = DVector::from_fn(w.width, |a, _| -w.g[a] / ws[a]);
-    for (t, (coupling, xt)) in w.coupling.iter().zip(&x_g).enumerate() {
-        for &(b, g, ref m) in coupling {
-            let v =
-                scaled(t, b, g, m).transpose() * nalgebra::Vector3::from_fn(|r, _| xt[3 * b + r]);
+    for (ct, xt) in coupling.iter().zip(&x_g) {
+        for &(b, g, ref sm) in ct {
+            let v = sm.transpose() * nalgebra::Vector3::from_fn(|r, _| xt[3 * b + r]);
             for q in 0..3 {
                 rw[3 * g + q] -= v[q];
             }
@@ -527,11 +535,10 @@ pub fn solve_bordered(
     for c0 in (0..w.width).step_by(PASS_COLS) {
         let cols = PASS_COLS.min(w.width - c0);
         let fill = |t: usize, rhs: &mut [f64]| {
-            for &(b, g, ref m) in &w.coupling[t] {
+            for &(b, g, ref sm) in &coupling[t] {
                 if 3 * g < c0 || 3 * g >= c0 + cols {
                     continue;
                 }
-                let sm = scaled(t, b, g, m);
                 for r in 0..3 {
                     for q in 0..3 {
                         rhs[(3 * b + r) * RHS_COLS + 3 * g + q - c0] = sm[(r, q)];
@@ -540,10 +547,9 @@ pub fn solve_bordered(
             }
         };
         dmp.run(buf, &Pass::Rhs(&fill))?;
-        for t in 0..t_n {
+        for (t, ct) in coupling.iter().enumerate() {
             let xt = &buf.z[t * Z_DIM..t * Z_DIM + n * RHS_COLS];
-            for &(b, g, ref m) in &w.coupling[t] {
-                let sm = scaled(t, b, g, m);
+            for &(b, g, ref sm) in ct {
                 for c in 0..cols {
                     let xb = nalgebra::Vector3::from_fn(|r, _| xt[(3 * b + r) * RHS_COLS + c]);
                     let v = sm.transpose() * xb;
@@ -557,9 +563,8 @@ pub fn solve_bordered(
     let s = DMatrix::from_fn(w.width, w.width, |a, c| 0.5 * (s[(a, c)] + s[(c, a)]));
     let dw = s.cholesky()?.solve(&rw);
     let push = |t: usize, rhs: &mut [f64]| {
-        for &(b, g, ref m) in &w.coupling[t] {
-            let v = scaled(t, b, g, m)
-                * nalgebra::Vector3::new(dw[3 * g], dw[3 * g + 1], dw[3 * g + 2]);
+        for &(b, g, ref sm) in &coupling[t] {
+            let v = sm * nalgebra::Vector3::new(dw[3 * g], dw[3 * g + 1], dw[3 * g + 2]);
             for r in 0..3 {
                 rhs[(3 * b + r) * RHS_COLS] += v[r];
             }
