@@ -17,6 +17,9 @@
 //! A box on the axis-angle vector is only an approximation of a joint's cone of motion: the ranges
 //! are wide enough for everyday motion and tight where anatomy is (knee, elbow, finger hinges).
 
+use super::skeleton::joint::{
+    BODY_PAIRS, LEFT_HAND_FIRST as LEFT_HAND, RIGHT_HAND_FIRST as RIGHT_HAND,
+};
 use super::NUM_JOINTS;
 use std::sync::LazyLock;
 
@@ -29,22 +32,6 @@ pub const NUM_LIMITED: usize = NUM_JOINTS - 1;
 /// Length of the pose vector the limits apply to: body (63) then left and right hand (45 each),
 /// as in `Motion::pose_body` followed by `Motion::pose_hand`.
 pub const POSE_LEN: usize = 3 * NUM_LIMITED;
-
-/// Left-right pairs of body joints (left first).
-const BODY_PAIRS: [(usize, usize); 8] = [
-    (1, 2),
-    (4, 5),
-    (7, 8),
-    (10, 11),
-    (13, 14),
-    (16, 17),
-    (18, 19),
-    (20, 21),
-];
-
-/// First joint of each hand (left_index1, right_index1).
-const LEFT_HAND: usize = 22;
-const RIGHT_HAND: usize = 37;
 
 /// The joint that mirrors joint `j` across the body's midplane (itself for central joints).
 pub fn mirrored_joint(j: usize) -> usize {

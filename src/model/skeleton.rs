@@ -113,6 +113,18 @@ pub mod joint {
     pub const LEFT_HAND_FIRST: usize = 22;
     /// First joint of the right hand (right_index1).
     pub const RIGHT_HAND_FIRST: usize = 37;
+    /// The body's left-right pairs of joints (left first): hips, knees, ankles, feet, collars,
+    /// shoulders, elbows, wrists. The hands pair joint for joint from their first joints.
+    pub const BODY_PAIRS: [(usize, usize); 8] = [
+        (LEFT_HIP, RIGHT_HIP),
+        (LEFT_KNEE, RIGHT_KNEE),
+        (LEFT_ANKLE, RIGHT_ANKLE),
+        (LEFT_FOOT, RIGHT_FOOT),
+        (LEFT_COLLAR, RIGHT_COLLAR),
+        (LEFT_SHOULDER, RIGHT_SHOULDER),
+        (LEFT_ELBOW, RIGHT_ELBOW),
+        (LEFT_WRIST, RIGHT_WRIST),
+    ];
 }
 
 /// The 21 vertex keypoints appended after the 52 joints (smplx `VertexJointSelector`, 'smplh'

@@ -83,16 +83,7 @@ fn design_joints() -> [V3; NUM_JOINTS] {
     }
     // Mirror to the right side.
     let mirror = |v: V3| V3::new(-v.x, v.y, v.z);
-    for (l, r) in [
-        (1, 2),
-        (4, 5),
-        (7, 8),
-        (10, 11),
-        (13, 14),
-        (16, 17),
-        (18, 19),
-        (20, 21),
-    ] {
+    for (l, r) in joint::BODY_PAIRS {
         j[r] = mirror(j[l]);
     }
     for k in 0..15 {

@@ -20,32 +20,9 @@ pub struct Run {
     pub takes: usize,
     /// Wall time of the fits (kernel compilation excluded, see `compile_seconds`).
     pub seconds: f64,
-    /// Linearisations over all takes.
-    pub lm_iterations: u64,
-    /// Damped solves over all takes, rejected ones included.
-    pub lm_proposals: u64,
-    /// Iterations of an iterative linear solver (the solve is exact).
-    pub pcg_iterations: u64,
-    /// Compute dispatches recorded.
-    pub dispatches: u64,
-    /// Queue submissions.
-    pub submits: u64,
-    /// Blocking host waits.
-    pub host_waits: u64,
-    /// Bytes uploaded.
-    pub bytes_uploaded: u64,
-    /// Bytes read back.
-    pub bytes_read_back: u64,
-    /// Of `bytes_uploaded`, what went up before the first iteration (the takes' data).
-    pub setup_bytes_uploaded: u64,
-    /// Of `bytes_read_back`, the fitted states read at the end.
-    pub result_bytes_read_back: u64,
-    /// Buffers created before the first iteration.
-    pub setup_buffers: u64,
-    /// Buffers created after the first iteration began.
-    pub buffers_created: u64,
-    /// Bind groups created after the first iteration began.
-    pub bind_groups_created: u64,
+    /// The engine's counters over the batch (their fields at the top level of the JSON).
+    #[serde(flatten)]
+    pub counters: Counters,
     /// CPU: peak host memory of the fit per frame; GPU: device buffer bytes per frame.
     pub bytes_per_frame: u64,
     /// Mean over takes of the body MPJPE (17 COCO joints), mm.
@@ -191,19 +168,7 @@ pub fn run(a: &BenchArgs, bs: &[Box<dyn Backend>], frames: usize) -> Result<()> 
             frames,
             takes: a.takes,
             seconds,
-            lm_iterations: c.lm_iterations,
-            lm_proposals: c.lm_proposals,
-            pcg_iterations: c.pcg_iterations,
-            dispatches: c.dispatches,
-            submits: c.submits,
-            host_waits: c.host_waits,
-            bytes_uploaded: c.bytes_uploaded,
-            bytes_read_back: c.bytes_read_back,
-            setup_bytes_uploaded: c.setup_bytes_uploaded,
-            result_bytes_read_back: c.result_bytes_read_back,
-            setup_buffers: c.setup_buffers,
-            buffers_created: c.buffers_created,
-            bind_groups_created: c.bind_groups_created,
+            counters: c,
             bytes_per_frame,
             mpjpe_body_mm: body / a.takes as f64,
             mpjpe_hands_mm: hands / a.takes as f64,
@@ -233,29 +198,30 @@ fn print_runs(runs: &[Run]) {
         "up B/it", "back B/it", "buf>1st", "bg>1st", "B/frame", "body mm", "hand mm"
     );
     for r in runs {
-        let it = r.lm_iterations.max(1) as f64;
+        let c = &r.counters;
+        let it = c.lm_iterations.max(1) as f64;
         println!(
             "{:<w$} {:>9.3} {:>10.1} {:>6} {:>6} {:>10.1} {:>9.2} {:>9.2} {:>12.0} {:>12.0} {:>8} {:>8} {:>10} {:>7.2} {:>7.2}",
             r.backend,
             r.seconds,
             (r.frames * r.takes) as f64 / r.seconds,
-            r.lm_iterations,
-            r.lm_proposals,
-            r.dispatches as f64 / it,
-            r.submits as f64 / it,
-            r.host_waits as f64 / it,
-            (r.bytes_uploaded - r.setup_bytes_uploaded) as f64 / it,
-            (r.bytes_read_back - r.result_bytes_read_back) as f64 / it,
-            r.buffers_created,
-            r.bind_groups_created,
+            c.lm_iterations,
+            c.lm_proposals,
+            c.dispatches as f64 / it,
+            c.submits as f64 / it,
+            c.host_waits as f64 / it,
+            (c.bytes_uploaded - c.setup_bytes_uploaded) as f64 / it,
+            (c.bytes_read_back - c.result_bytes_read_back) as f64 / it,
+            c.buffers_created,
+            c.bind_groups_created,
             r.bytes_per_frame,
             r.mpjpe_body_mm,
             r.mpjpe_hands_mm
         );
-        if r.setup_bytes_uploaded + r.result_bytes_read_back > 0 {
+        if c.setup_bytes_uploaded + c.result_bytes_read_back > 0 {
             println!(
                 "  ({}: besides, {} B of take data uploaded before the first iteration and {} B of fitted states read at the end)",
-                r.backend, r.setup_bytes_uploaded, r.result_bytes_read_back
+                r.backend, c.setup_bytes_uploaded, c.result_bytes_read_back
             );
         }
         if r.compile_seconds > 0.05 {
