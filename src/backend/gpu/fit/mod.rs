@@ -240,6 +240,22 @@ struct Pass {
     steps: Option<Vec<wgpu::BindGroup>>,
 }
 
+impl Pass {
+    /// Records this pass's dispatch at `step` (its bind group 1 where it is stepped); `args`
+    /// holds the indirect arguments.
+    fn record(&self, cp: &mut wgpu::ComputePass, args: &wgpu::Buffer, step: Option<usize>) {
+        cp.set_pipeline(&self.kernel.pipeline);
+        cp.set_bind_group(0, &self.bind, &[]);
+        if let (Some(s), Some(steps)) = (step, &self.steps) {
+            cp.set_bind_group(1, &steps[s], &[]);
+        }
+        match self.groups {
+            Groups::Indirect(off) => cp.dispatch_workgroups_indirect(args, off),
+            Groups::Direct(n) => cp.dispatch_workgroups(n, 1, 1),
+        }
+    }
+}
+
 /// What a round records: single passes, and groups of stepped passes recorded step by step
 /// (every pass of the group at step 0, then at step 1, ...).
 enum Phase {
@@ -742,15 +758,7 @@ impl<'a> Engine<'a> {
                     label: Some("fit profile"),
                     timestamp_writes: None,
                 });
-                cp.set_pipeline(&p.kernel.pipeline);
-                cp.set_bind_group(0, &p.bind, &[]);
-                if let (Some(s), Some(steps)) = (step, &p.steps) {
-                    cp.set_bind_group(1, &steps[s], &[]);
-                }
-                match p.groups {
-                    Groups::Indirect(off) => cp.dispatch_workgroups_indirect(&self.b.args, off),
-                    Groups::Direct(n) => cp.dispatch_workgroups(n, 1, 1),
-                }
+                p.record(&mut cp, &self.b.args, step);
             }
             self.ctx.submit_wait(enc)?;
             let dt = t0.elapsed().as_secs_f64();
@@ -766,13 +774,22 @@ impl<'a> Engine<'a> {
             }
             Ok(())
         };
+        self.each_pass(&mut one)
+    }
+
+    /// Calls `f` with every pass of a round in recording order, and its step; stops at its
+    /// first error.
+    fn each_pass<E>(
+        &self,
+        f: &mut dyn FnMut(&Pass, Option<usize>) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), E> {
         for phase in &self.passes {
             match phase {
-                Phase::Once(p) => one(p, None)?,
+                Phase::Once(p) => f(p, None)?,
                 Phase::Steps(ps) => {
                     for s in 0..self.n_steps {
                         for p in ps {
-                            one(p, Some(s))?;
+                            f(p, Some(s))?;
                         }
                     }
                 }
@@ -787,30 +804,11 @@ impl<'a> Engine<'a> {
             timestamp_writes: None,
         });
         let mut n = 0;
-        let mut go = |cp: &mut wgpu::ComputePass, p: &Pass, step: Option<usize>| {
-            cp.set_pipeline(&p.kernel.pipeline);
-            cp.set_bind_group(0, &p.bind, &[]);
-            if let (Some(s), Some(steps)) = (step, &p.steps) {
-                cp.set_bind_group(1, &steps[s], &[]);
-            }
-            match p.groups {
-                Groups::Indirect(off) => cp.dispatch_workgroups_indirect(&self.b.args, off),
-                Groups::Direct(n) => cp.dispatch_workgroups(n, 1, 1),
-            }
+        let Ok(()) = self.each_pass::<std::convert::Infallible>(&mut |p, step| {
+            p.record(&mut cp, &self.b.args, step);
             n += 1;
-        };
-        for phase in &self.passes {
-            match phase {
-                Phase::Once(p) => go(&mut cp, p, None),
-                Phase::Steps(ps) => {
-                    for s in 0..self.n_steps {
-                        for p in ps {
-                            go(&mut cp, p, Some(s));
-                        }
-                    }
-                }
-            }
-        }
+            Ok(())
+        });
         drop(cp);
         self.ctx.count_dispatches(n);
     }
