@@ -750,7 +750,7 @@ impl<'a> Engine<'a> {
     /// Runs one round pass by pass, waiting after each, and adds each kernel's wall time to
     /// `times` (EHM_FIT_PROFILE; on a software adapter this is the kernel's own time).
     fn profile_round(&self, times: &mut Vec<(String, f64, usize)>) -> Result<()> {
-        let mut one = |p: &Pass, step: Option<usize>| -> Result<()> {
+        let one = |p: &Pass, step: Option<usize>| -> Result<()> {
             let t0 = std::time::Instant::now();
             let mut enc = self.ctx.encoder();
             {
@@ -774,15 +774,15 @@ impl<'a> Engine<'a> {
             }
             Ok(())
         };
-        self.each_pass(&mut one)
+        self.each_pass(one)
     }
 
     /// Calls `f` with every pass of a round in recording order, and its step; stops at its
     /// first error.
-    fn each_pass<E>(
-        &self,
-        f: &mut dyn FnMut(&Pass, Option<usize>) -> std::result::Result<(), E>,
-    ) -> std::result::Result<(), E> {
+    fn each_pass<E, F>(&self, mut f: F) -> std::result::Result<(), E>
+    where
+        F: FnMut(&Pass, Option<usize>) -> std::result::Result<(), E>,
+    {
         for phase in &self.passes {
             match phase {
                 Phase::Once(p) => f(p, None)?,
@@ -804,7 +804,7 @@ impl<'a> Engine<'a> {
             timestamp_writes: None,
         });
         let mut n = 0;
-        let Ok(()) = self.each_pass::<std::convert::Infallible>(&mut |p, step| {
+        let Ok(()) = self.each_pass::<std::convert::Infallible, _>(|p, step| {
             p.record(&mut cp, &self.b.args, step);
             n += 1;
             Ok(())
