@@ -113,20 +113,37 @@ def main():
     ap.add_argument("--time-offset", action="append", default=[])
     ap.add_argument("--smooth", type=float, default=0.0)
     a = ap.parse_args()
-    views = sorted(os.listdir(os.path.join(a.take, "keypoints2d")))
+    folder = os.path.join(a.take, "keypoints2d")
+    if not os.path.isdir(folder):
+        sys.exit(f"{folder}: no such folder (one subfolder of OpenPose JSON per view)")
+    views = sorted(os.listdir(folder))
     if len(a.fits) != len(views):
         sys.exit(f"{len(views)} views ({', '.join(views)}) but {len(a.fits)} fits")
-    calib = tomllib.load(open(glob.glob(os.path.join(a.take, "Calib*.toml"))[0], "rb"))
+    tomls = glob.glob(os.path.join(a.take, "Calib*.toml"))
+    if not tomls:
+        sys.exit(f"{a.take}: no Calib*.toml")
+    calib = tomllib.load(open(tomls[0], "rb"))
     by_key = {key(k): v for k, v in calib.items() if isinstance(v, dict) and "matrix" in v}
+    missing = [v for v in views if key(v) not in by_key]
+    if missing:
+        sys.exit(f"{tomls[0]}: no camera for view(s) {', '.join(missing)}")
     cams = [Camera(by_key[key(v)]) for v in views]
     det = load_detections(a.take, views)
     for spec in a.time_offset:
-        name, frames = spec.split("=")
-        resample(det, views.index(name), float(frames))
+        name, _, frames = spec.partition("=")
+        if name not in views:
+            sys.exit(f"--time-offset {spec}: expected VIEW=FRAMES with VIEW one of {', '.join(views)}")
+        try:
+            resample(det, views.index(name), float(frames))
+        except ValueError:
+            sys.exit(f"--time-offset {spec}: FRAMES is not a number")
     frames = det.shape[0]
     plain, moved = [], []
     for h, fit in enumerate(a.fits):
-        p = np.load(fit)["joints3d"][0][:frames]
+        try:
+            p = np.load(fit)["joints3d"][0][:frames]
+        except (OSError, KeyError, ValueError) as e:
+            sys.exit(f"{fit}: not a fit.npz with joints3d ({e})")
         if p.shape[0] < frames:
             sys.exit(f"{fit}: {p.shape[0]} frames, the take has {frames}")
         seen = det[:, h, :, 2] > a.min_conf
