@@ -3,48 +3,12 @@
 
 mod common;
 
+use common::cli::{arg as s, command as ehm, ok, run};
 use common::Need;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 
-fn ehm() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ehm-gpu"));
-    c.env(
-        "XDG_RUNTIME_DIR",
-        std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp".into()),
-    )
-    .env_remove("SLURM_ARRAY_TASK_ID")
-    .env_remove("SLURM_ARRAY_TASK_COUNT");
-    c
-}
-
-fn run(args: &[&str]) -> Output {
-    let out = ehm().args(args).output().expect("run ehm-gpu");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !err.contains("panicked"),
-        "ehm-gpu {args:?} panicked:\n{err}"
-    );
-    out
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "ehm-gpu {args:?} failed:\n{text}");
-    text
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// Synthetic takes `names[i]` (seed i + 1) of `frames` frames and 3 views under `dir`.
 fn synth_takes(dir: &Path, names: &[&str], frames: usize) {
     for (i, n) in names.iter().enumerate() {
         let seed = (i + 1).to_string();

@@ -2,31 +2,9 @@
 
 mod common;
 
+use common::cli::{arg as s, fails, ok};
 use common::Need;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn ehm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ehm-gpu"))
-        .args(args)
-        .env(
-            "XDG_RUNTIME_DIR",
-            std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp".into()),
-        )
-        .output()
-        .expect("run ehm-gpu")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = ehm(args);
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "ehm-gpu {args:?} failed:\n{text}");
-    text
-}
 
 /// `ehm-gpu fit --take TAKE --out OUT --backend cpu EXTRA...`, which must succeed; its output.
 fn fit_cpu(take: &Path, out: &Path, extra: &[&str]) -> String {
@@ -41,21 +19,6 @@ fn fit_cpu(take: &Path, out: &Path, extra: &[&str]) -> String {
     ];
     args.extend_from_slice(extra);
     ok(&args)
-}
-
-fn fails(args: &[&str]) -> String {
-    let out = ehm(args);
-    let text = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "ehm-gpu {args:?} should fail");
-    assert!(
-        !text.contains("panicked"),
-        "ehm-gpu {args:?} panicked:\n{text}"
-    );
-    text
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// `ehm-gpu synth --out TAKE --frames FRAMES --views VIEWS --seed SEED`, which must succeed.

@@ -5,29 +5,18 @@
 
 mod common;
 
+use common::cli::run_with as ehm;
 use common::Need;
 use ehm_gpu::backend::CpuBackend;
 use ehm_gpu::detect::{self, config::Config, DetectOptions};
 use ehm_gpu::model::skeleton::kp;
 use ehm_gpu::progress::Progress;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 const MODELS: &str = "models/mediapipe";
 const DATA: &str = "data/pose2sim_static";
 const ASTRONAUT: &str = "data/images/astronaut.png";
-
-fn ehm(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ehm-gpu"));
-    c.args(args).env(
-        "XDG_RUNTIME_DIR",
-        std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp".into()),
-    );
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c.output().expect("run ehm-gpu")
-}
 
 fn models_dir() -> PathBuf {
     common::shared_path(MODELS).parent().unwrap().to_path_buf()

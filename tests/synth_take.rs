@@ -1,5 +1,8 @@
 //! Synthetic takes written to disk open with `Take::open` and give back what was generated.
 
+mod common;
+
+use common::cli::run as cli;
 use ehm_gpu::geometry::camera::{Camera, Distortion};
 use ehm_gpu::io::ego_pose::{Annotation, Part};
 use ehm_gpu::io::manifest::TakeManifest;
@@ -10,7 +13,6 @@ use ehm_gpu::take::{KeypointSpace, Take};
 use nalgebra::{Vector2, Vector3};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
 use std::sync::OnceLock;
 
 fn model() -> &'static SmplhModel {
@@ -346,13 +348,6 @@ fn same_seed_same_bytes() {
     ] {
         assert_ne!(a[f], c[f], "{f} is the same for another seed");
     }
-}
-
-fn cli(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_ehm-gpu"))
-        .args(args)
-        .output()
-        .expect("run ehm-gpu")
 }
 
 #[test]
