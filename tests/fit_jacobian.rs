@@ -170,6 +170,68 @@ fn frame_kinematics_match_skinning() {
     }
 }
 
+/// The normal equations of `sys` over its active unknowns, assembled densely, with `extra` more
+/// (zero) rows and columns after them: H, g, and each of the active unknowns' index in a full
+/// step (per frame, then the betas).
+fn dense_system(
+    sys: &system::System,
+    frames: usize,
+    active: &Active,
+    extra: usize,
+) -> (nalgebra::DMatrix<f64>, nalgebra::DVector<f64>, Vec<usize>) {
+    let fidx = active.frame_indices();
+    let mut gi: Vec<usize> = Vec::new();
+    for t in 0..frames {
+        gi.extend(fidx.iter().map(|i| t * FRAME_DIM + i));
+    }
+    if active.betas {
+        gi.extend((0..16).map(|l| frames * FRAME_DIM + l));
+    }
+    let nf = frames * FRAME_DIM;
+    let get = |a: usize, b: usize| -> f64 {
+        let (ta, ia, tb, ib) = (a / FRAME_DIM, a % FRAME_DIM, b / FRAME_DIM, b % FRAME_DIM);
+        match (a >= nf, b >= nf) {
+            (true, true) => sys.hbb[(a - nf, b - nf)],
+            (false, true) => sys.frames[ta].hb[ia * 16 + (b - nf)],
+            (true, false) => sys.frames[tb].hb[ib * 16 + (a - nf)],
+            (false, false) if ta == tb => sys.h(ta, ia, ib),
+            (false, false) if ta + 1 == tb && ia / 3 == ib / 3 => {
+                sys.off[ta][ia / 3][(ia % 3, ib % 3)]
+            }
+            (false, false) if tb + 1 == ta && ia / 3 == ib / 3 => {
+                sys.off[tb][ia / 3][(ib % 3, ia % 3)]
+            }
+            _ => 0.0,
+        }
+    };
+    let n = gi.len();
+    let h = nalgebra::DMatrix::from_fn(n + extra, n + extra, |r, c| {
+        if r < n && c < n {
+            get(gi[r], gi[c])
+        } else {
+            0.0
+        }
+    });
+    let g = nalgebra::DVector::from_fn(n + extra, |r, _| match gi.get(r) {
+        Some(&a) if a >= nf => sys.gb[a - nf],
+        Some(&a) => sys.frames[a / FRAME_DIM].g[a % FRAME_DIM],
+        None => 0.0,
+    });
+    (h, g, gi)
+}
+
+/// The solution of H x = -g damped as the block solve damps it (the diagonal times 1 + lambda).
+fn dense_damped_solve(
+    mut h: nalgebra::DMatrix<f64>,
+    g: &nalgebra::DVector<f64>,
+    lambda: f64,
+) -> nalgebra::DVector<f64> {
+    for i in 0..h.nrows() {
+        h[(i, i)] = h[(i, i)] * (1.0 + lambda) + 1e-9;
+    }
+    h.lu().solve(&(-g)).unwrap()
+}
+
 #[test]
 fn block_solve_matches_a_dense_solve() {
     let model = synth::model(4);
@@ -184,49 +246,13 @@ fn block_solve_matches_a_dense_solve() {
             let lambda = 0.01;
             let step = ehm_gpu::fit::solve::solve(&sys, lambda).unwrap();
             // Dense assembly of the same damped system over the active unknowns.
-            let fidx = active.frame_indices();
-            let mut gi: Vec<usize> = Vec::new();
-            for t in 0..frames {
-                gi.extend(fidx.iter().map(|i| t * FRAME_DIM + i));
-            }
-            if active.betas {
-                gi.extend((0..16).map(|l| frames * FRAME_DIM + l));
-            }
             assert!(sys
                 .frames
                 .iter()
                 .all(|f| f.h.len() == 9 * sys.pattern.num_pairs()));
+            let (h, g, gi) = dense_system(&sys, frames, &active, 0);
             let n = gi.len();
-            let get = |a: usize, b: usize| -> f64 {
-                let (ta, ia, tb, ib) = (a / FRAME_DIM, a % FRAME_DIM, b / FRAME_DIM, b % FRAME_DIM);
-                let nf = frames * FRAME_DIM;
-                match (a >= nf, b >= nf) {
-                    (true, true) => sys.hbb[(a - nf, b - nf)],
-                    (false, true) => sys.frames[ta].hb[ia * 16 + (b - nf)],
-                    (true, false) => sys.frames[tb].hb[ib * 16 + (a - nf)],
-                    (false, false) if ta == tb => sys.h(ta, ia, ib),
-                    (false, false) if ta + 1 == tb && ia / 3 == ib / 3 => {
-                        sys.off[ta][ia / 3][(ia % 3, ib % 3)]
-                    }
-                    (false, false) if tb + 1 == ta && ia / 3 == ib / 3 => {
-                        sys.off[tb][ia / 3][(ib % 3, ia % 3)]
-                    }
-                    _ => 0.0,
-                }
-            };
-            let mut h = nalgebra::DMatrix::from_fn(n, n, |r, c| get(gi[r], gi[c]));
-            for i in 0..n {
-                h[(i, i)] = h[(i, i)] * (1.0 + lambda) + 1e-9;
-            }
-            let g = nalgebra::DVector::from_fn(n, |r, _| {
-                let a = gi[r];
-                if a >= frames * FRAME_DIM {
-                    sys.gb[a - frames * FRAME_DIM]
-                } else {
-                    sys.frames[a / FRAME_DIM].g[a % FRAME_DIM]
-                }
-            });
-            let x = h.lu().solve(&(-g)).unwrap();
+            let x = dense_damped_solve(h, &g, lambda);
             let worst = (0..n)
                 .map(|r| (x[r] - step[gi[r]]).abs() / (1e-9 + x.amax()))
                 .fold(0.0, f64::max);
@@ -423,23 +449,10 @@ fn offsets_in_the_border_match_finite_differences_and_a_dense_solve() {
     let lambda = 0.01;
     let (step, dw) =
         solve::solve_bordered(&sys, &w, lambda, &mut solve::SolveBuffers::new(frames)).unwrap();
-    let fidx = active.frame_indices();
-    let nf = fidx.len();
-    let n = frames * nf + w.width;
-    let mut h = nalgebra::DMatrix::<f64>::zeros(n, n);
-    let mut g = nalgebra::DVector::<f64>::zeros(n);
+    let (mut h, mut g, gi) = dense_system(&sys, frames, &active, w.width);
+    let nf = active.frame_indices().len();
+    let n = gi.len() + w.width;
     for t in 0..frames {
-        for (r, &ia) in fidx.iter().enumerate() {
-            g[t * nf + r] = sys.frames[t].g[ia];
-            for (c, &ib) in fidx.iter().enumerate() {
-                h[(t * nf + r, t * nf + c)] = sys.h(t, ia, ib);
-                if t + 1 < frames && ia / 3 == ib / 3 {
-                    let v = sys.off[t][ia / 3][(ia % 3, ib % 3)];
-                    h[(t * nf + r, (t + 1) * nf + c)] = v;
-                    h[((t + 1) * nf + c, t * nf + r)] = v;
-                }
-            }
-        }
         for &(b, gj, ref m) in &w.coupling[t] {
             for r in 0..3 {
                 for q in 0..3 {
@@ -456,13 +469,10 @@ fn offsets_in_the_border_match_finite_differences_and_a_dense_solve() {
             h[(frames * nf + a, frames * nf + c)] = w.h[(a, c)];
         }
     }
-    for i in 0..n {
-        h[(i, i)] = h[(i, i)] * (1.0 + lambda) + 1e-9;
-    }
-    let x = h.lu().solve(&(-g)).unwrap();
+    let x = dense_damped_solve(h, &g, lambda);
     let got = |r: usize| {
         if r < frames * nf {
-            step[(r / nf) * FRAME_DIM + fidx[r % nf]]
+            step[gi[r]]
         } else {
             dw[r - frames * nf]
         }

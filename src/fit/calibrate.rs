@@ -25,7 +25,7 @@
 
 use super::engine::{FitBatch, FitJob, FitOutcome};
 use super::kinematics::FrameKin;
-use super::options::{CalibrationSolve, StageScope, Terms};
+use super::options::{StageScope, Terms};
 use super::points::{HEAD, NUM_POINTS};
 use super::problem::{FitProblem, FitState};
 use super::system::point_info;
@@ -275,6 +275,16 @@ fn chain(a: FitOutcome, b: FitOutcome) -> FitOutcome {
     }
 }
 
+/// Makes the fitted `slot` the chain of its outcome and `next` (`next`'s error, if it failed).
+fn append(slot: &mut Result<FitOutcome>, next: Result<FitOutcome>) {
+    let prev = std::mem::replace(
+        slot,
+        Err(crate::Error::Numerical("fit: take not fitted".into())),
+    )
+    .expect("only fitted takes are run again");
+    *slot = next.map(|o| chain(prev, o));
+}
+
 /// Fits every job with `engine` (a backend's batch engine): every stage as given, then the
 /// calibration rounds for the problems that calibrate ([`FitProblem::calibrates`]), those of all
 /// takes in one engine batch per round, or, for those with `calibration_solve` `joint`, the joint
@@ -289,17 +299,14 @@ pub fn fit_batch(
     let mut fits: Vec<Result<FitOutcome>> = first.fits;
     let rounds = jobs
         .iter()
-        .filter(|j| {
-            j.problem.calibrates()
-                && j.problem.opts.calibration_solve == CalibrationSolve::Alternate
-        })
+        .filter(|j| j.problem.calibrates() && !j.problem.calibrates_jointly())
         .map(|j| j.problem.opts.calibration_rounds)
         .max()
         .unwrap_or(0);
     let trace = std::env::var_os("EHM_FIT_TRACE").is_some();
     for (i, j) in jobs.iter().enumerate() {
         let p = j.problem;
-        if !p.calibrates() || p.opts.calibration_solve != CalibrationSolve::Joint {
+        if !p.calibrates_jointly() {
             continue;
         }
         let Ok(prev) = &fits[i] else { continue };
@@ -327,12 +334,7 @@ pub fn fit_batch(
             offsets: out.offsets,
             hip_adjusted: prev.hip_adjusted,
         };
-        let prev = std::mem::replace(
-            &mut fits[i],
-            Err(crate::Error::Numerical("fit: take not fitted".into())),
-        )
-        .expect("fitted");
-        fits[i] = Ok(chain(prev, joint));
+        append(&mut fits[i], Ok(joint));
     }
     for round in 0..rounds {
         let mut next = Vec::new();
@@ -340,10 +342,7 @@ pub fn fit_batch(
         for (i, j) in jobs.iter().enumerate() {
             let p = j.problem;
             let Ok(prev) = &fits[i] else { continue };
-            if !p.calibrates()
-                || p.opts.calibration_solve == CalibrationSolve::Joint
-                || round >= p.opts.calibration_rounds
-            {
+            if !p.calibrates() || p.calibrates_jointly() || round >= p.opts.calibration_rounds {
                 continue;
             }
             // The terms of the last stage (its re-runs differ only in what they free).
@@ -387,12 +386,7 @@ pub fn fit_batch(
         counters += b.counters;
         drop(run);
         for (i, f) in idx.into_iter().zip(b.fits) {
-            let prev = std::mem::replace(
-                &mut fits[i],
-                Err(crate::Error::Numerical("fit: take not fitted".into())),
-            )
-            .expect("fitted");
-            fits[i] = f.map(|o| chain(prev, o));
+            append(&mut fits[i], f);
         }
     }
     Ok(FitBatch { fits, counters })

@@ -293,6 +293,12 @@ impl FitProblem {
         self.opts.calibrates(self.frames)
     }
 
+    /// Whether the keypoint calibration runs on this take as one joint solve
+    /// (`calibration_solve` `joint`, [`super::joint`]) rather than the alternation.
+    pub fn calibrates_jointly(&self) -> bool {
+        self.calibrates() && self.opts.calibration_solve == super::options::CalibrationSolve::Joint
+    }
+
     /// Whether the points are hip-adjusted (the option, unless the calibration replaces it).
     pub fn hip_adjusted(&self) -> bool {
         self.opts.hip_adjust && !self.calibrates()

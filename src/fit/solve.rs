@@ -232,9 +232,8 @@ impl Damped<'_> {
     fn sweep(&self, order: &[usize], slots: &mut [Slot], pass: &Pass) -> Option<()> {
         for (i, &t) in order.iter().enumerate() {
             let (done, rest) = slots.split_at_mut(i);
-            let prev: Vec<(usize, &Slot)> =
-                done.last().map(|s| (order[i - 1], s)).into_iter().collect();
-            self.eliminate_after(t, &prev, &mut rest[0], pass)?;
+            let prev = done.last().map(|s| (order[i - 1], s));
+            self.eliminate_after(t, prev.as_slice(), &mut rest[0], pass)?;
         }
         Some(())
     }

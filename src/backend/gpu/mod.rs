@@ -101,10 +101,7 @@ impl Backend for GpuBackend {
 
     fn fit_batch(&self, jobs: &[FitJob], progress: &Progress) -> Result<FitBatch> {
         self.ctx.alive()?;
-        if jobs.iter().any(|j| {
-            j.problem.calibrates()
-                && j.problem.opts.calibration_solve == crate::fit::CalibrationSolve::Joint
-        }) {
+        if jobs.iter().any(|j| j.problem.calibrates_jointly()) {
             return Err(crate::error::Error::usage(
                 "fit option calibration_solve \"joint\" runs on the CPU backend only (--backend \
                  cpu); the GPU backend calibrates with \"alternate\"",
