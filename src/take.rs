@@ -141,6 +141,8 @@ pub struct Take {
     /// The body layout the keypoint files were read in (all but BODY_25: COCO-style hips; BODY_25B
     /// and COCO-17 have no neck or mid-hip).
     pub body_layout: openpose::BodyLayout,
+    /// The detector take.json declares (`detector`; `None` where it declares none or `auto`).
+    pub detector: Option<crate::io::manifest::Detector>,
     /// How the views' clocks are to be aligned (take.json `sync`; default auto for a take
     /// folder, off for an Ego-Exo4D release take, whose views the release synchronises).
     pub sync: SyncSpec,
@@ -1251,6 +1253,10 @@ impl Take {
             gt_motion: p.gt_motion,
             warnings: p.warnings,
             body_layout,
+            detector: p
+                .manifest
+                .detector
+                .filter(|&d| d != crate::io::manifest::Detector::Auto),
             sync: p.manifest.sync.clone().unwrap_or(match p.frames_dir {
                 Some(_) => SyncSpec::Mode(SyncMode::Auto),
                 None => SyncSpec::Mode(SyncMode::Off),

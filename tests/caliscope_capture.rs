@@ -155,17 +155,19 @@ fn opens_with_caliscopes_cameras() {
 }
 
 /// Leave one camera out on a capture calibrated to 1.5 px, where the views' disagreement is the
-/// detector's: the fit covers the held-out detections (all but 0.02%), including the hips and legs
+/// detector's: the fit covers the held-out detections (all but a few feet), including the hips and legs
 /// that only one other view sees (the initialisation then starts from the shoulders and the head), and its
 /// pooled median is at least 10% below the plain weighted DLT's at the DLT's lower coverage, and
-/// so is its median like for like (README: 29.2 against 35.6 px, 24.8 against 34.6).
+/// so is its median like for like (README: 28.2 against 35.6 px, 24.3 against 34.6, with
+/// MediaPipe's defaults, which its BlazePose-33 points select).
 fn leave_one_out_beats_the_dlt() {
     let (_d, dir) = take_dir();
     let take = ehm_gpu::pipeline::open_take_inputs(&dir).unwrap();
     let r = common::hold_out(&take);
     assert_eq!(r.views.len(), 4);
     let o = &r.overall;
-    // All but the few feet the fit puts behind a held-out camera (10 of 46,252).
+    // All but the few feet the fit may put behind a held-out camera (10 of 46,252 with the
+    // paper's smoothing, none with MediaPipe's).
     assert!(o.fit_coverage > 0.999, "{o:?}");
     assert!(o.dlt_coverage < 0.95, "{o:?}");
     let (fit, dlt) = (o.fit_px.unwrap(), o.dlt_px.unwrap());

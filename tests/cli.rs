@@ -61,6 +61,11 @@ fn main() {
         eval_leave_one_out_reports_views_groups_and_keypoints,
     ));
     trials.push(common::trial(
+        "the_declared_detector_sets_the_fits_defaults",
+        &[],
+        the_declared_detector_sets_the_fits_defaults,
+    ));
+    trials.push(common::trial(
         "a_view_whose_clock_is_off_is_found_and_aligned",
         &[],
         a_view_whose_clock_is_off_is_found_and_aligned,
@@ -772,6 +777,73 @@ fn keypoint_calibration_recovers_detector_offsets() {
     ]);
     assert!(
         err.contains("bad.npz") && err.contains("keypoint_offsets"),
+        "{err}"
+    );
+}
+
+/// The `sigma_smooth_rot` and hand threshold a fit.json records.
+fn smoothing_and_hand_threshold(fit: &Path) -> (f64, f64) {
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fit.with_extension("json")).unwrap())
+            .unwrap();
+    let o = &j["options"];
+    (
+        o["sigma_smooth_rot"].as_f64().unwrap(),
+        o["min_conf_hand"].as_f64().unwrap(),
+    )
+}
+
+/// take.json `detector` picks the detector's defaults for `fit` (MediaPipe's: half the rotation
+/// smoothness sigma, hands above 0.5), the stderr line says why; a fit-options file's
+/// `sigma_smooth_rot` and a named `--detector` win over it; an unknown name is refused.
+fn the_declared_detector_sets_the_fits_defaults() {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("take");
+    synth_take(&take, "12", "3", "1");
+    let manifest = take.join("take.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    let default = ehm_gpu::fit::FitOptions::default().sigma_smooth_rot;
+    let fit = dir.path().join("fit.npz");
+    fit_cpu(&take, &fit, &[]);
+    assert_eq!(smoothing_and_hand_threshold(&fit), (default, 0.6));
+    m["detector"] = "mediapipe".into();
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let out = common::cli::run(&[
+        "fit",
+        "--take",
+        s(&take),
+        "--out",
+        s(&fit),
+        "--backend",
+        "cpu",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("detector Mediapipe (take.json detector)") && err.contains("x 0.5"),
+        "{err}"
+    );
+    assert_eq!(smoothing_and_hand_threshold(&fit), (0.5 * default, 0.5));
+    let opts = dir.path().join("opts.json");
+    std::fs::write(&opts, r#"{"sigma_smooth_rot": 0.03}"#).unwrap();
+    fit_cpu(&take, &fit, &["--fit-options", s(&opts)]);
+    assert_eq!(smoothing_and_hand_threshold(&fit), (0.03, 0.5));
+    fit_cpu(&take, &fit, &["--detector", "paper"]);
+    assert_eq!(smoothing_and_hand_threshold(&fit), (default, 0.6));
+    m["detector"] = "yolo".into();
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let err = fails(&[
+        "fit",
+        "--take",
+        s(&take),
+        "--out",
+        s(&fit),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        err.contains("take.json") && err.contains("detector") && err.contains("mediapipe"),
         "{err}"
     );
 }

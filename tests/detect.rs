@@ -92,6 +92,8 @@ fn mediapipe_finds_the_astronauts_face_and_shoulders() {
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(take.join("take.json")).unwrap()).unwrap();
     assert_eq!(m["keypoint_space"], "raw");
+    // ... and that MediaPipe's body model made them, so `fit` takes MediaPipe's defaults.
+    assert_eq!(m["detector"], "mediapipe");
 }
 
 /// A take triangulated on the CPU with the default options.
@@ -526,7 +528,7 @@ fn detects_and_evaluates_the_walking_demo() {
     assert!(moved > 0.4, "{moved} m");
     let run = common::fit_real_take(&tk, &tri);
     let (q, tq) = (&run.quality, &run.triangulation_quality);
-    // README: 1.2% of the detections off for the fit, 8.6% for the triangulation (missing
+    // README: 0.8% of the detections off for the fit, 7.5% for the triangulation (missing
     // points fail their detections).
     assert!(q.passed, "{}", q.text());
     assert!(
@@ -538,7 +540,8 @@ fn detects_and_evaluates_the_walking_demo() {
     let rep = common::hold_out(&tk);
     let o = &rep.overall;
     assert!(o.fit_coverage == 1.0 && o.dlt_coverage < 1.0, "{o:?}");
-    // README: 16.8 against 18.6 px (10% lower), like for like 17.4 against 18.6 (6% lower);
+    // README: 16.4 against 18.6 px (12% lower), like for like 17.4 against 18.6 (6.5% lower), with
+    // MediaPipe's defaults (take.json `detector`, which `detect` wrote);
     // before the views kept to one person (`--no-consensus`) 17.5 against 23.2 and 18.5 against
     // 22.0.
     assert!(o.fit_px.unwrap() <= 0.93 * o.dlt_px.unwrap(), "{o:?}");
@@ -550,8 +553,8 @@ fn detects_and_evaluates_the_walking_demo() {
         o.dlt_in_sample_jitter_px.unwrap(),
     );
     assert!(jitter > 0.5 && jitter < 0.4 * inside, "{o:?}");
-    // By group (README: the fit covers every hand detection, the DLT 63%; where all three have a
-    // point the body is held out at 20.7 against 22.5 px, the hands level, 13.4 against 13.2).
+    // By group (README: the fit covers every hand detection, the DLT 67%; where all three have a
+    // point the body is held out at 21.0 against 22.5 px, the hands level, 13.5 against 13.6).
     eprintln!("{}", rep.keypoints_text());
     let group = |g: &str| &rep.groups.iter().find(|r| r.group == g).unwrap().stats;
     let (body, hands) = (group("body"), group("hands"));

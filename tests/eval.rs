@@ -409,6 +409,7 @@ fn take_reports_carry_the_name_and_check_frames() {
         gt_motion: None,
         warnings: vec![],
         body_layout: Default::default(),
+        detector: None,
         sync: ehm_gpu::io::manifest::SyncSpec::Mode(ehm_gpu::io::manifest::SyncMode::Off),
         time_offsets: vec![],
     };

@@ -49,11 +49,11 @@ pub struct BatchConfig<'a> {
     pub model: &'a SmplhModel,
     /// The model's file, when it is one (for the fingerprint).
     pub model_file: Option<PathBuf>,
-    /// Which detector made the keypoints: with `auto`, each take's own confidences pick its
-    /// thresholds ([`crate::confidence::resolve`]) where `explicit` sets none; a named detector's
-    /// thresholds are already in `tri`, `fit` and `quality`.
+    /// Which detector made the keypoints: with `auto`, each take's own (its take.json, layout or
+    /// confidences) picks its defaults ([`crate::confidence::resolve`]) where `explicit` sets
+    /// none; a named detector's defaults are already in `tri`, `fit` and `quality`.
     pub detector: crate::confidence::Detector,
-    /// Confidence thresholds the user set, which a detector's do not replace.
+    /// Values the user set, which a detector's defaults do not replace.
     pub explicit: crate::confidence::Explicit,
     /// Triangulation options.
     pub tri: TriOptions,
@@ -331,7 +331,7 @@ impl Runner<'_> {
         self.record(l)
     }
 
-    /// A take's own options: with `--detector auto` the thresholds its confidences call for
+    /// A take's own options: with `--detector auto` the defaults its detector calls for
     /// (where the user set none), and the hip adjustment its keypoint layout needs, as a single
     /// `fit` of it would use.
     fn take_options(&self, data: &Take) -> (TriOptions, FitOptions, QualityOptions) {

@@ -126,7 +126,8 @@ impl ModelArgs {
 #[derive(clap::Args, Clone, Debug)]
 pub struct TriArgs {
     /// Which detector made the keypoints: sets the confidence thresholds of triangulation, fit
-    /// and quality filter (auto: from the take's confidences; see the README).
+    /// and quality filter, and the fit's rotation smoothing (auto: from take.json `detector`,
+    /// the keypoint layout, else the take's confidences; see the README).
     #[arg(long, value_enum, default_value_t = ehm_gpu::confidence::Detector::Auto)]
     pub detector: ehm_gpu::confidence::Detector,
     /// Observations need a confidence above this (default: the detector's, 0.6 for the paper's).
@@ -148,26 +149,26 @@ pub struct TriArgs {
 }
 
 impl TriArgs {
-    /// The detector's thresholds for `take`, printing what was chosen.
-    pub fn thresholds(&self, take: &Take) -> ehm_gpu::confidence::Thresholds {
-        let (_, th, line) = ehm_gpu::confidence::resolve(self.detector, take);
+    /// The detector's defaults for `take`, printing what was chosen.
+    pub fn preset(&self, take: &Take) -> ehm_gpu::confidence::Preset {
+        let (_, p, line) = ehm_gpu::confidence::resolve(self.detector, take);
         eprintln!("{line}");
-        th
+        p
     }
 
-    /// The options for a take whose detector thresholds are `th`.
-    pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> TriOptions {
+    /// The options for a take whose detector defaults are `th`.
+    pub fn options_with(&self, th: &ehm_gpu::confidence::Preset) -> TriOptions {
         TriOptions {
             min_conf: self.min_conf.unwrap_or(th.tri),
             ..self.options()
         }
     }
 
-    /// The options with the named detector's thresholds (the paper's for auto; a batch then
+    /// The options with the named detector's threshold (the paper's for auto; a batch then
     /// resolves each take's own).
     pub fn options(&self) -> TriOptions {
         TriOptions {
-            min_conf: self.min_conf.unwrap_or(self.detector.thresholds().tri),
+            min_conf: self.min_conf.unwrap_or(self.detector.preset().tri),
             threshold_px: self.threshold_px,
             ransac: self.ransac,
             huber_px: self.huber_px,
@@ -265,20 +266,18 @@ impl FitArgs {
         Ok(o)
     }
 
-    /// The options with the detector's thresholds `th` for what the fit-options file does not
+    /// The options with the detector's defaults `th` for what the fit-options file does not
     /// set itself.
-    pub fn options_with(&self, th: &ehm_gpu::confidence::Thresholds) -> Result<FitOptions> {
+    pub fn options_with(&self, th: &ehm_gpu::confidence::Preset) -> Result<FitOptions> {
         let mut o = self.options()?;
-        let (body, hand) = self.explicit_min_conf()?;
-        o.min_conf_body = body.unwrap_or(th.fit_body);
-        o.min_conf_hand = hand.unwrap_or(th.fit_hand);
+        self.explicit(None)?.apply_fit(th, &mut o);
         o.validate()?;
         Ok(o)
     }
 
-    /// The fit's confidence thresholds (body, hands) the fit-options file sets, which a
-    /// detector's thresholds do not replace.
-    pub fn explicit_min_conf(&self) -> Result<(Option<f64>, Option<f64>)> {
+    /// The values the fit-options file sets (confidence thresholds, rotation smoothing), which
+    /// a detector's defaults do not replace, with the triangulation's threshold `tri`.
+    pub fn explicit(&self, tri: Option<f64>) -> Result<ehm_gpu::confidence::Explicit> {
         let o = self.options()?;
         // The keys the fit-options file sets (options() has read and checked it already).
         let given: serde_json::Value = match &self.fit_options {
@@ -288,10 +287,12 @@ impl FitArgs {
             }
             None => serde_json::Value::Null,
         };
-        Ok((
-            given.get("min_conf_body").map(|_| o.min_conf_body),
-            given.get("min_conf_hand").map(|_| o.min_conf_hand),
-        ))
+        Ok(ehm_gpu::confidence::Explicit {
+            tri,
+            fit_body: given.get("min_conf_body").map(|_| o.min_conf_body),
+            fit_hand: given.get("min_conf_hand").map(|_| o.min_conf_hand),
+            smooth_rot: given.get("sigma_smooth_rot").map(|_| o.sigma_smooth_rot),
+        })
     }
 
     /// The pose prior, if one was given.

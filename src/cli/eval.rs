@@ -96,7 +96,7 @@ fn leave_one_out(a: &EvalArgs) -> Result<()> {
     }
     .open_inputs()?;
     let model = a.model.load()?;
-    let th = a.tri_opts.thresholds(&take);
+    let th = a.tri_opts.preset(&take);
     let (opts, notice) = ehm_gpu::pipeline::options_for_take(&a.fit_opts.options_with(&th)?, &take);
     if let Some(n) = notice {
         eprintln!("{n}");

@@ -75,7 +75,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
         .ok_or_else(|| Error::usage("fit needs --out FILE.npz (or --batch with --out-dir DIR)"))?;
     let take = a.take.open_inputs()?;
     let model = a.model.load()?;
-    let th = a.tri_opts.thresholds(&take);
+    let th = a.tri_opts.preset(&take);
     let (opts, notice) = pipeline::options_for_take(&fit_options(a, &th)?, &take);
     if let Some(n) = notice {
         eprintln!("{n}");
@@ -177,7 +177,7 @@ pub fn run(a: &FitCmdArgs) -> Result<()> {
 /// COCO-17, whose hips sit where COCO detectors put them).
 fn fit_options(
     a: &FitCmdArgs,
-    th: &ehm_gpu::confidence::Thresholds,
+    th: &ehm_gpu::confidence::Preset,
 ) -> Result<ehm_gpu::fit::FitOptions> {
     let mut opts = a.fit.options_with(th)?;
     if a.take.keypoints_from.is_some() && !opts.hip_adjust {
@@ -235,15 +235,10 @@ fn run_batch(a: &FitCmdArgs) -> Result<()> {
     };
     let model = a.model.load()?;
     let model_file = a.model.path();
-    // The named detector's thresholds; with auto each take resolves its own from its
-    // confidences (batch::Runner::take_options), as a single `fit` does.
-    let th = a.tri_opts.detector.thresholds();
-    let (fit_body, fit_hand) = a.fit.explicit_min_conf()?;
-    let explicit = ehm_gpu::confidence::Explicit {
-        tri: a.tri_opts.min_conf,
-        fit_body,
-        fit_hand,
-    };
+    // The named detector's defaults; with auto each take resolves its own from its take.json,
+    // layout or confidences (batch::Runner::take_options), as a single `fit` does.
+    let th = a.tri_opts.detector.preset();
+    let explicit = a.fit.explicit(a.tri_opts.min_conf)?;
     let opts = fit_options(a, &th)?;
     let prior = a.fit.prior()?;
     let tri = a.tri_opts.options_with(&th);

@@ -41,7 +41,7 @@ pub fn run(a: &TriangulateArgs) -> Result<()> {
         Progress::hidden()
     };
     let t0 = Instant::now();
-    let tri_opts = a.tri.options_with(&a.tri.thresholds(&take));
+    let tri_opts = a.tri.options_with(&a.tri.preset(&take));
     let tri = pipeline::triangulate_take(backend.as_ref(), &take, &cams, &tri_opts, &progress)?;
     progress.finish();
     let secs = t0.elapsed().as_secs_f64();

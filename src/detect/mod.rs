@@ -662,16 +662,33 @@ pub fn detect_take(
             ));
         }
     }
+    // MediaPipe's body model: the fit takes MediaPipe's defaults (crate::confidence) where
+    // take.json says so.
+    let mediapipe = matches!(
+        opts.config.pose.output,
+        config::OutputKind::MediapipePose { .. }
+    );
     if out.is_none() && !manifest_path.exists() {
         let m = TakeManifest {
             keypoint_space: Some(crate::io::manifest::SpaceSpec::Raw),
+            detector: mediapipe.then_some(crate::io::manifest::Detector::Mediapipe),
             ..TakeManifest::default()
         };
         let v = serde_json::to_value(&m)
             .map_err(|e| Error::invalid("take.json", "manifest", e.to_string()))?;
         crate::io::json::write_json(&manifest_path, &v, true)?;
         notices.push(format!(
-            "wrote {} (keypoint_space: raw)",
+            "wrote {} (keypoint_space: raw{})",
+            manifest_path.display(),
+            if mediapipe {
+                ", detector: mediapipe"
+            } else {
+                ""
+            }
+        ));
+    } else if out.is_none() && mediapipe && manifest.detector.is_none() {
+        notices.push(format!(
+            "{} declares no detector: add \"detector\": \"mediapipe\" so that `fit` and `eval` use MediaPipe's defaults (README, Detector confidences)",
             manifest_path.display()
         ));
     }

@@ -36,6 +36,10 @@
 //! - `sync`: `"auto"` (the default for a take folder: find views whose clocks are off from their
 //!   own keypoints, [`crate::sync`]), `"off"`, or the offsets in frames, `{"cam03": 3.5}` (a
 //!   view's frame t + offset shows what the other views show at frame t; views not named keep 0).
+//! - `detector`: which detector made the keypoints (`"paper"`, `"openpose"`, `"vitpose"`,
+//!   `"mediapipe"`; `"auto"` is the same as leaving it out): `--detector auto` then takes its
+//!   defaults ([`crate::confidence`]) instead of guessing from the confidences. `ehm-gpu detect`
+//!   writes `"mediapipe"` into the take.json it creates when its body model is MediaPipe's.
 
 use crate::error::{Error, Result};
 use crate::io::camera_pose::check_k;
@@ -44,6 +48,26 @@ use crate::io::openpose::PersonSelect;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+
+/// Which detector made a take's keypoints (take.json `detector`, `--detector`); its defaults are
+/// [`crate::confidence`]'s.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize, Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Detector {
+    /// Chosen from the take: its take.json `detector`, its layout, else its confidences.
+    #[default]
+    Auto,
+    /// The Ego-Exo4D-HM pipeline's thresholds.
+    Paper,
+    /// OpenPose (BODY_25, BODY_25B, COCO).
+    Openpose,
+    /// ViTPose and other heatmap detectors trained on COCO.
+    Vitpose,
+    /// MediaPipe pose and hand landmarks.
+    Mediapipe,
+}
 
 /// How a view's keypoint pixel coordinates relate to its calibrated camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -155,9 +179,12 @@ pub struct TakeManifest {
     /// of keypoints2d/ (crate::io::caliscope_points).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keypoints: Option<String>,
+    /// Which detector made the keypoints (default: unknown, `auto` decides).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector: Option<Detector>,
 }
 
-const KEYS: [&str; 15] = [
+const KEYS: [&str; 16] = [
     "name",
     "fps",
     "frames",
@@ -173,6 +200,7 @@ const KEYS: [&str; 15] = [
     "calibration",
     "sync",
     "keypoints",
+    "detector",
 ];
 
 /// A non-blank file name (relative to the take folder).
@@ -278,6 +306,7 @@ impl TakeManifest {
                 Ok(s)
             })?,
             keypoints: root.opt("keypoints", file_name)?,
+            detector: root.opt("detector", |a| a.de())?,
         };
         if let Some(v) = &m.views {
             if let Some(d) = v.iter().enumerate().find(|(i, n)| v[..*i].contains(n)) {

@@ -517,15 +517,36 @@ pub fn fit_problem(
     ehm_gpu::fit::FitProblem::new(model, &data, &ehm_gpu::fit::FitOptions::default(), None).unwrap()
 }
 
+/// The options `fit` and `eval` give a take by default: its detector's (`--detector auto`,
+/// [`ehm_gpu::confidence::resolve`]) and its own ([`ehm_gpu::pipeline::options_for_take`]).
+#[allow(dead_code)]
+pub fn take_options(
+    take: &ehm_gpu::take::Take,
+) -> (
+    ehm_gpu::triangulate::TriOptions,
+    ehm_gpu::fit::FitOptions,
+    ehm_gpu::quality::QualityOptions,
+) {
+    let (_, preset, line) = ehm_gpu::confidence::resolve(ehm_gpu::confidence::Detector::Auto, take);
+    eprintln!("{line}");
+    let (mut tri, mut fit, mut quality) = Default::default();
+    ehm_gpu::confidence::Explicit::default().apply(&preset, &mut tri, &mut fit, &mut quality);
+    (
+        tri,
+        ehm_gpu::pipeline::options_for_take(&fit, take).0,
+        quality,
+    )
+}
+
 /// A real take fitted on the CPU as `fit` does with its defaults (the synthetic model of seed 0,
-/// the take's own options, the default quality filter), from its triangulation `tri`; prints the
-/// filter's verdicts on the fit and on the triangulation alone.
+/// [`take_options`]), from its triangulation `tri`; prints the filter's verdicts on the fit and
+/// on the triangulation alone.
 #[allow(dead_code)]
 pub fn fit_real_take(
     take: &ehm_gpu::take::Take,
     tri: &ehm_gpu::triangulate::TriOutput,
 ) -> ehm_gpu::fit::FitRun {
-    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), take);
+    let (_, opts, quality) = take_options(take);
     let run = ehm_gpu::pipeline::fit_take(
         &ehm_gpu::backend::CpuBackend::new(),
         &ehm_gpu::model::synth::model(0),
@@ -534,7 +555,7 @@ pub fn fit_real_take(
         tri,
         &opts,
         None,
-        &Default::default(),
+        &quality,
         &ehm_gpu::progress::Progress::hidden(),
     )
     .unwrap();
@@ -546,12 +567,11 @@ pub fn fit_real_take(
     run
 }
 
-/// `eval --leave-one-out` on a real take with its default options (the synthetic model, the
-/// CPU backend), its report printed.
+/// `eval --leave-one-out` on a real take with its default options ([`take_options`]; the
+/// synthetic model, the CPU backend), its report printed.
 #[allow(dead_code)]
 pub fn hold_out(take: &ehm_gpu::take::Take) -> ehm_gpu::holdout::HoldoutReport {
-    let (opts, _) = ehm_gpu::pipeline::options_for_take(&Default::default(), take);
-    let tri_opts = ehm_gpu::triangulate::TriOptions::default();
+    let (tri_opts, opts, _) = take_options(take);
     let rep = ehm_gpu::holdout::leave_one_out(
         &ehm_gpu::backend::CpuBackend::new(),
         &ehm_gpu::model::synth::model(0),

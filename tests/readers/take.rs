@@ -247,6 +247,7 @@ fn undistorted_take_folder_with_manifest() {
             ehm_gpu::io::manifest::SyncMode::Off,
         )),
         keypoints: None,
+        detector: Some(ehm_gpu::io::manifest::Detector::Mediapipe),
     };
     m.write(dir.join("take.json")).unwrap();
     assert_eq!(TakeManifest::read(dir.join("take.json")).unwrap(), m);
@@ -260,6 +261,10 @@ fn undistorted_take_folder_with_manifest() {
         ("demo", frames, 25.0)
     );
     assert_eq!(take.views[0].name, "cam03");
+    assert_eq!(
+        take.detector,
+        Some(ehm_gpu::io::manifest::Detector::Mediapipe)
+    );
     assert_eq!(
         take.views[0].space,
         KeypointSpace::Undistorted { intrinsics: k3 }
@@ -383,6 +388,12 @@ fn take_folder_errors_name_the_view() {
     assert_err(
         ehm_gpu::pipeline::open_take(dir),
         &["take.json", "fps", "positive"],
+    );
+    // The detector is one of --detector's names.
+    write(dir, "take.json", r#"{"detector": "yolo"}"#);
+    assert_err(
+        ehm_gpu::pipeline::open_take(dir),
+        &["take.json", "detector", "unknown variant", "mediapipe"],
     );
     std::fs::remove_file(dir.join("take.json")).unwrap();
     write_view(&kp, "cam03", 2, |_| cams[2]);
