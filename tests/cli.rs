@@ -6,8 +6,8 @@ use common::cli::{arg as s, fails, ok};
 use common::Need;
 use std::path::Path;
 
-/// `ehm-gpu fit --take TAKE --out OUT --backend cpu EXTRA...`, which must succeed; its output.
-fn fit_cpu(take: &Path, out: &Path, extra: &[&str]) -> String {
+/// The arguments of `ehm-gpu fit --take TAKE --out OUT --backend cpu EXTRA...`.
+fn fit_cpu_args<'a>(take: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
         "fit",
         "--take",
@@ -18,7 +18,12 @@ fn fit_cpu(take: &Path, out: &Path, extra: &[&str]) -> String {
         "cpu",
     ];
     args.extend_from_slice(extra);
-    ok(&args)
+    args
+}
+
+/// `ehm-gpu fit --take TAKE --out OUT --backend cpu EXTRA...`, which must succeed; its output.
+fn fit_cpu(take: &Path, out: &Path, extra: &[&str]) -> String {
+    ok(&fit_cpu_args(take, out, extra))
 }
 
 /// `ehm-gpu synth --out TAKE --frames FRAMES --views VIEWS --seed SEED`, which must succeed.
@@ -508,15 +513,7 @@ fn sixty_and_thirty_fps_agree() {
             "7",
         ]);
         let fit = dir.path().join(format!("{name}.npz"));
-        ok(&[
-            "fit",
-            "--take",
-            s(&take),
-            "--out",
-            s(&fit),
-            "--backend",
-            "cpu",
-        ]);
+        fit_cpu(&take, &fit, &[]);
         let ev = dir.path().join(format!("{name}.eval.json"));
         ok(&[
             "eval",
@@ -809,20 +806,10 @@ fn the_declared_detector_sets_the_fits_defaults() {
     assert_eq!(smoothing_and_hand_threshold(&fit), (default, 0.6));
     m["detector"] = "mediapipe".into();
     std::fs::write(&manifest, m.to_string()).unwrap();
-    let out = common::cli::run(&[
-        "fit",
-        "--take",
-        s(&take),
-        "--out",
-        s(&fit),
-        "--backend",
-        "cpu",
-    ]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let text = fit_cpu(&take, &fit, &[]);
     assert!(
-        err.contains("detector Mediapipe (take.json detector)") && err.contains("x 0.5"),
-        "{err}"
+        text.contains("detector Mediapipe (take.json detector)") && text.contains("x 0.5"),
+        "{text}"
     );
     assert_eq!(smoothing_and_hand_threshold(&fit), (0.5 * default, 0.5));
     let opts = dir.path().join("opts.json");
@@ -833,15 +820,7 @@ fn the_declared_detector_sets_the_fits_defaults() {
     assert_eq!(smoothing_and_hand_threshold(&fit), (default, 0.6));
     m["detector"] = "yolo".into();
     std::fs::write(&manifest, m.to_string()).unwrap();
-    let err = fails(&[
-        "fit",
-        "--take",
-        s(&take),
-        "--out",
-        s(&fit),
-        "--backend",
-        "cpu",
-    ]);
+    let err = fails(&fit_cpu_args(&take, &fit, &[]));
     assert!(
         err.contains("take.json") && err.contains("detector") && err.contains("mediapipe"),
         "{err}"
