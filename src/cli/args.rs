@@ -156,10 +156,10 @@ impl TriArgs {
         p
     }
 
-    /// The options for a take whose detector defaults are `th`.
-    pub fn options_with(&self, th: &ehm_gpu::confidence::Preset) -> TriOptions {
+    /// The options for a take whose detector defaults are `p`.
+    pub fn options_with(&self, p: &ehm_gpu::confidence::Preset) -> TriOptions {
         TriOptions {
-            min_conf: self.min_conf.unwrap_or(th.tri),
+            min_conf: self.min_conf.unwrap_or(p.tri),
             ..self.options()
         }
     }
@@ -266,11 +266,11 @@ impl FitArgs {
         Ok(o)
     }
 
-    /// The options with the detector's defaults `th` for what the fit-options file does not
+    /// The options with the detector's defaults `p` for what the fit-options file does not
     /// set itself.
-    pub fn options_with(&self, th: &ehm_gpu::confidence::Preset) -> Result<FitOptions> {
+    pub fn options_with(&self, p: &ehm_gpu::confidence::Preset) -> Result<FitOptions> {
         let mut o = self.options()?;
-        self.explicit(None)?.apply_fit(th, &mut o);
+        self.explicit_in(&o, None)?.apply_fit(p, &mut o);
         o.validate()?;
         Ok(o)
     }
@@ -278,7 +278,15 @@ impl FitArgs {
     /// The values the fit-options file sets (confidence thresholds, rotation smoothing), which
     /// a detector's defaults do not replace, with the triangulation's threshold `tri`.
     pub fn explicit(&self, tri: Option<f64>) -> Result<ehm_gpu::confidence::Explicit> {
-        let o = self.options()?;
+        self.explicit_in(&self.options()?, tri)
+    }
+
+    /// [`Self::explicit`] with the options `o` already read.
+    fn explicit_in(
+        &self,
+        o: &FitOptions,
+        tri: Option<f64>,
+    ) -> Result<ehm_gpu::confidence::Explicit> {
         // The keys the fit-options file sets (options() has read and checked it already).
         let given: serde_json::Value = match &self.fit_options {
             Some(p) => {
