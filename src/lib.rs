@@ -17,6 +17,7 @@ pub mod plots;
 pub mod progress;
 pub mod quality;
 pub mod render;
+pub mod rig;
 pub mod select;
 pub mod sync;
 pub mod synth;

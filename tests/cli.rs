@@ -71,6 +71,11 @@ fn main() {
         the_declared_detector_sets_the_fits_defaults,
     ));
     trials.push(common::trial(
+        "refine_cameras_recovers_a_perturbed_rig",
+        &[],
+        refine_cameras_recovers_a_perturbed_rig,
+    ));
+    trials.push(common::trial(
         "a_view_whose_clock_is_off_is_found_and_aligned",
         &[],
         a_view_whose_clock_is_off_is_found_and_aligned,
@@ -566,6 +571,154 @@ fn body_mpjpe(fit: &Path, take: &Path, dir: &Path) -> f64 {
 /// other views at exactly 0, records it in fit.json, and fits as well as on the synchronised take
 /// (within 0.5 mm), where `--sync off` costs more than 1 mm; the synchronised take gets no
 /// offsets; given offsets (take.json `sync`) are checked against the take's views.
+/// `refine-cameras` on a synthetic take whose calibration was turned and shifted (0.6 degrees
+/// and 40 mm per camera but the first): the refined rig explains the detections as well as the
+/// true one (the median reprojection within 3% of the true rig's) and triangulates the take's
+/// shape as the true one does (PA-MPJPE within 0.3 mm); intrinsics are kept; bad arguments are
+/// refused. (The rig's relative geometry comes back only in part: on this ring of cameras around
+/// one person a camera's turn and a shift across its view trade places, README Stage 2.)
+fn refine_cameras_recovers_a_perturbed_rig() {
+    use ehm_gpu::geometry::camera::{Camera, Pose};
+    use nalgebra::{Rotation3, Unit, Vector3};
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("take");
+    synth_take(&take, "60", "4", "1");
+    let truth: Vec<(String, Camera)> = ehm_gpu::pipeline::open_take_inputs(&take)
+        .unwrap()
+        .views
+        .iter()
+        .map(|v| (v.name.clone(), v.calib))
+        .collect();
+    let perturbed: Vec<(String, Camera)> = truth
+        .iter()
+        .enumerate()
+        .map(|(i, (n, c))| {
+            if i == 0 {
+                return (n.clone(), *c);
+            }
+            let f = i as f64;
+            let axis = Unit::new_normalize(Vector3::new(f, 1.0, -0.5 * f));
+            let rot = Rotation3::from_axis_angle(&axis, 0.6f64.to_radians());
+            let shift = Vector3::new(-f, 2.0, 0.5 * f).normalize() * 0.04;
+            let r = rot.into_inner() * c.pose.r;
+            let centre = c.center() + shift;
+            let pose = Pose {
+                r,
+                t: -(r * centre),
+            };
+            (
+                n.clone(),
+                Camera {
+                    intrinsics: c.intrinsics,
+                    pose,
+                },
+            )
+        })
+        .collect();
+    ehm_gpu::io::pose2sim_calib::write(take.join("Calib_perturbed.toml"), &perturbed, "perturbed")
+        .unwrap();
+    let manifest = take.join("take.json");
+    let original = std::fs::read_to_string(&manifest).unwrap();
+    // take.json with `calibration` set to `file`, or as synth wrote it (its gopro_calibs.csv).
+    let use_calibration = |file: Option<&str>| {
+        let mut j: serde_json::Value = serde_json::from_str(&original).unwrap();
+        if let Some(f) = file {
+            j["calibration"] = f.into();
+        }
+        std::fs::write(&manifest, j.to_string()).unwrap();
+    };
+    // refine-cameras on the take as its take.json says; its report.
+    let refine = |out: &Path| {
+        let report = dir.path().join("refine.json");
+        let said = ok(&[
+            "refine-cameras",
+            "--take",
+            s(&take),
+            "--out",
+            s(out),
+            "--json",
+            s(&report),
+        ]);
+        assert!(said.contains("wrote") && said.contains("overall"), "{said}");
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&report).unwrap())
+            .unwrap()
+    };
+    use_calibration(None);
+    let true_px = refine(&dir.path().join("Calib_same.toml"))["overall"]["before_px"]
+        .as_f64()
+        .unwrap();
+    use_calibration(Some("Calib_perturbed.toml"));
+    let refined = take.join("Calib_refined.toml");
+    let r = refine(&refined);
+    let (bad_px, got_px) = (
+        r["overall"]["before_px"].as_f64().unwrap(),
+        r["overall"]["after_px"].as_f64().unwrap(),
+    );
+    eprintln!(
+        "median reprojection: perturbed {bad_px:.2} px, refined {got_px:.2}, true {true_px:.2}"
+    );
+    assert!(
+        bad_px > 1.3 * true_px && got_px < 1.03 * true_px,
+        "{bad_px} {got_px} {true_px}"
+    );
+    let got = ehm_gpu::io::pose2sim_calib::read_pose2sim_calib(&refined).unwrap();
+    assert_eq!(got.len(), truth.len());
+    for ((na, a), (nb, b)) in got.iter().zip(&truth) {
+        assert_eq!((na, a.intrinsics), (nb, b.intrinsics));
+    }
+    // The take triangulated through each calibration: body PA-MPJPE (mean, mm) against its
+    // ground truth.
+    let pa_mm = |file: Option<&str>| {
+        use_calibration(file);
+        let tri = dir.path().join("tri.npz");
+        ok(&[
+            "triangulate",
+            "--take",
+            s(&take),
+            "--out",
+            s(&tri),
+            "--backend",
+            "cpu",
+        ]);
+        let out = ok(&["eval", "--fit", s(&tri), "--take", s(&take)]);
+        let line = out
+            .lines()
+            .find(|l| l.starts_with("body"))
+            .unwrap()
+            .to_string();
+        line.split_whitespace()
+            .nth(7)
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+    };
+    let (pa_bad, pa_got, pa_true) = (
+        pa_mm(Some("Calib_perturbed.toml")),
+        pa_mm(Some("Calib_refined.toml")),
+        pa_mm(None),
+    );
+    eprintln!("body PA-MPJPE: perturbed {pa_bad} mm, refined {pa_got}, true {pa_true}");
+    assert!(
+        pa_bad > pa_true + 1.0 && (pa_got - pa_true).abs() < 0.3,
+        "{pa_bad} {pa_got} {pa_true}"
+    );
+    // Bad arguments, each refused with a message naming what is wrong.
+    let rig_json = take.join("rig.json");
+    for (extra, said) in [
+        (&["--out", s(&rig_json)][..], ".toml"),
+        (&["--out", s(&refined), "--rounds", "0"][..], "rounds"),
+        (
+            &["--out", s(&refined), "--pose-huber-px", "nan"][..],
+            "huber",
+        ),
+    ] {
+        let mut args = vec!["refine-cameras", "--take", s(&take)];
+        args.extend_from_slice(extra);
+        let e = fails(&args);
+        assert!(e.contains(said), "{extra:?}: {e}");
+    }
+}
+
 fn a_view_whose_clock_is_off_is_found_and_aligned() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

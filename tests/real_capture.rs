@@ -567,6 +567,82 @@ fn openpose_walk_consensus_and_leave_one_out() {
     assert!(px(o, "fit_px") < px(o, "dlt_px"), "{o}");
 }
 
+/// `refine-cameras` on the OpenPose walk (100 frames of Pose2Sim's rig) gives the rig poses that
+/// hold the static trial (another take of the same rig, 12 frames) out far better than the
+/// Qualisys calibration it ships, for the fit and the DLT alike (README, Real captures: 19.8 ->
+/// 9.7 px pooled for the fit, 18.3 -> 8.3 for the DLT); the static trial itself is refused, as
+/// a held pose cannot tell the poses from the points.
+fn refined_cameras_from_the_walk_hold_the_static_trial_out_better() {
+    let (_w, walk) = openpose_walk_dir(r#""consensus""#);
+    let rig = walk.join("Calib_refined.toml");
+    let report = walk.join("refine.json");
+    let out = common::cli::ok(&[
+        "refine-cameras",
+        "--take",
+        common::cli::arg(&walk),
+        "--out",
+        common::cli::arg(&rig),
+        "--json",
+        common::cli::arg(&report),
+    ]);
+    eprintln!("{out}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let (before, after) = (
+        r["overall"]["before_px"].as_f64().unwrap(),
+        r["overall"]["after_px"].as_f64().unwrap(),
+    );
+    assert!(after < 0.95 * before, "in sample {before} -> {after} px");
+    let views = r["views"].as_array().unwrap();
+    assert_eq!(views.len(), 4);
+    for v in views {
+        // A real correction, not a new rig: under 3 degrees and 20 cm per camera.
+        let (deg, mm) = (
+            v["rotation_deg"].as_f64().unwrap(),
+            v["center_mm"].as_f64().unwrap(),
+        );
+        assert!(deg < 3.0 && mm < 200.0, "{v}");
+    }
+    // The refined calibration reads back as the take's cameras, named as its views.
+    let cams = ehm_gpu::io::pose2sim_calib::read_pose2sim_calib(&rig).unwrap();
+    let names: Vec<&str> = cams.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        ["cam01_json", "cam02_json", "cam03_json", "cam04_json"]
+    );
+
+    let (_d, st) = take_dir();
+    let held = |dir: &Path| {
+        let take = ehm_gpu::pipeline::open_take_inputs(dir).unwrap();
+        let r = common::hold_out(&take);
+        (r.overall.fit_px.unwrap(), r.overall.dlt_px.unwrap())
+    };
+    let (fit0, dlt0) = held(&st);
+    std::fs::write(
+        st.join("take.json"),
+        serde_json::json!({"keypoint_layout": "body25b", "calibration": rig.display().to_string()})
+            .to_string(),
+    )
+    .unwrap();
+    let (fit1, dlt1) = held(&st);
+    eprintln!(
+        "static trial held out, px pooled: fit {fit0:.2} -> {fit1:.2}, DLT {dlt0:.2} -> {dlt1:.2}"
+    );
+    assert!(
+        fit1 < 0.7 * fit0 && dlt1 < 0.7 * dlt0,
+        "fit {fit0} -> {fit1}, DLT {dlt0} -> {dlt1}"
+    );
+    let err = common::cli::fails(&[
+        "refine-cameras",
+        "--take",
+        common::cli::arg(&st),
+        "--out",
+        common::cli::arg(&st.join("Calib_x.toml")),
+    ]);
+    assert!(err.contains("barely moves"), "{err}");
+    assert!(!st.join("Calib_x.toml").exists());
+}
+
 fn main() {
     let needs = [Need::Shared(DATA), Need::Ffmpeg];
     common::run(vec![
@@ -604,6 +680,15 @@ fn main() {
             "real_capture_openpose_walk_consensus_and_leave_one_out",
             &[Need::Pose2simWalk, Need::Pose2simOpenpose],
             openpose_walk_consensus_and_leave_one_out,
+        ),
+        common::trial(
+            "real_capture_refined_cameras_from_the_walk_hold_the_static_trial_out_better",
+            &[
+                Need::Shared(DATA),
+                Need::Pose2simWalk,
+                Need::Pose2simOpenpose,
+            ],
+            refined_cameras_from_the_walk_hold_the_static_trial_out_better,
         ),
     ])
 }

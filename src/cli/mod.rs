@@ -9,6 +9,7 @@ mod export;
 mod fit;
 mod info;
 mod mesh;
+mod refine;
 mod render;
 mod synth;
 mod triangulate;
@@ -85,6 +86,9 @@ enum Command {
     Detect(Box<detect::DetectArgs>),
     /// Stage 2: triangulates a take's keypoints (RANSAC over views) to tri.npz.
     Triangulate(triangulate::TriangulateArgs),
+    /// Re-estimates a rig's camera poses from a take's keypoints (a bundle adjustment of the
+    /// extrinsics) and writes them as a Pose2Sim calibration for later takes on the same rig.
+    RefineCameras(Box<refine::RefineArgs>),
     /// Stage 3: fits SMPL-H to a whole take to fit.npz, with the quality filter.
     Fit(Box<fit::FitCmdArgs>),
     /// MPJPE and PA-MPJPE of a fit (or triangulation) against ground truth.
@@ -122,6 +126,7 @@ pub fn run() -> Result<()> {
         Command::Mesh(a) => mesh::run(&a),
         Command::Detect(a) => detect::run(&a),
         Command::Triangulate(a) => triangulate::run(&a),
+        Command::RefineCameras(a) => refine::run(&a),
         Command::Fit(a) => fit::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Bench(a) => bench::run(&a),

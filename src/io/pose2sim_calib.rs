@@ -38,6 +38,71 @@ pub fn read_pose2sim_calib(path: impl AsRef<Path>) -> Result<Vec<(String, Camera
     parse(&text, &path.display().to_string())
 }
 
+/// The text of a Pose2Sim calibration of `cams` (one `[name]` table each, in the order given;
+/// the layout of the module docs, every number in full precision), after `header` as comment
+/// lines. Distortion: radial-tangential as its five values, fisheye as its four with
+/// `fisheye = true`, none as four zeros. [`parse`] reads it back to the same cameras.
+pub fn format(cams: &[(String, Camera)], header: &str) -> Result<String> {
+    unique_names(cams, "the calibration to write", "name")?;
+    let mut doc = toml::Table::new();
+    let num = |x: f64| toml::Value::Float(x);
+    let arr = |v: &[f64]| toml::Value::Array(v.iter().map(|&x| num(x)).collect());
+    for (name, cam) in cams {
+        let i = &cam.intrinsics;
+        let (dist, fisheye) = match i.distortion {
+            Distortion::None => (vec![0.0; 4], false),
+            Distortion::RadTan(d) => (d.to_vec(), false),
+            Distortion::Fisheye(d) => (d.to_vec(), true),
+        };
+        let k = i.k_matrix();
+        let rv = Rotation3::from_matrix_unchecked(cam.pose.r).scaled_axis();
+        if !k
+            .iter()
+            .chain(rv.iter())
+            .chain(cam.pose.t.iter())
+            .all(|x| x.is_finite())
+        {
+            return Err(Error::usage(format!(
+                "camera {name}: a non-finite intrinsic or pose value cannot be written"
+            )));
+        }
+        let mut t = toml::Table::new();
+        t.insert("name".into(), toml::Value::String(name.clone()));
+        t.insert("size".into(), arr(&[i.width as f64, i.height as f64]));
+        t.insert(
+            "matrix".into(),
+            toml::Value::Array(
+                (0..3)
+                    .map(|r| arr(&[k[(r, 0)], k[(r, 1)], k[(r, 2)]]))
+                    .collect(),
+            ),
+        );
+        t.insert("distortions".into(), arr(&dist));
+        t.insert("rotation".into(), arr(&[rv.x, rv.y, rv.z]));
+        t.insert(
+            "translation".into(),
+            arr(&[cam.pose.t.x, cam.pose.t.y, cam.pose.t.z]),
+        );
+        t.insert("fisheye".into(), toml::Value::Boolean(fisheye));
+        doc.insert(name.clone(), toml::Value::Table(t));
+    }
+    let body =
+        toml::to_string(&doc).map_err(|e| Error::usage(format!("writing the calibration: {e}")))?;
+    let mut out = String::new();
+    for line in header.lines() {
+        out.push_str("# ");
+        out.push_str(line);
+        out.push('\n');
+    }
+    out.push_str(&body);
+    Ok(out)
+}
+
+/// Writes [`format`]'s text to `path` atomically.
+pub fn write(path: impl AsRef<Path>, cams: &[(String, Camera)], header: &str) -> Result<()> {
+    super::atomic::write_string(path, &format(cams, header)?)
+}
+
 /// Parses the text of a calibration; `file` names it in errors.
 pub fn parse(text: &str, file: &str) -> Result<Vec<(String, Camera)>> {
     let doc: toml::Table = text
@@ -345,6 +410,43 @@ error = 0.0
         assert!((c.pose.r * rv - rv).norm() < 1e-12);
         let angle = ((c.pose.r.trace() - 1.0) / 2.0).acos();
         assert!((angle - rv.norm()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn written_calibrations_read_back_the_same() {
+        let one = parse(ONE, "c.toml").unwrap().remove(0).1;
+        let with = |name: &str, distortion| {
+            let mut c = one;
+            c.intrinsics.distortion = distortion;
+            (name.to_string(), c)
+        };
+        let cams = vec![
+            with(
+                "cam 01",
+                Distortion::RadTan([-0.1, 0.02, 1e-4, -2e-5, 0.003]),
+            ),
+            with(
+                "cam02_json",
+                Distortion::Fisheye([0.01, -0.002, 3e-4, -1e-5]),
+            ),
+            with("cam03", Distortion::None),
+        ];
+        let text = format(&cams, "refined\nfrom a take").unwrap();
+        assert!(text.starts_with("# refined\n# from a take\n"), "{text}");
+        let back = parse(&text, "w.toml").unwrap();
+        assert_eq!(back.len(), 3);
+        for ((na, a), (nb, b)) in back.iter().zip(&cams) {
+            assert_eq!((na, a.intrinsics), (nb, b.intrinsics));
+            assert!((a.pose.r - b.pose.r).norm() < 1e-14 && (a.pose.t - b.pose.t).norm() < 1e-15);
+        }
+        let mut bad = cams.clone();
+        bad[1].1.pose.t.x = f64::NAN;
+        assert!(format(&bad, "")
+            .unwrap_err()
+            .to_string()
+            .contains("cam02_json"));
+        bad[1] = cams[0].clone();
+        assert!(format(&bad, "").is_err(), "two cameras named alike");
     }
 
     #[test]
