@@ -31,7 +31,7 @@
 //! (`eval --leave-one-out` with the refined calibration: the README's Real captures).
 
 use crate::error::{Error, Result};
-use crate::geometry::camera::{Camera, CameraTable, Pose};
+use crate::geometry::camera::{Camera, CameraTable, Intrinsics, Pose};
 use crate::progress::Progress;
 use crate::take::Take;
 use crate::triangulate::{self, Status, TriInput, TriOptions, TriOutput};
@@ -147,39 +147,68 @@ pub struct RefinedRig {
     pub overall_after_px: f64,
 }
 
-/// Refines the poses of `take`'s cameras from its keypoints (see the module docs); `tri` are the
-/// triangulation options (the detector's thresholds).
-pub fn refine(take: &Take, tri: &TriOptions, opts: &RigOptions) -> Result<RefinedRig> {
+/// One take a rig is refined from, with its triangulation options (its detector's thresholds).
+pub struct Source<'a> {
+    /// The take (its views selected and synchronised, as stage 2 reads it).
+    pub take: &'a Take,
+    /// Stage 2's options for it.
+    pub tri: TriOptions,
+}
+
+/// A source with, per view of the rig (the first source's views), the index of that view in
+/// its take.
+struct Matched<'a> {
+    take: &'a Take,
+    tri: &'a TriOptions,
+    view: Vec<usize>,
+}
+
+/// One camera's observations from one take: that take's observation intrinsics, and per
+/// observation (world point, pixel, confidence).
+struct Group {
+    intrinsics: Intrinsics,
+    obs: Vec<(Vector3<f64>, Vector2<f64>, f64)>,
+}
+
+/// Refines the poses of the cameras of `sources` (one take, or several takes of the same rig,
+/// whose observations are pooled) from their keypoints (see the module docs).
+pub fn refine(sources: &[Source], opts: &RigOptions) -> Result<RefinedRig> {
     opts.validate()?;
-    tri.validate()?;
-    let v_n = take.views.len();
+    let first = sources
+        .first()
+        .ok_or_else(|| Error::usage("refine-cameras: no take given"))?
+        .take;
+    let v_n = first.views.len();
     if v_n < 2 {
         return Err(Error::usage(format!(
             "refine-cameras: take {} has {v_n} view(s); refining needs 2 or more",
-            take.name
+            first.name
         )));
     }
-    if let Some(v) = take.views.iter().find(|v| v.per_frame.is_some()) {
-        return Err(Error::usage(format!(
-            "refine-cameras: view {} of take {} has per-frame poses (a moving camera); only fixed cameras are refined",
-            v.name, take.name
-        )));
-    }
-    let start: Vec<Pose> = take.views.iter().map(|v| v.calib.pose).collect();
+    let matched = sources
+        .iter()
+        .map(|s| match_views(first, s))
+        .collect::<Result<Vec<_>>>()?;
+    let start: Vec<Pose> = first.views.iter().map(|v| v.calib.pose).collect();
     let mut poses = start.clone();
-    let mut tri_out = triangulate_with(take, &poses, tri);
-    let before = residuals(take, &poses, &tri_out, tri.min_conf);
+    let mut tri_out: Vec<TriOutput> = matched
+        .iter()
+        .map(|m| triangulate_with(m, &poses))
+        .collect();
+    let before = residuals(&matched, &poses, &tri_out);
     if before.iter().all(Vec::is_empty) {
         return Err(Error::usage(format!(
-            "refine-cameras: take {} has no keypoint triangulated from 2 or more views at these thresholds",
-            take.name
+            "refine-cameras: {} has no keypoint triangulated from 2 or more views at these thresholds",
+            names(&matched)
         )));
     }
-    let motion = motion_m(&tri_out);
+    let motion = tri_out.iter().map(motion_m).fold(f64::NAN, f64::max);
     if motion.is_nan() || motion < opts.min_motion_m {
         return Err(Error::usage(format!(
-            "refine-cameras: take {} barely moves (its keypoints lie {:.3} m from their mean positions, median over keypoints; {} m or more is needed): a held pose leaves the cameras' poses and the points trading places, so refine from a take that moves through the capture volume (a walk) and use its calibration for the static takes",
-            take.name, motion, opts.min_motion_m
+            "refine-cameras: {} barely moves (its keypoints lie {:.3} m from their mean positions, median over keypoints; {} m or more is needed): a held pose leaves the cameras' poses and the points trading places, so refine from a take that moves through the capture volume (a walk) and use its calibration for the static takes",
+            names(&matched),
+            motion,
+            opts.min_motion_m
         )));
     }
     let spread0 = mean_distance(&start);
@@ -192,22 +221,28 @@ pub fn refine(take: &Take, tri: &TriOptions, opts: &RigOptions) -> Result<Refine
                 if v == 0 {
                     poses[0]
                 } else {
-                    pose_step(take, v, &poses[v], &tri_out, tri.min_conf, opts)
+                    pose_step(&groups(&matched, &tri_out, v), &poses[v], opts)
                 }
             })
             .collect();
         let stepped = keep_spread(&stepped, spread0);
         let (deg, mm) = largest_change(&poses, &stepped);
         poses = stepped;
-        tri_out = triangulate_with(take, &poses, tri);
+        tri_out = matched
+            .iter()
+            .map(|m| triangulate_with(m, &poses))
+            .collect();
         if deg <= opts.tol_deg && mm <= opts.tol_mm {
             break;
         }
     }
     let poses = align_to(&poses, &start);
-    let tri_out = triangulate_with(take, &poses, tri);
-    let after = residuals(take, &poses, &tri_out, tri.min_conf);
-    let views = take
+    let tri_out: Vec<TriOutput> = matched
+        .iter()
+        .map(|m| triangulate_with(m, &poses))
+        .collect();
+    let after = residuals(&matched, &poses, &tri_out);
+    let views = first
         .views
         .iter()
         .enumerate()
@@ -220,7 +255,7 @@ pub fn refine(take: &Take, tri: &TriOptions, opts: &RigOptions) -> Result<Refine
             center_mm: 1000.0 * (center(&poses[v]) - center(&start[v])).norm(),
         })
         .collect();
-    let cameras = take
+    let cameras = first
         .views
         .iter()
         .zip(&poses)
@@ -240,6 +275,72 @@ pub fn refine(take: &Take, tri: &TriOptions, opts: &RigOptions) -> Result<Refine
         rounds,
         overall_before_px: median(&before.concat()),
         overall_after_px: median(&after.concat()),
+    })
+}
+
+/// The takes' names, for messages.
+fn names(m: &[Matched]) -> String {
+    let n: Vec<&str> = m.iter().map(|m| m.take.name.as_str()).collect();
+    format!("take {}", n.join(", "))
+}
+
+/// Largest rotation (degrees) and centre distance (millimetres) by which two takes'
+/// calibrations of one camera may differ and still be one rig.
+const SAME_RIG: (f64, f64) = (0.01, 1.0);
+
+/// `source`'s views matched to `first`'s by name ([`crate::take::view_key`]), checked to be the
+/// same fixed cameras.
+fn match_views<'a>(first: &Take, source: &'a Source) -> Result<Matched<'a>> {
+    let take = source.take;
+    source.tri.validate()?;
+    if let Some(v) = take.views.iter().find(|v| v.per_frame.is_some()) {
+        return Err(Error::usage(format!(
+            "refine-cameras: view {} of take {} has per-frame poses (a moving camera); only fixed cameras are refined",
+            v.name, take.name
+        )));
+    }
+    let list = |t: &Take| {
+        t.views
+            .iter()
+            .map(|v| v.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let key = |n: &str| crate::take::view_key(n);
+    let view = first
+        .views
+        .iter()
+        .map(|fv| {
+            let mut m = (0..take.views.len()).filter(|&i| key(&take.views[i].name) == key(&fv.name));
+            match (m.next(), m.next(), take.views.len() == first.views.len()) {
+                (Some(i), None, true) => Ok(i),
+                _ => Err(Error::usage(format!(
+                    "refine-cameras: take {} has the views [{}], take {} [{}]: the takes must be of one rig, with the same views",
+                    take.name,
+                    list(take),
+                    first.name,
+                    list(first)
+                ))),
+            }
+        })
+        .collect::<Result<Vec<_>>>()?;
+    for (fv, &i) in first.views.iter().zip(&view) {
+        let (a, b) = (fv.calib.pose, take.views[i].calib.pose);
+        let mm = 1000.0 * (center(&a) - center(&b)).norm();
+        if rotation_deg(&a.r, &b.r) > SAME_RIG.0 || mm > SAME_RIG.1 {
+            return Err(Error::usage(format!(
+                "refine-cameras: view {} of take {} is calibrated elsewhere than in take {} ({:.3} degrees, {mm:.1} mm apart): refine from takes that share one calibration",
+                fv.name,
+                take.name,
+                first.name,
+                rotation_deg(&a.r, &b.r)
+            )));
+        }
+    }
+    Ok(Matched {
+        take,
+        tri: &source.tri,
+        view,
     })
 }
 
@@ -267,43 +368,38 @@ fn motion_m(tri: &TriOutput) -> f64 {
     median(&spreads)
 }
 
-/// The take's observation cameras with `poses`.
-fn table(take: &Take, poses: &[Pose]) -> CameraTable {
-    CameraTable::fixed(
-        take.views
-            .iter()
-            .zip(poses)
-            .map(|(v, p)| Camera {
-                intrinsics: v.observation_intrinsics(),
-                pose: *p,
-            })
-            .collect(),
-        take.frames,
-    )
-}
-
-fn triangulate_with(take: &Take, poses: &[Pose], tri: &TriOptions) -> TriOutput {
-    let cams = table(take, poses);
+/// A source's take triangulated with the rig's `poses` (in the first take's view order).
+fn triangulate_with(m: &Matched, poses: &[Pose]) -> TriOutput {
+    let mut cams: Vec<Camera> = m
+        .take
+        .views
+        .iter()
+        .map(|v| Camera {
+            intrinsics: v.observation_intrinsics(),
+            pose: v.calib.pose,
+        })
+        .collect();
+    for (v, &i) in m.view.iter().enumerate() {
+        cams[i].pose = poses[v];
+    }
+    let table = CameraTable::fixed(cams, m.take.frames);
     let input = TriInput {
-        cameras: &cams,
-        keypoints: take.keypoints.view(),
+        cameras: &table,
+        keypoints: m.take.keypoints.view(),
     };
-    triangulate::cpu::run(&input, tri, &Progress::hidden())
+    triangulate::cpu::run(&input, m.tri, &Progress::hidden())
 }
 
-/// One view's observations above `min_conf` of the points triangulated (inliers or not: the
-/// Huber weights bound the others): (world point, pixel, confidence).
-fn observations(
-    take: &Take,
-    v: usize,
-    tri: &TriOutput,
-    min_conf: f64,
-) -> Vec<(Vector3<f64>, Vector2<f64>, f64)> {
-    let mut out = Vec::new();
+/// Rig view `v`'s observations in one source above its confidence threshold, of the points
+/// triangulated (inliers or not: the Huber weights bound the others).
+fn group(m: &Matched, tri: &TriOutput, v: usize) -> Group {
+    let i = m.view[v];
+    let take = m.take;
+    let mut obs = Vec::new();
     for t in 0..take.frames {
         for k in 0..crate::model::NUM_KEYPOINTS {
-            let o = take.keypoints.slice(ndarray::s![v, t, k, ..]);
-            if tri.status[[t, k]] != Status::Valid as u8 || (o[2] as f64) <= min_conf {
+            let o = take.keypoints.slice(ndarray::s![i, t, k, ..]);
+            if tri.status[[t, k]] != Status::Valid as u8 || (o[2] as f64) <= m.tri.min_conf {
                 continue;
             }
             let x = Vector3::new(
@@ -311,42 +407,63 @@ fn observations(
                 tri.points[[t, k, 1]] as f64,
                 tri.points[[t, k, 2]] as f64,
             );
-            out.push((x, Vector2::new(o[0] as f64, o[1] as f64), o[2] as f64));
+            obs.push((x, Vector2::new(o[0] as f64, o[1] as f64), o[2] as f64));
         }
     }
-    out
+    Group {
+        intrinsics: take.views[i].observation_intrinsics(),
+        obs,
+    }
 }
 
-/// Per view the reprojection errors of its observations above `min_conf`, pixels.
-fn residuals(take: &Take, poses: &[Pose], tri: &TriOutput, min_conf: f64) -> Vec<Vec<f64>> {
-    (0..take.views.len())
+/// Rig view `v`'s observations in every source.
+fn groups(matched: &[Matched], tri: &[TriOutput], v: usize) -> Vec<Group> {
+    matched
+        .iter()
+        .zip(tri)
+        .map(|(m, t)| group(m, t, v))
+        .collect()
+}
+
+/// Per rig view the reprojection errors of its observations in every source, pixels.
+fn residuals(matched: &[Matched], poses: &[Pose], tri: &[TriOutput]) -> Vec<Vec<f64>> {
+    (0..poses.len())
         .map(|v| {
-            let cam = Camera {
-                intrinsics: take.views[v].observation_intrinsics(),
-                pose: poses[v],
-            };
-            observations(take, v, tri, min_conf)
+            groups(matched, tri, v)
                 .iter()
-                .filter_map(|(x, uv, _)| cam.project(x).map(|p| (p - uv).norm()))
+                .flat_map(|g| {
+                    g.obs.iter().filter_map(move |(x, uv, _)| {
+                        g.intrinsics
+                            .project(&poses[v].apply(x))
+                            .map(|p| (p - uv).norm())
+                    })
+                })
                 .collect()
         })
         .collect()
 }
 
-/// The robust cost of `pose` for view `v` over `obs`, and whether every point is in front.
-fn robust_cost(
-    intr: &crate::geometry::camera::Intrinsics,
-    pose: &Pose,
-    obs: &[(Vector3<f64>, Vector2<f64>, f64)],
-    delta: f64,
-) -> f64 {
-    obs.iter()
-        .map(|(x, uv, c)| {
-            let e = match intr.project(&pose.apply(x)) {
-                Some(p) => (p - uv).norm(),
-                None => 10.0 * delta,
-            };
-            c * c * huber(e, delta)
+/// The Huber scale of a view, pixels.
+fn delta(intr: &Intrinsics, opts: &RigOptions) -> f64 {
+    opts.huber_px * intr.long_side() as f64 / REFERENCE_SIDE
+}
+
+/// The robust cost of `pose` over `groups` (a point behind the camera costs ten Huber scales).
+fn robust_cost(groups: &[Group], pose: &Pose, opts: &RigOptions) -> f64 {
+    groups
+        .iter()
+        .map(|g| {
+            let d = delta(&g.intrinsics, opts);
+            g.obs
+                .iter()
+                .map(|(x, uv, c)| {
+                    let e = match g.intrinsics.project(&pose.apply(x)) {
+                        Some(p) => (p - uv).norm(),
+                        None => 10.0 * d,
+                    };
+                    c * c * huber(e, d)
+                })
+                .sum::<f64>()
         })
         .sum()
 }
@@ -360,41 +477,33 @@ fn huber(e: f64, delta: f64) -> f64 {
 }
 
 /// Gauss-Newton on one view's pose with the points held (see the module docs).
-fn pose_step(
-    take: &Take,
-    v: usize,
-    pose: &Pose,
-    tri: &TriOutput,
-    min_conf: f64,
-    opts: &RigOptions,
-) -> Pose {
-    let intr = take.views[v].observation_intrinsics();
-    let delta = opts.huber_px * intr.long_side() as f64 / REFERENCE_SIDE;
-    let obs = observations(take, v, tri, min_conf);
-    if obs.len() < 6 {
+fn pose_step(groups: &[Group], pose: &Pose, opts: &RigOptions) -> Pose {
+    if groups.iter().map(|g| g.obs.len()).sum::<usize>() < 6 {
         return *pose;
     }
     let mut pose = *pose;
-    let mut cost = robust_cost(&intr, &pose, &obs, delta);
+    let mut cost = robust_cost(groups, &pose, opts);
     for _ in 0..opts.pose_iters {
         let mut h = Matrix6::<f64>::zeros();
         let mut g = Vector6::<f64>::zeros();
-        for (x, uv, c) in &obs {
-            let q = pose.r * x;
-            let Some((p, jc)) = intr.project_with_jacobian(&(q + pose.t)) else {
-                continue;
-            };
-            let e = p - uv;
-            let n = e.norm();
-            let w = c * c * if n <= delta { 1.0 } else { delta / n };
-            // d(R x + t) / d(rotation increment) = -[R x]x, / d(translation increment) = I.
-            let skew = Matrix3::new(0.0, q.z, -q.y, -q.z, 0.0, q.x, q.y, -q.x, 0.0);
-            let jr = jc * skew;
-            let mut j = nalgebra::Matrix2x6::<f64>::zeros();
-            j.fixed_view_mut::<2, 3>(0, 0).copy_from(&jr);
-            j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jc);
-            h += w * j.transpose() * j;
-            g += w * j.transpose() * e;
+        for grp in groups {
+            let d = delta(&grp.intrinsics, opts);
+            for (x, uv, c) in &grp.obs {
+                let q = pose.r * x;
+                let Some((p, jc)) = grp.intrinsics.project_with_jacobian(&(q + pose.t)) else {
+                    continue;
+                };
+                let e = p - uv;
+                let n = e.norm();
+                let w = c * c * if n <= d { 1.0 } else { d / n };
+                // d(R x + t) / d(rotation increment) = -[R x]x, / d(translation increment) = I.
+                let skew = Matrix3::new(0.0, q.z, -q.y, -q.z, 0.0, q.x, q.y, -q.x, 0.0);
+                let mut j = nalgebra::Matrix2x6::<f64>::zeros();
+                j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jc * skew));
+                j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jc);
+                h += w * j.transpose() * j;
+                g += w * j.transpose() * e;
+            }
         }
         h += Matrix6::identity() * (1e-9 * h.trace().max(1e-12));
         let Some(step) = h.lu().solve(&(-g)) else {
@@ -409,7 +518,7 @@ fn pose_step(
                 r: rot * pose.r,
                 t: pose.t + Vector3::new(s[3], s[4], s[5]),
             };
-            let c = robust_cost(&intr, &trial, &obs, delta);
+            let c = robust_cost(groups, &trial, opts);
             if c < cost {
                 pose = trial;
                 cost = c;

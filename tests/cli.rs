@@ -574,8 +574,9 @@ fn body_mpjpe(fit: &Path, take: &Path, dir: &Path) -> f64 {
 /// `refine-cameras` on a synthetic take whose calibration was turned and shifted (0.6 degrees
 /// and 40 mm per camera but the first): the refined rig explains the detections as well as the
 /// true one (the median reprojection within 3% of the true rig's) and triangulates the take's
-/// shape as the true one does (PA-MPJPE within 0.3 mm); intrinsics are kept; bad arguments are
-/// refused. (The rig's relative geometry comes back only in part: on this ring of cameras around
+/// shape as the true one does (PA-MPJPE within 0.3 mm); intrinsics are kept; `--also` pools a
+/// second take of the rig and refuses takes of another calibration or other views; bad
+/// arguments are refused. (The rig's relative geometry comes back only in part: on this ring of cameras around
 /// one person a camera's turn and a shift across its view trade places, README Stage 2.)
 fn refine_cameras_recovers_a_perturbed_rig() {
     use ehm_gpu::geometry::camera::{Camera, Pose};
@@ -702,6 +703,56 @@ fn refine_cameras_recovers_a_perturbed_rig() {
         pa_bad > pa_true + 1.0 && (pa_got - pa_true).abs() < 0.3,
         "{pa_bad} {pa_got} {pa_true}"
     );
+    // Pooled with a second take of the rig (the same seed: the same cameras, 20 frames) that
+    // uses the same perturbed calibration: both takes in the report, the true rig's fit again.
+    let second = dir.path().join("second");
+    synth_take(&second, "20", "4", "1");
+    let second_json = second.join("take.json");
+    let second_manifest = std::fs::read_to_string(&second_json).unwrap();
+    let mut j: serde_json::Value = serde_json::from_str(&second_manifest).unwrap();
+    j["calibration"] = take
+        .join("Calib_perturbed.toml")
+        .display()
+        .to_string()
+        .into();
+    std::fs::write(&second_json, j.to_string()).unwrap();
+    use_calibration(Some("Calib_perturbed.toml"));
+    let report = dir.path().join("pooled.json");
+    let pooled = take.join("Calib_pooled.toml");
+    ok(&[
+        "refine-cameras",
+        "--take",
+        s(&take),
+        "--also",
+        s(&second),
+        "--out",
+        s(&pooled),
+        "--json",
+        s(&report),
+    ]);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["takes"], serde_json::json!(["synth-s1", "synth-s1"]));
+    assert_eq!(r["frames"], 80);
+    let pooled_px = r["overall"]["after_px"].as_f64().unwrap();
+    assert!(pooled_px < 1.03 * true_px, "{pooled_px} {true_px}");
+    // With its own (true) calibration the second take is another rig to refine-cameras, and a
+    // take with other views too.
+    std::fs::write(&second_json, &second_manifest).unwrap();
+    let third = dir.path().join("third");
+    synth_take(&third, "20", "3", "1");
+    for (other, said) in [(&second, "calibrated elsewhere"), (&third, "same views")] {
+        let e = fails(&[
+            "refine-cameras",
+            "--take",
+            s(&take),
+            "--also",
+            s(other),
+            "--out",
+            s(&pooled),
+        ]);
+        assert!(e.contains(said), "{e}");
+    }
     // Bad arguments, each refused with a message naming what is wrong.
     let rig_json = take.join("rig.json");
     for (extra, said) in [

@@ -16,6 +16,10 @@ pub struct RefineArgs {
     /// poses.
     #[arg(long)]
     out: PathBuf,
+    /// More takes of the same rig (folders; same views, same calibration) whose keypoints are
+    /// pooled with --take's: the refined poses then follow no one take's detector and person.
+    #[arg(long, value_name = "DIR")]
+    also: Vec<PathBuf>,
     /// Also write the per-view report (before / after medians, the poses' changes) as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -40,19 +44,32 @@ pub fn run(a: &RefineArgs) -> Result<()> {
             a.out.display()
         )));
     }
-    let take = a.take.open_inputs()?;
-    let tri = a.tri.options_with(&a.tri.preset(&take));
+    let mut takes = vec![a.take.open_inputs()?];
+    for d in &a.also {
+        takes.push(ehm_gpu::pipeline::open_take_as(d, false, a.take.sync)?);
+    }
+    let sources: Vec<rig::Source> = takes
+        .iter()
+        .map(|t| rig::Source {
+            take: t,
+            tri: a.tri.options_with(&a.tri.preset(t)),
+        })
+        .collect();
     let opts = RigOptions {
         rounds: a.rounds,
         huber_px: a.pose_huber_px,
         ..RigOptions::default()
     };
-    let r = rig::refine(&take, &tri, &opts)?;
+    let r = rig::refine(&sources, &opts)?;
+    let names = takes
+        .iter()
+        .map(|t| t.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let frames: usize = takes.iter().map(|t| t.frames).sum();
     println!(
-        "refined {} cameras of {} from its keypoints ({} frames, {} rounds): median reprojection of the confident observations of the points triangulated, px",
+        "refined {} cameras of {names} from their keypoints ({frames} frames, {} rounds): median reprojection of the confident observations of the points triangulated, px",
         r.cameras.len(),
-        take.name,
-        take.frames,
         r.rounds
     );
     println!(
@@ -73,18 +90,16 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         r.overall_after_px
     );
     let header = format!(
-        "Camera poses refined by ehm-gpu {} refine-cameras from the keypoints of take {} ({} frames);\nintrinsics and distortion as calibrated. Median reprojection {:.2} -> {:.2} px.",
+        "Camera poses refined by ehm-gpu {} refine-cameras from the keypoints of {names} ({frames} frames);\nintrinsics and distortion as calibrated. Median reprojection {:.2} -> {:.2} px.",
         env!("CARGO_PKG_VERSION"),
-        take.name,
-        take.frames,
         r.overall_before_px,
         r.overall_after_px
     );
     pose2sim_calib::write(&a.out, &r.cameras, &header)?;
     if let Some(j) = &a.json {
         let report = serde_json::json!({
-            "take": take.name,
-            "frames": take.frames,
+            "takes": takes.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+            "frames": frames,
             "rounds": r.rounds,
             "views": r.views,
             "overall": {"before_px": r.overall_before_px, "after_px": r.overall_after_px},
