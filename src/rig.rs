@@ -9,14 +9,14 @@
 //!
 //! The method alternates two steps, `rounds` times or until no camera moves by more than
 //! `tol_deg` and `tol_mm` in a round (about 100 rounds, a second, on a 100-frame take):
-//! - the take is triangulated with the current cameras ([`crate::triangulate::cpu`], RANSAC over
-//!   views and all), and
+//! - each take (one, or several of the same rig pooled: [`Source`]) is triangulated with the
+//!   current cameras ([`crate::triangulate::cpu`], RANSAC over views and all), and
 //! - each camera's pose (a rotation increment on the left and a translation increment, 6 numbers)
-//!   is moved by Gauss-Newton to the points, over that view's observations above the confidence
-//!   threshold of every point triangulated (RANSAC's inliers or not: an observation the old
-//!   pose put outside the inlier threshold may be one the new pose explains), weighted by
-//!   confidence squared and Huber at `huber_px` (at a 1920 px long side, scaled to the view's),
-//!   with steps halved until the robust cost falls.
+//!   is moved by Gauss-Newton to the points, over that view's observations in every take above
+//!   the confidence threshold of every point triangulated (RANSAC's inliers or not: an
+//!   observation the old pose put outside the inlier threshold may be one the new pose
+//!   explains), weighted by confidence squared and Huber at `huber_px` (at a 1920 px long side,
+//!   scaled to the view's), with steps halved until the robust cost falls.
 //!
 //! Intrinsics and distortion stay as calibrated. The poses are only determined up to a
 //! similarity of the world (seven numbers no keypoint can tell), so the first view stays where
@@ -27,8 +27,10 @@
 //! calibration's.
 //!
 //! The refined poses absorb what the views' detections disagree on that a camera pose can
-//! explain, biases of the detector included, so they are judged on other takes of the same rig
-//! (`eval --leave-one-out` with the refined calibration: the README's Real captures).
+//! explain, biases of the detector and the person included (pooling takes averages those), so
+//! they are judged on other takes of the same rig (`eval --leave-one-out` with the refined
+//! calibration: the README's Real captures). Takes whose keypoints barely move are refused
+//! (`min_motion_m`): a held pose lets the poses and the points trade places.
 
 use crate::error::{Error, Result};
 use crate::geometry::camera::{Camera, CameraTable, Intrinsics, Pose};
