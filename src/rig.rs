@@ -97,7 +97,7 @@ impl RigOptions {
         }
         if !(self.huber_px > 0.0 && self.huber_px.is_finite()) {
             return Err(Error::usage(format!(
-                "refine-cameras: --huber-px must be a positive number of pixels, got {}",
+                "refine-cameras: --pose-huber-px must be a positive number of pixels, got {}",
                 self.huber_px
             )));
         }
@@ -238,12 +238,10 @@ pub fn refine(sources: &[Source], opts: &RigOptions) -> Result<RefinedRig> {
             break;
         }
     }
-    let poses = align_to(&poses, &start);
-    let tri_out: Vec<TriOutput> = matched
-        .iter()
-        .map(|m| triangulate_with(m, &poses))
-        .collect();
+    // The last round's triangulation is the refined rig's: a similarity of the world leaves
+    // every reprojection as it is.
     let after = residuals(&matched, &poses, &tri_out);
+    let poses = align_to(&poses, &start);
     let views = first
         .views
         .iter()
