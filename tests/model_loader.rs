@@ -2,7 +2,7 @@
 
 use ehm_gpu::io::npz::NpzOut;
 use ehm_gpu::model::{synth, SmplhModel, PARENTS};
-use ndarray::{Array2, ArrayD, IxDyn};
+use ndarray::{Array2, ArrayD, IxDyn, ShapeBuilder};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -135,6 +135,41 @@ fn accepts_dtype_and_sentinel_variants() {
         (k == "kintree_table").then(|| Entry::U32(kintree(4294967295)))
     });
     SmplhModel::load(&q).unwrap();
+}
+
+/// NumPy saves a transposed or column-indexed array (`J_regressor[:, perm]`) in Fortran order;
+/// such a file loads as the same model, every array (f64 and f32, floats and integers) alike.
+#[test]
+fn accepts_fortran_ordered_arrays() {
+    let dir = tempfile::tempdir().unwrap();
+    let fortran = |a: ArrayD<f64>| {
+        let mut f = ArrayD::zeros(IxDyn(a.shape()).f());
+        f.assign(&a);
+        assert!(!f.is_standard_layout() && a.ndim() > 1);
+        f
+    };
+    let p = dir.path().join("fortran.npz");
+    write(&p, |k| match k {
+        "J_regressor" | "weights" => Some(Entry::F64(fortran(standard(k)))),
+        "shapedirs" | "posedirs" | "v_template" => Some(Entry::F32(fortran(standard(k)))),
+        "f" => {
+            let mut f = ArrayD::zeros(IxDyn(faces().shape()).f());
+            f.assign(&faces());
+            Some(Entry::I64(f))
+        }
+        _ => None,
+    });
+    let q = dir.path().join("standard.npz");
+    write(&q, |k| {
+        matches!(k, "J_regressor" | "weights").then(|| Entry::F64(standard(k)))
+    });
+    let (a, b) = (SmplhModel::load(&p).unwrap(), SmplhModel::load(&q).unwrap());
+    assert!(a.v_template == b.v_template, "v_template differs");
+    assert!(a.j_regressor == b.j_regressor, "J_regressor differs");
+    assert!(a.weights == b.weights, "weights differ");
+    assert!(a.shapedirs == b.shapedirs, "shapedirs differ");
+    assert!(a.posedirs == b.posedirs, "posedirs differ");
+    assert!(a.faces == b.faces, "faces differ");
 }
 
 #[test]

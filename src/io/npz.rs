@@ -99,11 +99,19 @@ impl NpzIn {
         Error::invalid(self.path.display(), key, why)
     }
 
-    fn try_read<T: ndarray_npy::ReadableElement>(
+    /// Reads an entry in row-major order: NumPy writes Fortran-ordered arrays (a transposed or
+    /// column-sliced array saved as it is) with `fortran_order`, and every reader here takes
+    /// row-major data.
+    fn try_read<T: ndarray_npy::ReadableElement + Clone>(
         &mut self,
         key: &str,
     ) -> std::result::Result<ArrayD<T>, ReadNpzError> {
-        self.zip.by_name::<ndarray::OwnedRepr<T>, IxDyn>(key)
+        let a = self.zip.by_name::<ndarray::OwnedRepr<T>, IxDyn>(key)?;
+        Ok(if a.is_standard_layout() {
+            a
+        } else {
+            a.as_standard_layout().into_owned()
+        })
     }
 
     /// Reads a float array (f32 or f64) as f64, without shape checks.
