@@ -326,14 +326,14 @@ fn match_views<'a>(first: &Take, source: &'a Source) -> Result<Matched<'a>> {
         .collect::<Result<Vec<_>>>()?;
     for (fv, &i) in first.views.iter().zip(&view) {
         let (a, b) = (fv.calib.pose, take.views[i].calib.pose);
-        let mm = 1000.0 * (center(&a) - center(&b)).norm();
-        if rotation_deg(&a.r, &b.r) > SAME_RIG.0 || mm > SAME_RIG.1 {
+        let (deg, mm) = (
+            rotation_deg(&a.r, &b.r),
+            1000.0 * (center(&a) - center(&b)).norm(),
+        );
+        if deg > SAME_RIG.0 || mm > SAME_RIG.1 {
             return Err(Error::usage(format!(
-                "refine-cameras: view {} of take {} is calibrated elsewhere than in take {} ({:.3} degrees, {mm:.1} mm apart): refine from takes that share one calibration",
-                fv.name,
-                take.name,
-                first.name,
-                rotation_deg(&a.r, &b.r)
+                "refine-cameras: view {} of take {} is calibrated elsewhere than in take {} ({deg:.3} degrees, {mm:.1} mm apart): refine from takes that share one calibration",
+                fv.name, take.name, first.name
             )));
         }
     }

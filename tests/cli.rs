@@ -576,8 +576,9 @@ fn body_mpjpe(fit: &Path, take: &Path, dir: &Path) -> f64 {
 /// true one (the median reprojection within 3% of the true rig's) and triangulates the take's
 /// shape as the true one does (PA-MPJPE within 0.3 mm); intrinsics are kept; `--also` pools a
 /// second take of the rig and refuses takes of another calibration or other views; bad
-/// arguments are refused. (The rig's relative geometry comes back only in part: on this ring of cameras around
-/// one person a camera's turn and a shift across its view trade places, README Stage 2.)
+/// arguments are refused. (The rig's relative geometry comes back only in part: on this ring of
+/// cameras around one person a camera's turn and a shift across its view trade places, README
+/// Stage 2.)
 fn refine_cameras_recovers_a_perturbed_rig() {
     use ehm_gpu::geometry::camera::{Camera, Pose};
     use nalgebra::{Rotation3, Unit, Vector3};

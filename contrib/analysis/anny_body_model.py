@@ -49,6 +49,8 @@ import pyfqmr
 from scipy.optimize import nnls
 from scipy.spatial import cKDTree
 
+from view_consistency import rodrigues  # beside this script
+
 # SMPL-H's joints as the game_engine rig's bones, in SMPL-H order (spec/smplh.md 1.3).
 BONES = ["pelvis", "thigh_l", "thigh_r", "spine_01", "calf_l", "calf_r", "spine_02", "foot_l",
          "foot_r", "spine_03", "ball_l", "ball_r", "neck_01", "clavicle_l", "clavicle_r", "head",
@@ -168,15 +170,6 @@ class Assets:
 
     def joints(self, verts):
         return np.array([verts[c].mean(0) for c in self.cubes])
-
-
-def rodrigues(a):
-    th = np.linalg.norm(a)
-    if th < 1e-12:
-        return np.eye(3)
-    k = a / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
 def turn_onto(a, b):

@@ -61,11 +61,8 @@ pub fn run(a: &RefineArgs) -> Result<()> {
         ..RigOptions::default()
     };
     let r = rig::refine(&sources, &opts)?;
-    let names = takes
-        .iter()
-        .map(|t| t.name.as_str())
-        .collect::<Vec<_>>()
-        .join(", ");
+    let take_names: Vec<&str> = takes.iter().map(|t| t.name.as_str()).collect();
+    let names = take_names.join(", ");
     let frames: usize = takes.iter().map(|t| t.frames).sum();
     println!(
         "refined {} cameras of {names} from their keypoints ({frames} frames, {} rounds): median reprojection of the confident observations of the points triangulated, px",
@@ -98,7 +95,7 @@ pub fn run(a: &RefineArgs) -> Result<()> {
     pose2sim_calib::write(&a.out, &r.cameras, &header)?;
     if let Some(j) = &a.json {
         let report = serde_json::json!({
-            "takes": takes.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+            "takes": take_names,
             "frames": frames,
             "rounds": r.rounds,
             "views": r.views,
